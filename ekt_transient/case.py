@@ -1,0 +1,237 @@
+"""Cases: the control parameters (M, theta, W), the material, the initial packing and the
+numerics, loaded from TOML and/or command-line overrides and validated before any work.
+
+A case file has four tables; only ``[case]`` is required::
+
+    [case]
+    mass_holdup = 25.0        # M, particle mass per unit basal area (units rho_p d)
+    inclination_deg = 30.0    # theta, degrees
+    wall_spacing = 30.0       # W, sidewall separation (diameters)
+
+    [material]   # defaults: MODEL.md / the paper
+    [initial]    # loose packing: volume_fraction, temperature
+    [numerics]   # cells, grading, tolerance, ...
+
+Every bad value raises :class:`CaseError` with a one-line message that names the field and
+the allowed range, e.g. ``case.inclination_deg = 95 is outside (0, 90)``.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+
+
+class CaseError(ValueError):
+    """A case that cannot be run: bad value, wrong type, unknown key or unreadable file."""
+
+
+# Each field: (default, kind, lower, upper, lower_closed, upper_closed).  ``None`` bounds are
+# open ended.  kind is "float" or "int".
+def _spec(default, lo=None, hi=None, lo_closed=False, hi_closed=False, kind="float", doc=""):
+    return field(default=default, metadata=dict(lo=lo, hi=hi, lo_closed=lo_closed,
+                                                hi_closed=hi_closed, kind=kind, doc=doc))
+
+
+@dataclass(frozen=True)
+class Control:
+    """The control parameters of a flow: mass hold-up, inclination and sidewall spacing."""
+    mass_holdup: float = _spec(None, 0.0, None, doc="M, mass per unit basal area")
+    inclination_deg: float = _spec(None, 0.0, 90.0, doc="theta, degrees")
+    wall_spacing: float = _spec(None, 0.0, None, doc="W, sidewall separation")
+
+    @property
+    def theta(self) -> float:
+        return math.radians(self.inclination_deg)
+
+
+@dataclass(frozen=True)
+class Material:
+    """Grain and wall properties (MODEL.md table; the paper's DEM values by default)."""
+    restitution_normal: float = _spec(0.88, 0.0, 1.0, hi_closed=True, doc="e_n")
+    restitution_tangential: float = _spec(1.0, -1.0, 1.0, True, True, doc="e_t")
+    friction: float = _spec(0.5, 0.0, None, lo_closed=True, doc="mu (particle and wall)")
+    effective_restitution: float = _spec(0.645, 0.0, 1.0, doc="eps")
+    stiffness: float = _spec(2.94e6, 0.0, None, doc="k_n")
+    critical_volume_fraction: float = _spec(0.587, 0.49, 0.64, doc="nu_c")
+    wall_friction_constant: float = _spec(0.14, 0.0, None, lo_closed=True, doc="C")
+    elastic_coefficient: float = _spec(0.0006, 0.0, None, doc="a_el")
+
+
+@dataclass(frozen=True)
+class Initial:
+    """The loose packing the transient starts from: uniform nu0 and T0, at rest."""
+    volume_fraction: float = _spec(0.5, 0.0, None, doc="nu0, below nu_c")
+    temperature: float = _spec(1.0 / 3.0, 0.0, None, doc="T0")
+
+
+@dataclass(frozen=True)
+class Numerics:
+    cells: int = _spec(200, 10, None, lo_closed=True, kind="int", doc="number of mass cells")
+    grading: float = _spec(0.2, 0.0, 1.0, hi_closed=True,
+                           doc="top-to-base mass-cell ratio (1 = uniform in mass)")
+    tolerance: float = _spec(1e-8, 0.0, 1e-2, doc="scaled steady residual per equation")
+    max_steps: int = _spec(5000, 1, None, lo_closed=True, kind="int", doc="pseudo-time steps")
+
+
+SECTIONS = {"case": Control, "material": Material, "initial": Initial, "numerics": Numerics}
+
+
+@dataclass(frozen=True)
+class Case:
+    control: Control
+    material: Material = Material()
+    initial: Initial = Initial()
+    numerics: Numerics = Numerics()
+    name: str = "case"
+
+    # short aliases used throughout the solvers
+    @property
+    def M(self) -> float:
+        return self.control.mass_holdup
+
+    @property
+    def theta(self) -> float:
+        return self.control.theta
+
+    @property
+    def theta_deg(self) -> float:
+        return self.control.inclination_deg
+
+    @property
+    def W(self) -> float:
+        return self.control.wall_spacing
+
+    def with_overrides(self, **overrides) -> "Case":
+        """Return a validated copy with ``section.key`` style overrides applied."""
+        data = self.to_dict()
+        for dotted, value in overrides.items():
+            section, key = dotted.split(".")
+            data[section][key] = value
+        return case_from_dict(data, name=self.name)
+
+    def to_dict(self) -> dict:
+        return {"case": asdict(self.control), "material": asdict(self.material),
+                "initial": asdict(self.initial), "numerics": asdict(self.numerics)}
+
+
+def _fmt(x) -> str:
+    if isinstance(x, float) and x.is_integer() and abs(x) < 1e15:
+        return str(int(x))
+    return repr(x) if not isinstance(x, str) else repr(x)
+
+
+def _range_text(meta) -> str:
+    lo, hi = meta["lo"], meta["hi"]
+    left = ("[" if meta["lo_closed"] else "(") + (_fmt(lo) if lo is not None else "-inf")
+    right = (_fmt(hi) if hi is not None else "inf") + ("]" if meta["hi_closed"] else ")")
+    return f"{left}, {right}"
+
+
+def _check_value(section: str, key: str, value, meta):
+    name = f"{section}.{key}"
+    kind = meta["kind"]
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise CaseError(f"{name} = {value!r} must be a{'n integer' if kind == 'int' else ' number'}"
+                        f" in {_range_text(meta)}")
+    if kind == "int":
+        if isinstance(value, float):
+            if not value.is_integer():
+                raise CaseError(f"{name} = {value!r} must be an integer in {_range_text(meta)}")
+            value = int(value)
+    else:
+        value = float(value)
+        if not math.isfinite(value):
+            raise CaseError(f"{name} = {_fmt(value)} must be a finite number in {_range_text(meta)}")
+    lo, hi = meta["lo"], meta["hi"]
+    bad = ((lo is not None and (value < lo or (value == lo and not meta["lo_closed"])))
+           or (hi is not None and (value > hi or (value == hi and not meta["hi_closed"]))))
+    if bad:
+        raise CaseError(f"{name} = {_fmt(value)} is outside {_range_text(meta)}")
+    return value
+
+
+def case_from_dict(data: dict, name: str = "case") -> Case:
+    """Build and validate a :class:`Case` from a nested dict (the parsed TOML)."""
+    if not isinstance(data, dict):
+        raise CaseError("case data must be a table")
+    for section in data:
+        if section not in SECTIONS:
+            raise CaseError(f"unknown table [{section}]; allowed: " + ", ".join(SECTIONS))
+    if "case" not in data:
+        raise CaseError("missing table [case] with mass_holdup, inclination_deg, wall_spacing")
+    parts = {}
+    for section, cls in SECTIONS.items():
+        table = data.get(section, {})
+        if not isinstance(table, dict):
+            raise CaseError(f"{section} must be a table, got {table!r}")
+        known = {f.name: f for f in fields(cls)}
+        for key in table:
+            if key not in known:
+                raise CaseError(f"unknown key {section}.{key}; allowed: " + ", ".join(known))
+        values = {}
+        for key, f in known.items():
+            if key in table:
+                values[key] = _check_value(section, key, table[key], f.metadata)
+            elif f.default is None:
+                raise CaseError(f"missing key {section}.{key} ({f.metadata['doc']}),"
+                                f" allowed range {_range_text(f.metadata)}")
+        parts[section] = cls(**values)
+    case = Case(control=parts["case"], material=parts["material"], initial=parts["initial"],
+                numerics=parts["numerics"], name=name)
+    nu_c = case.material.critical_volume_fraction
+    if not case.initial.volume_fraction < nu_c:
+        raise CaseError(f"initial.volume_fraction = {_fmt(case.initial.volume_fraction)} is outside"
+                        f" (0, {_fmt(nu_c)}) (below material.critical_volume_fraction)")
+    return case
+
+
+def load_case(path, overrides: dict | None = None) -> Case:
+    """Read a TOML case file, apply ``section.key`` overrides, validate."""
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise CaseError(f"case file {path} does not exist") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CaseError(f"case file {path} cannot be read: {exc}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise CaseError(f"case file {path} is not valid TOML: {exc}") from None
+    for dotted, value in (overrides or {}).items():
+        section, key = dotted.split(".")
+        table = data.setdefault(section, {})
+        if not isinstance(table, dict):
+            raise CaseError(f"{section} must be a table, got {table!r}")
+        table[key] = value
+    return case_from_dict(data, name=path.stem)
+
+
+def case_from_overrides(overrides: dict, name: str = "case") -> Case:
+    """A case from command-line flags alone (``--M --theta --W``)."""
+    data: dict = {}
+    for dotted, value in overrides.items():
+        section, key = dotted.split(".")
+        data.setdefault(section, {})[key] = value
+    data.setdefault("case", {})
+    return case_from_dict(data, name=name)
+
+
+def paper_case(M: float, theta_deg: float, W: float, **numerics) -> Case:
+    """Convenience constructor with the default material."""
+    data = {"case": {"mass_holdup": M, "inclination_deg": theta_deg, "wall_spacing": W}}
+    if numerics:
+        data["numerics"] = numerics
+    return case_from_dict(data, name=f"M{M:g}_theta{theta_deg:g}_W{W:g}")
+
+
+def dump_toml(case: Case) -> str:
+    """The fully resolved case as TOML text (what `ekt check` prints)."""
+    lines = [f"# resolved case {case.name}"]
+    for section, values in case.to_dict().items():
+        lines.append(f"\n[{section}]")
+        for key, value in values.items():
+            lines.append(f"{key} = {value!r}")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,126 @@
+"""The ``ekt`` command line: a thin layer over the Python API.
+
+Errors the user can fix (bad case, bad file, bad flag) print one line ``error: ...`` on
+stderr and exit with status 2, before any output file is touched.  A solver that does not
+converge exits with status 1 and says where and why.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from .case import CaseError, case_from_overrides, dump_toml, load_case
+from .io import ResultFileError
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+
+class UsageError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2, no usage dump
+        raise UsageError(f"{message} (see '{self.prog} --help')")
+
+
+# Command-line flags that override fields of the case file.
+CASE_FLAGS = {
+    "M": ("case.mass_holdup", float, "mass hold-up M"),
+    "theta": ("case.inclination_deg", float, "inclination theta in degrees"),
+    "W": ("case.wall_spacing", float, "sidewall spacing W"),
+    "cells": ("numerics.cells", int, "number of mass cells N"),
+}
+
+
+def _number(text: str, kind, field: str):
+    try:
+        value = float(text)
+    except ValueError:
+        raise CaseError(f"{field} = {text!r} must be a number") from None
+    if kind is int:
+        if not value.is_integer():
+            raise CaseError(f"{field} = {text} must be an integer")
+        return int(value)
+    return value
+
+
+def add_case_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("case", nargs="?", help="case file (TOML); optional if --M --theta --W")
+    for flag, (field, _kind, text) in CASE_FLAGS.items():
+        parser.add_argument(f"--{flag}", metavar="X", help=f"override {field} ({text})")
+
+
+def case_from_args(args):
+    overrides = {}
+    for flag, (field, kind, _text) in CASE_FLAGS.items():
+        value = getattr(args, flag)
+        if value is not None:
+            overrides[field] = _number(value, kind, field)
+    if args.case:
+        return load_case(args.case, overrides)
+    return case_from_overrides(overrides)
+
+
+def cmd_check(args) -> int:
+    case = case_from_args(args)
+    sys.stdout.write(dump_toml(case))
+    return EXIT_OK
+
+
+def cmd_plot(args) -> int:
+    from .io import read_result
+    from .plotting import plot_results
+
+    if not args.output.lower().endswith((".png", ".pdf", ".svg")):
+        raise UsageError(f"plot output {args.output!r} must end in .png, .pdf or .svg")
+    results = [read_result(path) for path in args.results]
+    plot_results(results, args.output)
+    print(f"wrote {args.output}")
+    return EXIT_OK
+
+
+COMMANDS = {}
+
+
+def command(name, help_text):
+    def register(func):
+        COMMANDS[name] = (func, help_text)
+        return func
+    return register
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="ekt", description="Extended kinetic theory of granular flow over"
+                     " and within an erodible bed: transient column solver.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    check = sub.add_parser("check", help="validate a case and print it fully resolved")
+    add_case_arguments(check)
+    check.set_defaults(func=cmd_check)
+    plot = sub.add_parser("plot", help="draw steady profiles (paper figs 2-5 layout)")
+    plot.add_argument("results", nargs="+", help="result files (.npz or .csv)")
+    plot.add_argument("-o", "--output", required=True, help="figure file (.png/.pdf/.svg)")
+    plot.set_defaults(func=cmd_plot)
+    for name, (func, help_text) in COMMANDS.items():
+        func(sub.add_parser(name, help=help_text))
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if args.command is None:
+            parser.print_help()
+            return EXIT_USAGE
+        return args.func(args)
+    except (UsageError, CaseError, ResultFileError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,312 @@
+"""EKT constitutive relations (Berzi, Jenkins & Richard), as Numba scalar kernels.
+
+Every function here is a pure scalar function of the local state and the material
+constants; none knows about grids.  They are ``numba.njit(cache=True)`` so that the
+residual kernels can call them, and they are equally callable from Python.
+
+Notation follows ``MODEL.md``: ``nu`` volume fraction, ``T`` granular temperature,
+``w = sqrt(T)``, ``du`` = du/dz, ``G = nu chi0``; ``e`` is e_n, ``eps`` the effective
+restitution, ``kn`` the normal stiffness, ``nu_c`` the critical volume fraction.
+Names ending in ``_nu`` are analytic derivatives with respect to ``nu``.
+"""
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+SQRT_PI = math.sqrt(math.pi)
+# Radial distribution blends Carnahan-Starling into the nu_c singularity from here on.
+NU_BLEND = 0.4
+
+
+# --------------------------------------------------------------------- chi0 and G
+@njit(cache=True)
+def chi0_cs(nu):
+    """Carnahan-Starling radial distribution (2.3)."""
+    return (2.0 - nu) / (2.0 * (1.0 - nu) ** 3)
+
+
+@njit(cache=True)
+def chi0_cs_nu(nu):
+    return (5.0 - 2.0 * nu) / (2.0 * (1.0 - nu) ** 4)
+
+
+@njit(cache=True)
+def chi0(nu, nu_c):
+    """Radial distribution at contact, (2.3) below 0.4 and the C1 blend (2.5) above."""
+    if nu < NU_BLEND:
+        return chi0_cs(nu)
+    x = (nu - NU_BLEND) / (nu_c - NU_BLEND)
+    return (1.0 - x * x) * chi0_cs(nu) + x * x * 2.0 / (nu_c - nu)
+
+
+@njit(cache=True)
+def chi0_nu(nu, nu_c):
+    if nu < NU_BLEND:
+        return chi0_cs_nu(nu)
+    span = nu_c - NU_BLEND
+    x = (nu - NU_BLEND) / span
+    gap = nu_c - nu
+    return (-2.0 * x / span * chi0_cs(nu) + (1.0 - x * x) * chi0_cs_nu(nu)
+            + 4.0 * x / span / gap + 2.0 * x * x / (gap * gap))
+
+
+@njit(cache=True)
+def G_of(nu, nu_c):
+    """G = nu chi0."""
+    return nu * chi0(nu, nu_c)
+
+
+@njit(cache=True)
+def G_nu(nu, nu_c):
+    """dG/dnu, analytic."""
+    return chi0(nu, nu_c) + nu * chi0_nu(nu, nu_c)
+
+
+# -------------------------------------------------------- Table 1 coefficients
+@njit(cache=True)
+def J_of(G, e):
+    den = 24.0 - 6.0 * (1.0 - e) ** 2 - 5.0 * (1.0 - e * e)
+    return (1.0 + e) / 2.0 + (math.pi / 32.0) * (
+        (5.0 + 2.0 * (1.0 + e) * (3.0 * e - 1.0) * G) * (5.0 + 4.0 * (1.0 + e) * G)
+    ) / (den * G * G)
+
+
+@njit(cache=True)
+def J_inf(e):
+    den = 24.0 - 6.0 * (1.0 - e) ** 2 - 5.0 * (1.0 - e * e)
+    return (1.0 + e) / 2.0 + (math.pi / 4.0) * (1.0 + e) ** 2 * (3.0 * e - 1.0) / den
+
+
+@njit(cache=True)
+def Mcond_of(G, e):
+    """Conductivity coefficient "M" of Table 1 (not the mass hold-up)."""
+    return (1.0 + e) / 2.0 + 9.0 * math.pi / (144.0 * (1.0 + e) * G * G) * (
+        (5.0 + 3.0 * G * (2.0 * e - 1.0) * (1.0 + e) ** 2) * (5.0 + 6.0 * G * (1.0 + e))
+    ) / (16.0 - 7.0 * (1.0 - e))
+
+
+@njit(cache=True)
+def Mcond_inf(e):
+    return (1.0 + e) / 2.0 + 9.0 * math.pi / (8.0 * (1.0 + e)) * (
+        (2.0 * e - 1.0) * (1.0 + e) ** 3) / (16.0 - 7.0 * (1.0 - e))
+
+
+@njit(cache=True)
+def N_of(nu, G, Gn, e):
+    """Coefficient N of Table 1 (Gn = dG/dnu)."""
+    pref = 96.0 * nu * (1.0 - e) / (25.0 * G * (1.0 + e)) * (
+        5.0 + 6.0 * G * (1.0 + e)) / (16.0 + 3.0 * (1.0 - e))
+    brace = (20.0 * (5.0 + 3.0 * G * (2.0 * e - 1.0) * (1.0 + e) ** 2)
+             / (48.0 - 21.0 * (1.0 - e)) * (nu / G) * Gn
+             - (e + e * e) * (G + nu * Gn))
+    return pref * brace
+
+
+@njit(cache=True)
+def f1_of(nu, G, e):
+    return nu * (1.0 + 2.0 * (1.0 + e) * G)
+
+
+@njit(cache=True)
+def f1_nu(nu, G, Gn, e):
+    return 1.0 + 2.0 * (1.0 + e) * (G + nu * Gn)
+
+
+@njit(cache=True)
+def f2_of(nu, G, e):
+    return 8.0 * J_of(G, e) * nu * G / (5.0 * SQRT_PI)
+
+
+@njit(cache=True)
+def f3_of(nu, G, eps):
+    return 12.0 * (1.0 - eps * eps) * nu * G / SQRT_PI
+
+
+@njit(cache=True)
+def f4_of(nu, G, e):
+    return 4.0 * Mcond_of(G, e) * nu * G / SQRT_PI
+
+
+@njit(cache=True)
+def f5_of(nu, G, Gn, e):
+    return 25.0 * SQRT_PI * N_of(nu, G, Gn, e) / (128.0 * nu)
+
+
+@njit(cache=True)
+def f0_of(nu, G, e, eps):
+    """Prefactor of the correlation length (2.9)."""
+    return math.sqrt(2.0 * J_of(G, e) / (15.0 * (1.0 - eps * eps))) * (
+        1.0 + 26.0 * (1.0 - eps) / 15.0 * (nu - 0.49) / (0.64 - nu)) ** 1.5
+
+
+@njit(cache=True)
+def L_of(nu, G, du, w, e, eps):
+    """Correlation length L = max(1, f0 |u'| / w) (2.8)."""
+    return max(1.0, f0_of(nu, G, e, eps) * abs(du) / w)
+
+
+@njit(cache=True)
+def L_c(nu_c, eps):
+    """Correlation length in the bed (2.14), a constant."""
+    return 1.0 + 26.0 * (1.0 - eps) / 15.0 * (nu_c - 0.49) / (0.64 - nu_c)
+
+
+@njit(cache=True)
+def D_of(G, w, kn):
+    """Finite contact-duration factor D = 1 + (12/5) G w / kn^1/2."""
+    return 1.0 + 2.4 * G * w / math.sqrt(kn)
+
+
+# -------------------------------------------------- collisional flow, nu < nu_c
+@njit(cache=True)
+def p_coll(nu, T, e, kn, nu_c):
+    """Pressure (2.1)."""
+    G = G_of(nu, nu_c)
+    return f1_of(nu, G, e) * T / D_of(G, math.sqrt(T), kn)
+
+
+@njit(cache=True)
+def dp_dT_coll(nu, T, e, kn, nu_c):
+    """dp/dT at fixed nu (3.5)."""
+    G = G_of(nu, nu_c)
+    w = math.sqrt(T)
+    D = D_of(G, w, kn)
+    f1 = f1_of(nu, G, e)
+    return f1 / D - 0.5 * f1 * 2.4 * G * w / math.sqrt(kn) / (D * D)
+
+
+@njit(cache=True)
+def dp_dnu_coll(nu, T, e, kn, nu_c):
+    """dp/dnu at fixed T (3.6)."""
+    G = G_of(nu, nu_c)
+    Gn = G_nu(nu, nu_c)
+    w = math.sqrt(T)
+    D = D_of(G, w, kn)
+    return (f1_nu(nu, G, Gn, e) * T / D
+            - f1_of(nu, G, e) * T * 2.4 * Gn * w / math.sqrt(kn) / (D * D))
+
+
+@njit(cache=True)
+def shear_viscosity_coll(nu, T, e, kn, nu_c):
+    """s / u' = f2 w / D (2.2)."""
+    G = G_of(nu, nu_c)
+    w = math.sqrt(T)
+    return f2_of(nu, G, e) * w / D_of(G, w, kn)
+
+
+@njit(cache=True)
+def s_coll(nu, T, du, e, kn, nu_c):
+    return shear_viscosity_coll(nu, T, e, kn, nu_c) * du
+
+
+@njit(cache=True)
+def gamma_coll(nu, T, L, e, eps, kn, nu_c):
+    """Collisional dissipation rate (2.6) for a given correlation length L."""
+    G = G_of(nu, nu_c)
+    w = math.sqrt(T)
+    return f3_of(nu, G, eps) * w * T / (L * D_of(G, w, kn))
+
+
+@njit(cache=True)
+def conductivity_coll(nu, T, e, kn, nu_c):
+    """Coefficient of -T' in Q (2.7): f4 w / D."""
+    G = G_of(nu, nu_c)
+    w = math.sqrt(T)
+    return f4_of(nu, G, e) * w / D_of(G, w, kn)
+
+
+@njit(cache=True)
+def nu_flux_coeff_coll(nu, T, e, kn, nu_c):
+    """Coefficient of -nu' in Q (2.7): f5 w^3 / D; diverges like 1/(nu_c - nu)."""
+    G = G_of(nu, nu_c)
+    w = math.sqrt(T)
+    return f5_of(nu, G, G_nu(nu, nu_c), e) * w * T / D_of(G, w, kn)
+
+
+@njit(cache=True)
+def Q_coll(nu, T, dT, dnu, e, kn, nu_c):
+    return (-conductivity_coll(nu, T, e, kn, nu_c) * dT
+            - nu_flux_coeff_coll(nu, T, e, kn, nu_c) * dnu)
+
+
+@njit(cache=True)
+def nu_slope_denominator(nu, T, e, kn, nu_c):
+    """Denominator of (3.4): dp/dnu f4 w - dp/dT f5 w^3.
+
+    It equals D dp/dnu times the effective conductivity at fixed pressure and
+    changes sign just below nu_c (the near-singular layer of MODEL.md).
+    """
+    G = G_of(nu, nu_c)
+    Gn = G_nu(nu, nu_c)
+    w = math.sqrt(T)
+    return (dp_dnu_coll(nu, T, e, kn, nu_c) * f4_of(nu, G, e) * w
+            - dp_dT_coll(nu, T, e, kn, nu_c) * f5_of(nu, G, Gn, e) * w * T)
+
+
+# ------------------------------------------------------ erodible bed, nu >= nu_c
+@njit(cache=True)
+def p_bed(nu, T, e, kn, nu_c, a_el):
+    """Bed pressure (2.10): rate-dependent collisional part plus elastic part."""
+    return (5.0 / 6.0) * (1.0 + e) * nu * math.sqrt(kn) * math.sqrt(T) + a_el * (nu - nu_c) * kn
+
+
+@njit(cache=True)
+def dp_dT_bed(nu, T, e, kn):
+    return (5.0 / 12.0) * (1.0 + e) * nu * math.sqrt(kn) / math.sqrt(T)
+
+
+@njit(cache=True)
+def dp_dnu_bed(T, e, kn, a_el):
+    return (5.0 / 6.0) * (1.0 + e) * math.sqrt(kn) * math.sqrt(T) + a_el * kn
+
+
+@njit(cache=True)
+def p_saturated(T, e, kn, nu_c):
+    """Bed pressure at nu = nu_c: the limit of the collisional pressure as nu -> nu_c."""
+    return (5.0 / 6.0) * (1.0 + e) * nu_c * math.sqrt(kn) * math.sqrt(T)
+
+
+@njit(cache=True)
+def shear_viscosity_bed(nu, T, e, kn, nu_c, a_el):
+    """s / u' in the bed (2.11): p 4 J_inf / (5 pi^1/2 (1+e) w)."""
+    return (p_bed(nu, T, e, kn, nu_c, a_el) * 4.0 * J_inf(e)
+            / (5.0 * SQRT_PI * (1.0 + e) * math.sqrt(T)))
+
+
+@njit(cache=True)
+def s_bed(nu, T, du, e, kn, nu_c, a_el):
+    return shear_viscosity_bed(nu, T, e, kn, nu_c, a_el) * du
+
+
+@njit(cache=True)
+def gamma_bed(nu, T, eps, kn, nu_c):
+    """Bed dissipation rate (2.12)."""
+    return 5.0 * (1.0 - eps * eps) * nu * math.sqrt(kn) * T / (SQRT_PI * L_c(nu_c, eps))
+
+
+@njit(cache=True)
+def conductivity_bed(nu, e, kn):
+    """Coefficient of -T' in the bed flux (2.13)."""
+    return 5.0 * Mcond_inf(e) * nu * math.sqrt(kn) / (3.0 * SQRT_PI)
+
+
+@njit(cache=True)
+def Q_bed(nu, dT, e, kn):
+    return -conductivity_bed(nu, e, kn) * dT
+
+
+# ------------------------------------------------------------------ regime switch
+@njit(cache=True)
+def pressure(nu, T, e, kn, nu_c, a_el):
+    """Pressure in whichever regime nu lies: collisional below nu_c, bed at or above."""
+    if nu < nu_c:
+        return p_coll(nu, T, e, kn, nu_c)
+    return p_bed(nu, T, e, kn, nu_c, a_el)
+
+
+@njit(cache=True)
+def wall_friction(u, w, mu, C):
+    """Effective sidewall friction mu_w = mu (1 - exp(-C u / w)) (Appendix A); odd in u."""
+    return mu * (1.0 - math.exp(-C * abs(u) / w)) * (1.0 if u >= 0.0 else -1.0)
