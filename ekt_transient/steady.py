@@ -1,0 +1,152 @@
+"""Steady states by pseudo-time relaxation of the column from a loose packing.
+
+case -> column (graded mass cells) -> SteadyProblem (kernels) -> pseudo_transient (stepper)
+-> SteadyResult (io contract).
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from . import kernels as K
+from .case import Case
+from .column import EQUATION_NAMES, NVAR, Column, pack, unpack
+from .io import SteadyResult
+from .stepper import ContinuationOptions, ConvergenceError, pseudo_transient
+
+
+class SteadyProblem:
+    """The steady column residual with the quasi-static z-momentum."""
+
+    bands = (5, 5)
+
+    def __init__(self, case: Case, column: Column, temperature_lag: float = 1.0):
+        self.case = case
+        self.column = column
+        self.prm = K.make_params(case.material, case.theta, case.W)
+        self.dm = column.dm
+        self.mc = column.centres
+        self.M = column.M
+        self.N = column.cells
+        # per-equation pseudo-time scaling (any positive value leaves the steady state alone)
+        self.temperature_lag = temperature_lag
+        self._R = np.empty(NVAR * self.N)
+        self._ab = np.empty((11, NVAR * self.N))
+
+    def residual(self, x):
+        R = np.empty(NVAR * self.N)
+        scale = np.empty(NVAR * self.N)
+        cell_diag = np.empty((self.N, K.NDIAG_CELL))
+        face_diag = np.empty((self.N + 1, K.NDIAG_FACE))
+        top = np.empty(4)
+        K.evaluate(x, self.dm, self.mc, self.M, self.prm, R, scale, cell_diag, face_diag, top)
+        return R, scale
+
+    def diagnostics(self, x):
+        R = np.empty(NVAR * self.N)
+        scale = np.empty(NVAR * self.N)
+        cell_diag = np.empty((self.N, K.NDIAG_CELL))
+        face_diag = np.empty((self.N + 1, K.NDIAG_FACE))
+        top = np.empty(4)
+        K.evaluate(x, self.dm, self.mc, self.M, self.prm, R, scale, cell_diag, face_diag, top)
+        return R, scale, cell_diag, face_diag, top
+
+    def jacobian(self, x, R):
+        ab = np.empty((11, NVAR * self.N))
+        K.banded_jacobian(x, self.dm, self.mc, self.M, self.prm, R, ab)
+        return ab
+
+    def mass(self, x):
+        d = np.zeros(NVAR * self.N)
+        T = np.exp(x[1::3])
+        d[1::3] = 1.5 * self.dm * T * self.temperature_lag
+        d[2::3] = self.dm
+        return d
+
+    def limit(self, x, dx, cap):
+        """Keep ln p and ln T steps bounded (positivity is by construction)."""
+        logs = np.abs(np.concatenate([dx[0::3], dx[1::3]]))
+        biggest = logs.max() if logs.size else 0.0
+        if biggest > cap:
+            dx = dx * (cap / biggest)
+        return dx
+
+    def admissible(self, x):
+        T = np.exp(x[1::3])
+        return bool(np.all(T < 1e6) and np.all(T > 1e-30))
+
+    def describe(self, row):
+        return EQUATION_NAMES[row % NVAR], row // NVAR
+
+    def per_equation(self, scaled):
+        return {name: float(np.max(scaled[k::NVAR])) for k, name in enumerate(EQUATION_NAMES)}
+
+    # ------------------------------------------------------------------ states
+    def loose_packing(self):
+        """Released at rest: u = 0, T = T0 and, since the z-momentum is quasi-static here,
+        nu already in hydrostatic balance with T0 (nu0 sets the start of `ekt run`)."""
+        T0 = self.case.initial.temperature
+        prm = self.prm
+        nu_h, p_h = K.top_state(T0, prm)
+        p = p_h + math.cos(self.case.theta) * (self.M - self.mc)
+        return pack(p, np.full(self.N, T0), np.zeros(self.N))
+
+    def to_result(self, x, converged, stats, label=""):
+        R, scale, cell, face, top = self.diagnostics(x)
+        _, T, u = unpack(x)
+        nu = cell[:, K.NUCELL]
+        dz = cell[:, K.DZ]
+        z_faces = np.concatenate([[0.0], np.cumsum(dz)])
+        zc = z_faces[:-1] + 0.5 * dz
+        h = float(z_faces[-1])
+        s_face, Q_face = face[:, K.SFACE], face[:, K.QFACE]
+        T_h, nu_h, p_h, u_h = top
+        p_base = p_h + math.cos(self.case.theta) * self.M
+        # base values: zero flux => T' = 0 to second order; nu from the equation of state
+        T_base = T[0]
+        nu_base = K.nu_of_pressure(p_base, T_base, self.prm)
+        zz = np.concatenate([[0.0], zc, [h]])
+        prof = dict(
+            z=zz,
+            nu=np.concatenate([[nu_base], nu, [nu_h]]),
+            u=np.concatenate([[0.0], u, [u_h]]),
+            T=np.concatenate([[T_base], T, [T_h]]),
+            p=np.concatenate([[p_base], cell[:, K.PCELL], [p_h]]),
+            s=np.concatenate([[s_face[0]], 0.5 * (s_face[1:] + s_face[:-1]), [s_face[-1]]]),
+            Q=np.concatenate([[Q_face[0]], 0.5 * (Q_face[1:] + Q_face[:-1]), [Q_face[-1]]]),
+            m=np.concatenate([[0.0], self.mc, [self.M]]),
+        )
+        delta = interface_height(prof["z"], prof["nu"], self.prm[K.NUC])
+        st = dict(cells=self.N, steps=stats.steps, newton_iterations=stats.newton_iterations,
+                  rejected_steps=stats.rejected, wall_time=stats.wall_time,
+                  residual=stats.residual)
+        return SteadyResult(**prof, delta=delta, h=h, p_h=float(p_h), M=self.M,
+                            theta_deg=self.case.theta_deg, W=self.case.W,
+                            converged=bool(converged), stats=st, label=label)
+
+
+def interface_height(z, nu, nu_c):
+    """Height where nu falls through nu_c (the topmost crossing), linearly interpolated;
+    NaN when there is no bed."""
+    above = nu >= nu_c
+    if not above.any():
+        return math.nan
+    k = int(np.nonzero(above)[0][-1])
+    if k == len(z) - 1:
+        return float(z[-1])
+    return float(z[k] + (nu[k] - nu_c) / (nu[k] - nu[k + 1]) * (z[k + 1] - z[k]))
+
+
+def solve_steady(case: Case, cells: int | None = None, progress=None, options=None,
+                 temperature_lag: float = 100.0) -> SteadyResult:
+    """Relax the loose packing of ``case`` to its flowing steady state."""
+    N = cells or case.numerics.cells
+    column = Column.graded(case.M, N, case.numerics.grading)
+    problem = SteadyProblem(case, column, temperature_lag=temperature_lag)
+    opts = options or ContinuationOptions(tolerance=case.numerics.tolerance,
+                                          max_steps=case.numerics.max_steps)
+    x0 = problem.loose_packing()
+    x, stats = pseudo_transient(problem, x0, opts, progress=progress)
+    return problem.to_result(x, True, stats, label=case.name)
