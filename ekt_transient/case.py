@@ -69,8 +69,9 @@ class Initial:
 @dataclass(frozen=True)
 class Numerics:
     cells: int = _spec(200, 10, None, lo_closed=True, kind="int", doc="number of mass cells")
-    grading: float = _spec(0.2, 0.0, 1.0, hi_closed=True,
-                           doc="top-to-base mass-cell ratio (1 = uniform in mass)")
+    grading: float = _spec(0.5, 0.0, 1.0, lo_closed=True, hi_closed=True,
+                           doc="share of cells spaced in ln p to resolve the dilute top"
+                               " (0 = uniform in mass)")
     tolerance: float = _spec(1e-8, 0.0, 1e-2, doc="scaled steady residual per equation")
     max_steps: int = _spec(5000, 1, None, lo_closed=True, kind="int", doc="pseudo-time steps")
 

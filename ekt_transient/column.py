@@ -1,8 +1,9 @@
 """The finite-volume column in the Lagrangian mass coordinate m in [0, M].
 
 Cells have fixed mass ``dm``; heights follow from dz = dm / nu, so mass is conserved
-exactly.  The mass grid is graded smoothly so that the dilute top (small nu, where a unit
-of mass is many diameters tall) gets finer mass cells than the dense bed.
+exactly.  The mass grid is graded smoothly (a fixed analytic map, the same for every N) so
+that the dilute top (small nu, where a unit of mass is many diameters tall) gets finer
+mass cells than the dense bed.
 
 State layout: per cell ``(ln p, ln T, u)`` (nu follows from the equation of state), cell-major in one vector of length 3 N, so
 that every residual of cell i depends on cells i-1, i, i+1 only (bandwidth 5).
@@ -15,6 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 
 NVAR = 3
+# p_h of a dilute top, 2^1/2 / 36 (MODEL.md), used only to grade the grid
+DILUTE_TOP_PRESSURE = math.sqrt(2.0) / 36.0
 LN_P, LN_T, VEL = 0, 1, 2
 FIELD_NAMES = ("pressure", "temperature", "velocity")
 EQUATION_NAMES = ("z-momentum (hydrostatic)", "fluctuation energy", "x-momentum")
@@ -42,18 +45,31 @@ class Column:
         return float(self.faces[-1])
 
     @classmethod
-    def graded(cls, M: float, cells: int, grading: float = 0.2) -> "Column":
-        """Cells whose mass falls geometrically-smoothly from base to top:
-        dm/dxi ∝ exp(-a xi), with dm_top / dm_base = grading."""
-        xi = np.linspace(0.0, 1.0, cells + 1)
-        if abs(grading - 1.0) < 1e-12:
-            faces = M * xi
-        else:
-            a = -math.log(grading)
-            faces = M * (1.0 - np.exp(-a * xi)) / (1.0 - math.exp(-a))
+    def graded(cls, M: float, cells: int, grading: float = 0.5, cos_theta: float = 1.0,
+               p_top: float = DILUTE_TOP_PRESSURE) -> "Column":
+        """Faces equally spaced in the blended coordinate
+
+            xi(m) = (1 - g) m / M + g ln(p_base / p(m)) / ln(p_base / p_top),
+
+        with the hydrostatic estimate p(m) = p_top + cos(theta) (M - m).  In a dilute top
+        nu ~ p / T, so equal steps in ln p are roughly equal steps in height: ``g`` is the
+        share of the cells that resolve the dilute top (g = 0: uniform in mass)."""
+        if not 0.0 <= grading <= 1.0:
+            raise ValueError(f"grading = {grading} is outside [0, 1]")
+        p_base = p_top + cos_theta * M
+        m = np.linspace(0.0, M, 20001)
+        xi_of_m = ((1.0 - grading) * m / M
+                   + grading * np.log(p_base / (p_top + cos_theta * (M - m))) / math.log(p_base / p_top))
+        faces = np.interp(np.linspace(0.0, 1.0, cells + 1), xi_of_m, m)
+        # polish the interpolated inverse with Newton steps on the exact map
+        target = np.linspace(0.0, 1.0, cells + 1)
+        for _ in range(4):
+            p = p_top + cos_theta * (M - faces)
+            xi = (1.0 - grading) * faces / M + grading * np.log(p_base / p) / math.log(p_base / p_top)
+            dxi = (1.0 - grading) / M + grading * cos_theta / (p * math.log(p_base / p_top))
+            faces = faces - (xi - target) / dxi
         faces[0], faces[-1] = 0.0, M
         return cls(faces=faces)
-
 
 def pack(p, T, u) -> np.ndarray:
     x = np.empty(NVAR * len(p))

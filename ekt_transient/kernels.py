@@ -29,8 +29,8 @@ from . import closures as cl
 E, EPS, KN, NUC, AEL, MU, CW, WALL, SIN, COS, CS, TAN = range(12)
 NPARAM = 12
 # diagnostics per cell (DIAG_CELL) and per face (DIAG_FACE)
-DZ, PCELL, GAMMA, PROD, PHI, WALLF, NUCELL = range(7)
-NDIAG_CELL = 7
+DZ, PCELL, GAMMA, PROD, PHI, WALLF, NUCELL, ETA = range(8)
+NDIAG_CELL = 8
 SFACE, QFACE, WORK = range(3)
 NDIAG_FACE = 3
 TOP_TH, TOP_NUH, TOP_PH, TOP_UH = range(4)
@@ -160,42 +160,103 @@ def top_state(T_h, prm):
 
 
 @njit(cache=True)
+def one_sided_slope(v0, v1, v2, d1, d2):
+    """Derivative at the boundary of the quadratic through (0, v0), (-d1, v1), (-d2, v2)."""
+    return v0 * (1.0 / d1 + 1.0 / d2) - v1 * d2 / (d1 * (d2 - d1)) + v2 * d1 / (d2 * (d2 - d1))
+
+
+@njit(cache=True)
+def top_flux_mismatch(lnTh, T1, T2, lnG1, lnG2, d1, d2, prm):
+    """Q at the top face from the constitutive law (2.7), second-order one-sided in the
+    two top cells, minus the flux Q_h(T_h) of (3.14)."""
+    T_h = math.exp(lnTh)
+    nu_h, p_h = top_state(T_h, prm)
+    nu_h = min(nu_h, capped_nu(nu_h, T_h, prm))
+    lnGh = math.log(cl.G_of(nu_h, prm[NUC]))
+    dT = one_sided_slope(T_h, T1, T2, d1, d2)
+    dlnG = one_sided_slope(lnGh, lnG1, lnG2, d1, d2)
+    Q = -conductivity(nu_h, T_h, prm) * dT - nu_flux_K(nu_h, T_h, prm) * dlnG
+    return Q + p_h * math.sqrt(T_h) * prm[TAN] * prm[TAN]
+
+
+@njit(cache=True)
+def top_temperature(T1, T2, lnG1, lnG2, d1, d2, prm):
+    """Solve the top flux condition for T_h: bracket in ln T_h around the top cell, then
+    secant-bisection (Illinois).  The conducted flux grows like T_h^3/2 and the fed flux
+    (3.14) like T_h^1/2, so a root exists above the cell temperature."""
+    a = math.log(T1) - 1.0
+    fa = top_flux_mismatch(a, T1, T2, lnG1, lnG2, d1, d2, prm)
+    step = 1.0
+    while fa < 0.0 and step < 64.0:
+        a -= step
+        step *= 2.0
+        fa = top_flux_mismatch(a, T1, T2, lnG1, lnG2, d1, d2, prm)
+    b = math.log(T1) + 0.5
+    fb = top_flux_mismatch(b, T1, T2, lnG1, lnG2, d1, d2, prm)
+    step = 1.0
+    while fb > 0.0 and step < 64.0:
+        b += step
+        step *= 2.0
+        fb = top_flux_mismatch(b, T1, T2, lnG1, lnG2, d1, d2, prm)
+    if fa * fb > 0.0:
+        return math.exp(b)  # no bracket: the residual will say so
+    side = 0
+    for _ in range(300):
+        c = (a * fb - b * fa) / (fb - fa) if fb != fa else 0.5 * (a + b)
+        fc = top_flux_mismatch(c, T1, T2, lnG1, lnG2, d1, d2, prm)
+        if fc == 0.0:
+            return math.exp(c)
+        if (fc > 0.0) == (fa > 0.0):
+            a, fa = c, fc
+            if side == -1:
+                fb *= 0.5
+            side = -1
+        else:
+            b, fb = c, fc
+            if side == 1:
+                fa *= 0.5
+            side = 1
+        if abs(b - a) < 1e-14 * (1.0 + abs(c)):
+            break
+    return math.exp(0.5 * (a + b))
+
+
+@njit(cache=True)
 def harmonic(a, b):
     return 2.0 * a * b / (a + b)
 
 
 @njit(cache=True)
-def evaluate(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, top):
-    """Fill the residual R (3N), a magnitude ``scale`` per row for convergence tests,
-    and diagnostics (cell_diag also gets nu in column NUCELL).  Writes into the arrays."""
+def column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top):
+    """Fluxes and sources of the column for cell states (nu, T, u): the part of the
+    residual shared by the steady and the physical-time problems.
+
+    cell_diag[i]: DZ, PCELL (P(nu, T)), GAMMA (dissipation in the cell), PROD (shear
+    production, collisional fraction only), PHI, WALLF (sidewall friction force), NUCELL,
+    ETA (shear viscosity); face_diag[f]: SFACE, QFACE, WORK (f = 0 base .. N top);
+    top: T_h, nu_h, p_h, u_h."""
     N = dm.shape[0]
     nu_c = prm[NUC]
     e = prm[E]
     eps = prm[EPS]
     kn = prm[KN]
-    nu = np.empty(N)
-    T = np.empty(N)
-    u = np.empty(N)
     dz = np.empty(N)
-    P = np.empty(N)
     eta = np.empty(N)
     kT = np.empty(N)
     for i in range(N):
-        P[i] = math.exp(x[3 * i])
-        T[i] = math.exp(x[3 * i + 1])
-        u[i] = x[3 * i + 2]
-        nu[i] = nu_of_pressure(P[i], T[i], prm)
         dz[i] = dm[i] / nu[i]
         eta[i] = viscosity(nu[i], T[i], prm)
         kT[i] = conductivity(nu[i], T[i], prm)
+        cell_diag[i, PCELL] = cell_pressure(nu[i], T[i], prm)
 
-    # top state: ln T extrapolated linearly in z to the top face
-    if N >= 2:
-        dzc = 0.5 * (dz[N - 1] + dz[N - 2])
-        lnTh = x[3 * (N - 1) + 1] + (x[3 * (N - 1) + 1] - x[3 * (N - 2) + 1]) * 0.5 * dz[N - 1] / dzc
-    else:
-        lnTh = x[1]
-    T_h = math.exp(lnTh)
+    # top state: T_h from the flux condition (3.14), with Q at the top face from the
+    # constitutive law, one-sided second order through the two top cells
+    T1, T2 = T[N - 1], T[N - 2]
+    lnG1 = math.log(cl.G_of(capped_nu(nu[N - 1], T1, prm), nu_c))
+    lnG2 = math.log(cl.G_of(capped_nu(nu[N - 2], T2, prm), nu_c))
+    d1 = 0.5 * dz[N - 1]
+    d2 = dz[N - 1] + 0.5 * dz[N - 2]
+    T_h = top_temperature(T1, T2, lnG1, lnG2, d1, d2, prm)
     nu_h, p_h = top_state(T_h, prm)
     s_h = p_h * prm[TAN]
     Q_h = -p_h * math.sqrt(T_h) * prm[TAN] * prm[TAN]
@@ -205,21 +266,19 @@ def evaluate(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, top):
     top[TOP_UH] = u[N - 1] + s_h * 0.5 * dz[N - 1] / eta[N - 1]
 
     # faces: f = 0 base, f = N top; face f lies between cells f-1 and f
-    s_f = np.empty(N + 1)
-    Q_f = np.empty(N + 1)
     grad_u = np.empty(N + 1)
-    work = np.empty(N + 1)
-    s_f[0] = eta[0] * u[0] / (0.5 * dz[0])       # no slip at the base
+    face_diag[0, SFACE] = eta[0] * u[0] / (0.5 * dz[0])       # no slip at the base
     grad_u[0] = u[0] / (0.5 * dz[0])
-    work[0] = s_f[0] * u[0]
-    Q_f[0] = 0.0                                  # no energy flux through the base
+    face_diag[0, WORK] = face_diag[0, SFACE] * u[0]
+    face_diag[0, QFACE] = 0.0                                   # no flux through the base
     for f in range(1, N):
         a, b = f - 1, f
         dzc = 0.5 * (dz[a] + dz[b])
         du = (u[b] - u[a]) / dzc
-        s_f[f] = harmonic(eta[a], eta[b]) * du
+        sf = harmonic(eta[a], eta[b]) * du
         grad_u[f] = du
-        work[f] = s_f[f] * (u[b] - u[a])
+        face_diag[f, SFACE] = sf
+        face_diag[f, WORK] = sf * (u[b] - u[a])
         T_face = math.sqrt(T[a] * T[b])
         q = -harmonic(kT[a], kT[b]) * (T[b] - T[a]) / dzc
         # nu'-part of the collisional flux, K (ln G)', G capped at the singular point
@@ -228,17 +287,15 @@ def evaluate(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, top):
         if nua != nub:
             K = nu_flux_K(0.5 * (nua + nub), T_face, prm)
             q -= K * (math.log(cl.G_of(nub, nu_c)) - math.log(cl.G_of(nua, nu_c))) / dzc
-        Q_f[f] = q
-    s_f[N] = s_h
-    Q_f[N] = Q_h
+        face_diag[f, QFACE] = q
+    face_diag[N, SFACE] = s_h
+    face_diag[N, QFACE] = Q_h
+    face_diag[N, WORK] = 0.0
     grad_u[N] = s_h / eta[N - 1]
-    work[N] = 0.0
 
     for i in range(N):
         # collisional fraction of the cell from the local nu slope
-        if N == 1:
-            dnu = 0.0
-        elif i == 0:
+        if i == 0:
             dnu = (nu[1] - nu[0]) / (0.5 * (dz[0] + dz[1])) * dz[0]
         elif i == N - 1:
             dnu = (nu[i] - nu[i - 1]) / (0.5 * (dz[i] + dz[i - 1])) * dz[i]
@@ -246,8 +303,7 @@ def evaluate(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, top):
             dnu = (nu[i + 1] - nu[i - 1]) / (0.5 * dz[i - 1] + dz[i] + 0.5 * dz[i + 1]) * dz[i]
         span = abs(dnu)
         if span > 1e-300:
-            phi = 0.5 + (nu_c - nu[i]) / span
-            phi = min(1.0, max(0.0, phi))
+            phi = min(1.0, max(0.0, 0.5 + (nu_c - nu[i]) / span))
         else:
             phi = 1.0 if nu[i] < nu_c else 0.0
         w = math.sqrt(T[i])
@@ -261,83 +317,148 @@ def evaluate(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, top):
             gamma += phi * cl.gamma_coll(nuk, T[i], L, e, eps, kn, nu_c)
         if phi < 1.0:
             gamma += (1.0 - phi) * cl.gamma_bed(nu[i], T[i], eps, kn, nu_c)
+        # shear work of each interior face shared by its two cells; the base face's
+        # half cell belongs to cell 0 alone
         if i == 0:
-            produced = work[0] + 0.5 * work[1] if N > 1 else work[0]
+            produced = face_diag[0, WORK] + 0.5 * face_diag[1, WORK]
         else:
-            produced = 0.5 * (work[i] + work[i + 1])
-        produced *= phi
-        p_i = P[i]
-        wallf = 2.0 * cl.wall_friction(u[i], w, prm[MU], prm[CW]) * p_i * dz[i] / prm[WALL]
+            produced = 0.5 * (face_diag[i, WORK] + face_diag[i + 1, WORK])
+        cell_diag[i, DZ] = dz[i]
+        cell_diag[i, GAMMA] = gamma * dz[i]
+        cell_diag[i, PROD] = phi * produced
+        cell_diag[i, PHI] = phi
+        cell_diag[i, WALLF] = (2.0 * cl.wall_friction(u[i], w, prm[MU], prm[CW])
+                               * cell_diag[i, PCELL] * dz[i] / prm[WALL])
+        cell_diag[i, NUCELL] = nu[i]
+        cell_diag[i, ETA] = eta[i]
 
+
+@njit(cache=True)
+def evaluate(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, top):
+    """Steady residual R (3N) for x = (ln p, ln T, u) per cell, a magnitude ``scale`` per
+    row for the convergence test, and the diagnostics of :func:`column_terms`."""
+    N = dm.shape[0]
+    nu = np.empty(N)
+    T = np.empty(N)
+    u = np.empty(N)
+    P = np.empty(N)
+    for i in range(N):
+        P[i] = math.exp(x[3 * i])
+        T[i] = math.exp(x[3 * i + 1])
+        u[i] = x[3 * i + 2]
+        nu[i] = nu_of_pressure(P[i], T[i], prm)
+    column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top)
+    p_h = top[TOP_PH]
+    for i in range(N):
         # z-momentum (quasi-static)
         if i < N - 1:
             R[3 * i] = P[i + 1] - P[i] + prm[COS] * (mc[i + 1] - mc[i])
-            scale[3 * i] = P[i]
         else:
             R[3 * i] = P[i] - p_h - prm[COS] * (M - mc[i])
-            scale[3 * i] = P[i]
+        scale[3 * i] = P[i]
         # fluctuation energy
-        R[3 * i + 1] = -(Q_f[i + 1] - Q_f[i]) + produced - gamma * dz[i]
-        scale[3 * i + 1] = abs(Q_f[i + 1]) + abs(Q_f[i]) + abs(produced) + abs(gamma * dz[i])
+        q_up, q_dn = face_diag[i + 1, QFACE], face_diag[i, QFACE]
+        prod, gam = cell_diag[i, PROD], cell_diag[i, GAMMA]
+        R[3 * i + 1] = -(q_up - q_dn) + prod - gam
+        scale[3 * i + 1] = abs(q_up) + abs(q_dn) + abs(prod) + abs(gam)
         # x-momentum
-        R[3 * i + 2] = s_f[i + 1] - s_f[i] + dm[i] * prm[SIN] - wallf
-        scale[3 * i + 2] = abs(s_f[i + 1]) + abs(s_f[i]) + dm[i] * prm[SIN] + abs(wallf)
-
-        cell_diag[i, DZ] = dz[i]
-        cell_diag[i, PCELL] = p_i
-        cell_diag[i, GAMMA] = gamma * dz[i]
-        cell_diag[i, PROD] = produced
-        cell_diag[i, PHI] = phi
-        cell_diag[i, WALLF] = wallf
-        cell_diag[i, NUCELL] = nu[i]
-    for f in range(N + 1):
-        face_diag[f, SFACE] = s_f[f]
-        face_diag[f, QFACE] = Q_f[f]
-        face_diag[f, WORK] = work[f]
+        s_up, s_dn = face_diag[i + 1, SFACE], face_diag[i, SFACE]
+        wallf = cell_diag[i, WALLF]
+        R[3 * i + 2] = s_up - s_dn + dm[i] * prm[SIN] - wallf
+        scale[3 * i + 2] = abs(s_up) + abs(s_dn) + dm[i] * prm[SIN] + abs(wallf)
 
 
 @njit(cache=True)
-def residual(x, dm, mc, M, prm, R):
+def dynamic_rhs(y, dm, mc, M, prm, f):
+    """Right-hand side f of dy/dt = f(y) for the full unsteady balances in the mass
+    coordinate, y = (ln nu_i, ln T_i, u_i, v_{i+1/2}) per cell (v at the upper face):
+
+        d ln nu / dt = -nu dv/dm
+        (3/2) dm dT/dt = -dQ + P_s - (p - sigma) dv - Gamma dz
+        dm du/dt = ds + dm sin(theta) - 2 mu_w p dz / W
+        dm_f dv/dt = -d(p - sigma) - dm_f cos(theta)
+
+    with sigma = (4/3) eta dv/dz the viscous normal stress that damps the vertical motion
+    (it vanishes at steady state); the top face carries the load p_h."""
     N = dm.shape[0]
-    scale = np.empty(3 * N)
+    nu = np.empty(N)
+    T = np.empty(N)
+    u = np.empty(N)
+    dv = np.empty(N)
+    sig = np.empty(N)
     cell_diag = np.empty((N, NDIAG_CELL))
     face_diag = np.empty((N + 1, NDIAG_FACE))
     top = np.empty(4)
-    evaluate(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, top)
+    for i in range(N):
+        nu[i] = math.exp(y[4 * i])
+        T[i] = math.exp(y[4 * i + 1])
+        u[i] = y[4 * i + 2]
+        v_dn = y[4 * (i - 1) + 3] if i > 0 else 0.0           # impermeable base
+        dv[i] = y[4 * i + 3] - v_dn
+    column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top)
+    for i in range(N):
+        sig[i] = (4.0 / 3.0) * cell_diag[i, ETA] * nu[i] * dv[i] / dm[i]
+    for i in range(N):
+        normal = cell_diag[i, PCELL] - sig[i]
+        f[4 * i] = -nu[i] * dv[i] / dm[i]
+        energy = (-(face_diag[i + 1, QFACE] - face_diag[i, QFACE]) + cell_diag[i, PROD]
+                  - cell_diag[i, GAMMA] - normal * dv[i])
+        f[4 * i + 1] = energy / (1.5 * dm[i] * T[i])
+        f[4 * i + 2] = (face_diag[i + 1, SFACE] - face_diag[i, SFACE] + dm[i] * prm[SIN]
+                        - cell_diag[i, WALLF]) / dm[i]
+        if i < N - 1:
+            dmf = 0.5 * (dm[i] + dm[i + 1])
+            above = cell_diag[i + 1, PCELL] - sig[i + 1]
+        else:
+            dmf = 0.5 * dm[i]
+            above = top[TOP_PH]
+        f[4 * i + 3] = -(above - normal) / dmf - prm[COS]
 
 
 @njit(cache=True)
-def fd_step(xj, j):
-    """Finite-difference increment for unknown j (ln variables: absolute; u: relative)."""
-    if j % 3 == 2:
+def rows(mode, x, dm, mc, M, prm, out):
+    """Mode 0: steady residual (3 unknowns per cell); mode 1: unsteady right-hand side (4)."""
+    if mode == 0:
+        N = dm.shape[0]
+        scale = np.empty(3 * N)
+        cell_diag = np.empty((N, NDIAG_CELL))
+        face_diag = np.empty((N + 1, NDIAG_FACE))
+        top = np.empty(4)
+        evaluate(x, dm, mc, M, prm, out, scale, cell_diag, face_diag, top)
+    else:
+        dynamic_rhs(x, dm, mc, M, prm, out)
+
+
+@njit(cache=True)
+def fd_step(xj, var, nvar):
+    """Finite-difference increment: absolute for ln variables, relative for velocities."""
+    if var >= 2:
         return 1e-7 * (abs(xj) + 1e-6)
     return 1e-7
 
 
 @njit(cache=True)
-def banded_jacobian(x, dm, mc, M, prm, R0, ab):
-    """Coloured forward-difference Jacobian in LAPACK band storage (l = u = 5).
-
-    Cells j, j+3, j+6, ... never share a residual, so 9 colours (3 cells x 3 unknowns)
-    give the whole band with 9 residual evaluations: O(N) work, no loop in Python."""
+def banded_jacobian(mode, x, dm, mc, M, prm, R0, ab, nvar):
+    """Coloured forward-difference Jacobian of ``rows(mode, ...)`` in LAPACK band storage
+    (l = u = 2 nvar - 1).  Cells j, j+3, j+6, ... never share a row, so 3 nvar colours
+    give the whole band with 3 nvar residual evaluations: O(N) work, no Python loop."""
     n = x.shape[0]
-    ku = 5
+    ncell = n // nvar
+    ku = 2 * nvar - 1
     ab[:, :] = 0.0
     R1 = np.empty(n)
     xp = x.copy()
-    for colour in range(9):
-        cell0, var = colour // 3, colour % 3
-        for c in range(cell0, n // 3, 3):
-            j = 3 * c + var
-            xp[j] = x[j] + fd_step(x[j], j)
-        residual(xp, dm, mc, M, prm, R1)
-        for c in range(cell0, n // 3, 3):
-            j = 3 * c + var
+    for colour in range(3 * nvar):
+        cell0, var = colour // nvar, colour % nvar
+        for c in range(cell0, ncell, 3):
+            j = nvar * c + var
+            xp[j] = x[j] + fd_step(x[j], var, nvar)
+        rows(mode, xp, dm, mc, M, prm, R1)
+        for c in range(cell0, ncell, 3):
+            j = nvar * c + var
             h = xp[j] - x[j]
-            lo = max(0, 3 * (c - 1))
-            hi = min(n, 3 * (c + 2))
+            lo = max(0, nvar * (c - 1))
+            hi = min(n, nvar * (c + 2))
             for i in range(lo, hi):
                 ab[ku + i - j, j] = (R1[i] - R0[i]) / h
             xp[j] = x[j]
-
-

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -36,12 +37,7 @@ class SteadyProblem:
         self._ab = np.empty((11, NVAR * self.N))
 
     def residual(self, x):
-        R = np.empty(NVAR * self.N)
-        scale = np.empty(NVAR * self.N)
-        cell_diag = np.empty((self.N, K.NDIAG_CELL))
-        face_diag = np.empty((self.N + 1, K.NDIAG_FACE))
-        top = np.empty(4)
-        K.evaluate(x, self.dm, self.mc, self.M, self.prm, R, scale, cell_diag, face_diag, top)
+        R, scale, *_ = self.diagnostics(x)
         return R, scale
 
     def diagnostics(self, x):
@@ -50,12 +46,18 @@ class SteadyProblem:
         cell_diag = np.empty((self.N, K.NDIAG_CELL))
         face_diag = np.empty((self.N + 1, K.NDIAG_FACE))
         top = np.empty(4)
-        K.evaluate(x, self.dm, self.mc, self.M, self.prm, R, scale, cell_diag, face_diag, top)
+        try:
+            K.evaluate(x, self.dm, self.mc, self.M, self.prm, R, scale, cell_diag, face_diag, top)
+        except ZeroDivisionError:
+            # a trial state outside the closures' domain (e.g. T underflowing to 0): the
+            # stepper sees a non-finite residual and cuts the step
+            R[:] = np.nan
+            scale[:] = 1.0
         return R, scale, cell_diag, face_diag, top
 
     def jacobian(self, x, R):
         ab = np.empty((11, NVAR * self.N))
-        K.banded_jacobian(x, self.dm, self.mc, self.M, self.prm, R, ab)
+        K.banded_jacobian(0, x, self.dm, self.mc, self.M, self.prm, R, ab, NVAR)
         return ab
 
     def mass(self, x):
@@ -139,14 +141,61 @@ def interface_height(z, nu, nu_c):
     return float(z[k] + (nu[k] - nu_c) / (nu[k] - nu[k + 1]) * (z[k + 1] - z[k]))
 
 
+def coarse_levels(N: int, coarsest: int = 100) -> list[int]:
+    """Grid sequence ending at N: halve while the next level still has >= coarsest/2
+    cells, e.g. 1600 -> [100, 200, 400, 800, 1600]; N <= coarsest -> [N]."""
+    levels = [N]
+    while levels[-1] > coarsest and levels[-1] // 2 >= 10:
+        levels.append(levels[-1] // 2)
+    return levels[::-1]
+
+
+def prolong(problem_coarse: "SteadyProblem", x_coarse, problem_fine: "SteadyProblem"):
+    """Interpolate a coarse steady state onto a finer column of the same case, in the
+    mass coordinate (ln T and u linearly; p hydrostatic from the coarse top load)."""
+    _, T_c, u_c = unpack(x_coarse)
+    *_, top = problem_coarse.diagnostics(x_coarse)
+    m_c = np.concatenate([[0.0], problem_coarse.mc, [problem_coarse.M]])
+    lnT = np.interp(problem_fine.mc, m_c, np.log(np.concatenate([[T_c[0]], T_c, [top[K.TOP_TH]]])))
+    u = np.interp(problem_fine.mc, m_c, np.concatenate([[0.0], u_c, [top[K.TOP_UH]]]))
+    p = top[K.TOP_PH] + math.cos(problem_fine.case.theta) * (problem_fine.M - problem_fine.mc)
+    return pack(p, np.exp(lnT), u)
+
+
 def solve_steady(case: Case, cells: int | None = None, progress=None, options=None,
-                 temperature_lag: float = 100.0) -> SteadyResult:
-    """Relax the loose packing of ``case`` to its flowing steady state."""
+                 temperature_lag: float = 10.0, sequencing: bool = True) -> SteadyResult:
+    """Relax the loose packing of ``case`` to its flowing steady state.
+
+    With ``sequencing`` the loose packing is relaxed on a coarse column (<= 100 cells) and
+    the steady state is carried up through columns of doubling N, each relaxed again:
+    the same steady equations, a start close to their solution."""
     N = cells or case.numerics.cells
-    column = Column.graded(case.M, N, case.numerics.grading)
-    problem = SteadyProblem(case, column, temperature_lag=temperature_lag)
     opts = options or ContinuationOptions(tolerance=case.numerics.tolerance,
                                           max_steps=case.numerics.max_steps)
-    x0 = problem.loose_packing()
-    x, stats = pseudo_transient(problem, x0, opts, progress=progress)
-    return problem.to_result(x, True, stats, label=case.name)
+    levels = coarse_levels(N) if sequencing else [N]
+    total = None
+    problem = x = None
+    start = time.perf_counter()
+    for level, n in enumerate(levels):
+        column = Column.graded(case.M, n, case.numerics.grading, math.cos(case.theta))
+        fine = SteadyProblem(case, column, temperature_lag=temperature_lag)
+        if problem is None:
+            x0, level_opts = fine.loose_packing(), opts
+        else:
+            # already close: start with a long pseudo-step
+            x0 = prolong(problem, x, fine)
+            level_opts = replace(opts, dtau0=opts.dtau_refined)
+        x, stats = pseudo_transient(fine, x0, level_opts, progress=progress)
+        problem = fine
+        if total is None:
+            total = stats
+        else:
+            total.steps += stats.steps
+            total.rejected += stats.rejected
+            total.newton_iterations += stats.newton_iterations
+            total.residual = stats.residual
+            total.history.extend(stats.history)
+    total.wall_time = time.perf_counter() - start
+    result = problem.to_result(x, True, total, label=case.name)
+    result.stats["levels"] = len(levels)
+    return result

@@ -36,9 +36,12 @@ class ConvergenceError(RuntimeError):
 class ContinuationOptions:
     tolerance: float = 1e-8          # max |R| / scale over all rows
     dtau0: float = 1e-3
+    dtau_refined: float = 1.0        # first step after grid refinement (grid sequencing)
     dtau_max: float = 1e30
     growth: float = 4.0              # max growth of dtau per step
     min_growth: float = 1.3          # growth per accepted step while |R| is not rising
+    line_search: int = 4             # step halvings tried when |R| does not fall
+    dtau_trust: float = 1.0          # below this a step that raises |R| is still accepted
     max_steps: int = 5000
     max_cuts: int = 25               # consecutive failed steps before giving up
     max_update: float = 1.0          # cap on |d ln nu|, |d ln T| per step
@@ -54,18 +57,18 @@ class ContinuationStats:
     history: list = field(default_factory=list)
 
 
-def scaled_norms(R, scale, nvar=3):
-    """(max local relative residual, global norm).
+def scaled_norms(R, scale, nvar=3, floor=1e-3):
+    """(max local relative residual, step-control norm).
 
     The local one, |R_i| / (sum of the magnitudes of the terms of row i), is the
-    convergence test.  It saturates at ~1 while the state is far from steady, so the step
-    control uses a global norm instead: each equation's residual over the total magnitude
-    of that equation's terms in the column."""
+    convergence test.  It saturates at ~1 while the state is far from steady (rows whose
+    terms are all tiny, deep in the cold bed, are as loud as any), so the step control
+    uses the RMS of R_i / max(scale_i, floor * mean scale of that equation)."""
     scaled = np.abs(R) / np.maximum(scale, 1e-300)
     total = np.empty_like(R)
     for k in range(nvar):
-        total[k::nvar] = max(float(np.sum(scale[k::nvar])), 1e-300)
-    return float(np.max(scaled)), float(np.sqrt(np.sum((R / total) ** 2)))
+        total[k::nvar] = np.maximum(scale[k::nvar], floor * float(np.mean(scale[k::nvar])) + 1e-300)
+    return float(np.max(scaled)), float(np.sqrt(np.mean((R / total) ** 2)))
 
 
 def worst_report(problem, R, scale, x):
@@ -109,10 +112,25 @@ def pseudo_transient(problem, x0, options: ContinuationOptions, progress=None):
         ok = dx is not None and np.all(np.isfinite(dx))
         if ok:
             dx = problem.limit(x, dx, options.max_update)
-            x_new = x + dx
-            R_new, scale_new = problem.residual(x_new)
-            rmax_new, rnorm_new = scaled_norms(R_new, scale_new)
-            ok = np.isfinite(rnorm_new) and problem.admissible(x_new)
+            # backtracking on the global norm: at kinks of the closures (regime switch,
+            # L = max(1, ...)) a full Newton step can cycle
+            alpha = 1.0
+            full = None
+            for _ in range(options.line_search + 1):
+                x_new = x + alpha * dx
+                R_new, scale_new = problem.residual(x_new)
+                rmax_new, rnorm_new = scaled_norms(R_new, scale_new)
+                ok = bool(np.isfinite(rnorm_new)) and problem.admissible(x_new)
+                if full is None:
+                    full = (ok, x_new, R_new, scale_new, rmax_new, rnorm_new)
+                if ok and rnorm_new < (1.0 - 1e-4 * alpha) * rnorm:
+                    break
+                alpha *= 0.5
+            else:
+                # no decrease: the full step is still a faithful pseudo-time step while
+                # dtau is small (the residual may rise on the way), otherwise cut dtau
+                ok, x_new, R_new, scale_new, rmax_new, rnorm_new = full
+                ok = ok and dtau < options.dtau_trust
         stats.newton_iterations += 1
         if not ok:
             stats.rejected += 1
