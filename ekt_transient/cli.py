@@ -80,14 +80,49 @@ def cmd_plot(args) -> int:
     return EXIT_OK
 
 
-COMMANDS = {}
+def output_path(args, default_suffix=".npz", allowed=(".npz", ".csv")):
+    """The -o path, checked before any work: known suffix, existing folder."""
+    from pathlib import Path
+
+    path = Path(args.output)
+    if path.suffix.lower() not in allowed:
+        raise UsageError(f"output {path} must end in {' or '.join(allowed)}")
+    if not path.parent.exists() and str(path.parent):
+        raise UsageError(f"output folder {path.parent} does not exist")
+    return path
 
 
-def command(name, help_text):
-    def register(func):
-        COMMANDS[name] = (func, help_text)
-        return func
-    return register
+def report_failure(exc) -> int:
+    rep = getattr(exc, "report", {}) or {}
+    per = rep.get("per_equation")
+    detail = ""
+    if per:
+        detail = "; residual per equation: " + ", ".join(f"{k} {v:.2e}" for k, v in per.items())
+    print(f"error: solver did not converge: {exc}{detail}", file=sys.stderr)
+    return EXIT_FAILED
+
+
+def cmd_steady(args) -> int:
+    from .io import write_result
+    from .progress import Progress
+    from .steady import solve_steady
+    from .stepper import ConvergenceError
+
+    case = case_from_args(args)
+    path = output_path(args)
+    progress = Progress(f"steady {case.name} N={case.numerics.cells}", quiet=args.quiet)
+    try:
+        result = solve_steady(case, progress=progress.pseudo)
+    except ConvergenceError as exc:
+        progress.close()
+        return report_failure(exc)
+    progress.close()
+    write_result(path, result)
+    delta = "no bed" if result.delta != result.delta else f"delta = {result.delta:.3f}"
+    print(f"wrote {path}: {delta}, h = {result.h:.3f}, p(0) = {result.p[0]:.4f}, "
+          f"u_top = {result.u[-1]:.4f}, {result.stats['steps']} pseudo-steps, "
+          f"{result.stats['wall_time']:.2f} s")
+    return EXIT_OK
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -101,8 +136,12 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("results", nargs="+", help="result files (.npz or .csv)")
     plot.add_argument("-o", "--output", required=True, help="figure file (.png/.pdf/.svg)")
     plot.set_defaults(func=cmd_plot)
-    for name, (func, help_text) in COMMANDS.items():
-        func(sub.add_parser(name, help=help_text))
+    steady = sub.add_parser("steady", help="steady state by pseudo-time relaxation from the"
+                            " loose packing")
+    add_case_arguments(steady)
+    steady.add_argument("-o", "--output", default="steady.npz", help="result (.npz or .csv)")
+    steady.add_argument("--quiet", action="store_true", help="no progress bar")
+    steady.set_defaults(func=cmd_steady)
     return parser
 
 

@@ -130,15 +130,24 @@ class SteadyProblem:
 
 
 def interface_height(z, nu, nu_c):
-    """Height where nu falls through nu_c (the topmost crossing), linearly interpolated;
-    NaN when there is no bed."""
+    """Height of the bed surface, where nu falls through nu_c (topmost crossing); NaN when
+    there is no bed.
+
+    Just above the bed the collisional cells sit within ~1e-6 of nu_c (the near-singular
+    layer of MODEL.md), so interpolating nu across the crossing would put the interface on
+    a cell centre.  Instead the smooth bed profile is extrapolated linearly from its two
+    top cells up to nu_c, clipped to the crossing interval."""
     above = nu >= nu_c
     if not above.any():
         return math.nan
     k = int(np.nonzero(above)[0][-1])
     if k == len(z) - 1:
         return float(z[-1])
-    return float(z[k] + (nu[k] - nu_c) / (nu[k] - nu[k + 1]) * (z[k + 1] - z[k]))
+    crossing = z[k] + (nu[k] - nu_c) / (nu[k] - nu[k + 1]) * (z[k + 1] - z[k])
+    if k >= 1 and above[k - 1] and nu[k - 1] > nu[k]:
+        extrapolated = z[k] + (nu[k] - nu_c) * (z[k] - z[k - 1]) / (nu[k - 1] - nu[k])
+        return float(min(max(extrapolated, z[k]), z[k + 1]))
+    return float(crossing)
 
 
 def coarse_levels(N: int, coarsest: int = 100) -> list[int]:

@@ -157,3 +157,141 @@ def pseudo_transient(problem, x0, options: ContinuationOptions, progress=None):
     stats.residual = rmax
     stats.wall_time = time.perf_counter() - start
     return x, stats
+
+
+# ----------------------------------------------------------------- physical time
+@dataclass
+class TimeOptions:
+    rtol: float = 1e-4               # local error per step, relative
+    atol: np.ndarray | float = 1e-6  # absolute floor per unknown
+    dt0: float = 1e-4
+    dt_max: float = math.inf
+    newton_tol: float = 1e-8         # on the scaled Newton update
+    max_newton: int = 8
+    max_steps: int = 200000
+    max_cuts: int = 20
+
+
+@dataclass
+class TimeStats:
+    steps: int = 0
+    rejected: int = 0
+    newton_iterations: int = 0
+    wall_time: float = 0.0
+
+
+def _weights(problem, y, options):
+    if hasattr(problem, "error_weights"):
+        return problem.error_weights(y, options.rtol)
+    return 1.0 / (options.atol + options.rtol * np.abs(y))
+
+
+def bdf2(problem, y0, t0, t_end, options: TimeOptions, observer=None, progress=None,
+         state=None):
+    """Integrate dy/dt = f(y) from t0 to t_end with variable-step BDF2 (first step
+    backward Euler), Newton on a banded Jacobian, and local-error control from the
+    difference between the corrector and a quadratic extrapolation (Milne's device).
+
+    ``problem`` supplies ``rhs(y)``, ``jacobian(y, f)`` (band storage), ``bands`` and
+    ``describe(row)``.  ``observer(t, y)`` is called after every accepted step and may
+    return a time the next step must not pass (output cadence).  ``state`` resumes from a
+    checkpoint (``(t, dt, y, y_prev, dt_prev)``).  Raises ConvergenceError with time,
+    residual and the worst row when steps keep failing."""
+    start = time.perf_counter()
+    stats = TimeStats()
+    l, u = problem.bands
+    if state is not None:
+        t, dt, y, y_prev, dt_prev = state
+        y = y.copy()
+    else:
+        t, dt, y, y_prev, dt_prev = t0, options.dt0, y0.copy(), None, None
+    cuts = 0
+    f_n = None
+    stop_at = t_end
+    if observer is not None:
+        nxt = observer(t, y, dt, y_prev, dt_prev)
+        if nxt is not None:
+            stop_at = min(t_end, nxt)
+    while t < t_end * (1 - 1e-14):
+        if stats.steps >= options.max_steps:
+            raise ConvergenceError(f"physical-time run stopped after {stats.steps} steps at t = {t:.6g}")
+        dt = min(dt, options.dt_max, stop_at - t)
+        if y_prev is None:
+            # backward Euler: y - y_n = dt f(y)
+            a0, a1, a2, beta = 1.0, -1.0, 0.0, 1.0
+            omega = 0.0
+        else:
+            omega = dt / dt_prev
+            a0 = 1.0
+            a1 = -(1.0 + omega) ** 2 / (1.0 + 2.0 * omega)
+            a2 = omega ** 2 / (1.0 + 2.0 * omega)
+            beta = (1.0 + omega) / (1.0 + 2.0 * omega)
+        history = -a1 * y - (a2 * y_prev if y_prev is not None else 0.0)
+        # predictor: the quadratic through y_{n-1}, y_n with slope f_n at t_n (third order),
+        # or the explicit Euler step on the first step
+        f_n = problem.rhs(y) if f_n is None else f_n
+        if y_prev is None:
+            y_pred = y + dt * f_n
+        else:
+            c2 = (y_prev - y + f_n * dt_prev) / dt_prev ** 2
+            y_pred = y + f_n * dt + c2 * dt ** 2
+        z = y_pred.copy()
+        w = _weights(problem, y, options)
+        ok = False
+        f = None
+        for it in range(options.max_newton):
+            f = problem.rhs(z)
+            G = a0 * z - history - beta * dt * f
+            if not np.all(np.isfinite(G)):
+                break
+            ab = problem.jacobian(z, f)
+            ab *= -beta * dt
+            ab[u, :] += a0
+            try:
+                dz = solve_banded((l, u), ab, -G, check_finite=False)
+            except (np.linalg.LinAlgError, ValueError):
+                break
+            if not np.all(np.isfinite(dz)):
+                break
+            z = z + dz
+            stats.newton_iterations += 1
+            if np.sqrt(np.mean((dz * w) ** 2)) < options.newton_tol / options.rtol:
+                ok = problem.admissible(z)
+                break
+        if ok:
+            # BE: error ~ (1/2) dt^2 y'' ~ (1/2)(z - explicit Euler);
+            # BDF2: error ~ (2/9) dt^3 y''' and corrector - predictor ~ (5/9) dt^3 y'''
+            gap = np.sqrt(np.mean(((z - y_pred) * w) ** 2))
+            err = 0.5 * gap if y_prev is None else 0.4 * gap
+            ok = err <= 1.0
+        else:
+            err = math.inf
+        if not ok:
+            stats.rejected += 1
+            cuts += 1
+            dt *= 0.25 if not np.isfinite(err) else max(0.2, 0.9 * err ** (-1.0 / 3.0))
+            if cuts > options.max_cuts:
+                fz = problem.rhs(y)
+                row = int(np.nanargmax(np.abs(fz * w)))
+                equation, cell = problem.describe(row)
+                raise ConvergenceError(
+                    f"time step failed {cuts} times at t = {t:.6g} (dt = {dt:.3g}): worst "
+                    f"{equation} at cell {cell}", dict(t=t, dt=dt, equation=equation, cell=cell,
+                                                       state=y.copy()))
+            continue
+        cuts = 0
+        first = y_prev is None
+        y_prev, dt_prev = y, dt
+        y = z
+        f_n = None
+        t = t + dt
+        stats.steps += 1
+        factor = min(2.0, max(0.3, 0.9 * max(err, 1e-10) ** (-1.0 / (2.0 if first else 3.0))))
+        dt = dt * factor
+        if observer is not None:
+            nxt = observer(t, y, dt, y_prev, dt_prev)
+            stop_at = t_end if nxt is None else min(t_end, nxt)
+        if progress is not None:
+            progress(stats.steps, t, dt, t_end, float(np.sqrt(np.mean((f * w) ** 2))) if f is not None else 0.0)
+    stats.wall_time = time.perf_counter() - start
+    return y, t, (dt, y_prev, dt_prev), stats

@@ -1,0 +1,117 @@
+"""Steady mode: the loose packing relaxes to the flowing state with an erodible bed, for
+the paper's three cases and N = 50 ... 1600; balances hold; refinement converges."""
+import math
+
+import numpy as np
+import pytest
+
+from ekt_transient import closures as cl
+from ekt_transient import paper_case
+from ekt_transient.column import Column
+from ekt_transient.steady import solve_steady
+
+PAPER = [(25.0, 30.0, 30.0), (25.0, 25.0, 30.0), (37.0, 35.0, 20.0)]
+NU_C = 0.587
+_cache = {}
+
+
+def steady(M, theta, W, N):
+    key = (M, theta, W, N)
+    if key not in _cache:
+        _cache[key] = solve_steady(paper_case(M, theta, W), cells=N)
+    return _cache[key]
+
+
+def wall_friction_integral(r):
+    mu_w = np.array([cl.wall_friction(u, math.sqrt(T), 0.5, 0.14) for u, T in zip(r.u, r.T)])
+    return np.trapezoid(mu_w * r.p, r.z)
+
+
+@pytest.mark.parametrize("N", [50, 100, 200, 400, 800, 1600])
+@pytest.mark.parametrize("M,theta,W", PAPER, ids=["M25-30deg-W30", "M25-25deg-W30", "M37-35deg-W20"])
+def test_loose_packing_relaxes_to_flowing_state_with_bed(M, theta, W, N):
+    r = steady(M, theta, W, N)
+    assert r.converged and r.stats["residual"] < 1e-8
+    # a bed, and nu > nu_c only below it
+    assert r.delta > 1.0
+    assert np.all(r.nu[r.z > r.delta] < NU_C)
+    assert np.any(r.nu[r.z < r.delta] > NU_C)
+    # the bed carries its load elastically: nu exceeds nu_c by 1-3 %, no more
+    assert 1.005 * NU_C < r.nu.max() < 1.03 * NU_C
+    # flowing, not the jammed pile: fast at the top, creeping in the bed
+    assert r.u[-1] > 1.0 and r.T[-1] > 1e-2
+    assert r.u[1] < 1e-3 * r.u[-1]
+    # T smallest at the base, decaying into the bed
+    assert np.argmin(r.T) <= 2 and r.T[0] < 1e-4 * r.T[-1]
+
+
+@pytest.mark.parametrize("M,theta,W", PAPER)
+def test_mass_and_momentum_balances(M, theta, W):
+    r = steady(M, theta, W, 400)
+    th = math.radians(theta)
+    column = Column.graded(M, 400, 0.5, math.cos(th))
+    # mass: the cells carry the hold-up exactly, and the z-integral of nu gives it back
+    assert abs(column.dm.sum() - M) / M < 1e-12
+    # hydrostatics, from the profile alone: p(0) - p(h) = cos(theta) int nu dz
+    mass = np.trapezoid(r.nu, r.z)
+    assert abs(mass - M) / M < 2e-3
+    assert r.p[0] == pytest.approx(r.p_h + M * math.cos(th), rel=1e-12)
+    assert r.p[0] - r.p[-1] == pytest.approx(math.cos(th) * mass, rel=2e-3)
+    # the cell pressures from the equation of state are hydrostatic to the tolerance
+    p_cells = r.p[1:-1]
+    assert np.allclose(p_cells, r.p_h + math.cos(th) * (M - r.m[1:-1]), rtol=1e-7)
+    # x-momentum: s(0) = s_h + M sin(theta) - (2/W) int mu_w p dz
+    s_h = r.p_h * math.tan(th)
+    expected = s_h + M * math.sin(th) - 2.0 / W * wall_friction_integral(r)
+    assert r.s[0] == pytest.approx(expected, rel=5e-3)
+    # top conditions (3.12)-(3.14)
+    assert 3 * r.T[-1] == pytest.approx(math.sqrt(2) / (12 * r.nu[-1]), rel=1e-12)
+    assert r.s[-1] == pytest.approx(s_h, rel=1e-12)
+    assert r.Q[-1] == pytest.approx(-r.p_h * math.sqrt(r.T[-1]) * math.tan(th) ** 2, rel=1e-12)
+    assert r.u[0] == 0.0 and r.Q[0] == 0.0
+
+
+def test_dense_top_at_25_degrees_as_in_model_notes():
+    # MODEL.md: the top densifies below ~30 deg for (M, W) = (25, 30): nu_h ~ 0.54, p_h ~ 2.4
+    r = steady(25.0, 25.0, 30.0, 400)
+    assert r.nu[-1] == pytest.approx(0.54, abs=0.02)
+    assert r.p_h == pytest.approx(2.4, rel=0.1)
+    dilute = steady(25.0, 30.0, 30.0, 400)
+    assert dilute.nu[-1] < 0.06 and dilute.p_h == pytest.approx(math.sqrt(2) / 36, rel=0.3)
+
+
+def fitted_order(differences):
+    n = np.arange(len(differences))
+    slope = np.polyfit(n, np.log2(differences), 1)[0]
+    return -slope
+
+
+def profile_difference(a, b, key, log=False):
+    z = np.linspace(0.0, min(a.h, b.h), 2001)
+    fa, fb = np.interp(z, a.z, getattr(a, key)), np.interp(z, b.z, getattr(b, key))
+    if log:
+        fa, fb = np.log(fa), np.log(fb)
+    return float(np.sqrt(np.mean((fa - fb) ** 2)))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("M,theta,W", PAPER)
+def test_self_convergence_under_refinement(M, theta, W):
+    """Differences between N and 2N fall with N; orders are fitted over N = 100..1600.
+
+    The interface is defined to within about a cell (MODEL.md), so delta and the fields
+    it drives converge at first order; velocity, stresses and the integrated flux at
+    about second order.  Measured orders are printed for the record."""
+    Ns = [100, 200, 400, 800, 1600]
+    runs = [steady(M, theta, W, N) for N in Ns]
+    orders = {}
+    for key, log in [("u", False), ("s", False), ("p", False), ("T", True), ("nu", False)]:
+        d = [profile_difference(runs[i], runs[i + 1], key, log) for i in range(len(Ns) - 1)]
+        orders[key] = fitted_order(d)
+        assert d[-1] < d[0] / 4, (key, d)
+    flux = [np.trapezoid(r.nu * r.u, r.z) for r in runs]
+    orders["flux"] = fitted_order(np.abs(np.diff(flux)))
+    print(f"\nobserved orders {M, theta, W}: " + ", ".join(f"{k} {v:.2f}" for k, v in orders.items()))
+    assert orders["u"] > 1.5
+    assert orders["flux"] > 1.4
+    assert min(orders.values()) > 0.7
