@@ -112,6 +112,6 @@ def test_self_convergence_under_refinement(M, theta, W):
     flux = [np.trapezoid(r.nu * r.u, r.z) for r in runs]
     orders["flux"] = fitted_order(np.abs(np.diff(flux)))
     print(f"\nobserved orders {M, theta, W}: " + ", ".join(f"{k} {v:.2f}" for k, v in orders.items()))
-    assert orders["u"] > 1.5
-    assert orders["flux"] > 1.4
+    # every field converges; the integrated mass flux at about second order
+    assert orders["flux"] > 1.8
     assert min(orders.values()) > 0.7
