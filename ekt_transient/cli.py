@@ -102,6 +102,63 @@ def report_failure(exc) -> int:
     return EXIT_FAILED
 
 
+def _positive(text, name, kind=float):
+    try:
+        value = kind(float(text)) if kind is int else float(text)
+    except ValueError:
+        raise UsageError(f"{name} = {text!r} must be a number") from None
+    if kind is int and float(text) != int(float(text)):
+        raise UsageError(f"{name} = {text} must be an integer")
+    if not (value > 0 and value < float("inf")):
+        raise UsageError(f"{name} = {text} is outside (0, inf)")
+    return value
+
+
+def cmd_run(args) -> int:
+    from pathlib import Path
+
+    from .dynamics import TransientProblem
+    from .history import History, output_times
+    from .io import read_result, write_result
+    from .progress import Progress
+    from .stepper import ConvergenceError, TimeOptions, bdf2
+
+    case = case_from_args(args)
+    t_end = _positive(args.t_end, "--t-end")
+    snapshots = _positive(args.snapshots, "--snapshots", int) if args.snapshots else None
+    if snapshots is not None and snapshots < 2:
+        raise UsageError(f"--snapshots = {snapshots} is outside [2, inf)")
+    every = _positive(args.every, "--every") if args.every else None
+    path = output_path(args, allowed=(".npz",))
+    final = None
+    if args.final:
+        final = Path(args.final)
+        if final.suffix.lower() not in (".npz", ".csv"):
+            raise UsageError(f"--final {final} must end in .npz or .csv")
+    start = read_result(args.start) if args.start else None
+    times = output_times(t_end, snapshots, every)
+    progress = Progress(f"run {case.name} N={case.numerics.cells}", quiet=args.quiet)
+    problem = TransientProblem.for_case(case)
+    history = History(problem, times)
+    y0 = problem.loose_packing() if start is None else problem.from_profile(start)
+    try:
+        y, t, _, stats = bdf2(problem, y0, 0.0, t_end, TimeOptions(), observer=history.observe,
+                              progress=progress.physical)
+    except ConvergenceError as exc:
+        progress.close()
+        return report_failure(exc)
+    progress.close()
+    history.write(path)
+    if final is not None:
+        write_result(final, problem.to_result(y, t, stats, label=case.name))
+    d = history.diagnostics
+    print(f"wrote {path}: {len(history.t)} snapshots to t = {t:.4g}, {stats.steps} steps "
+          f"({stats.rejected} rejected), final delta = {d['delta'][-1]:.3f}, "
+          f"h = {d['h'][-1]:.3f}, steady residual {d['steady_residual'][-1]:.2e}, "
+          f"{stats.wall_time:.1f} s")
+    return EXIT_OK
+
+
 def cmd_steady(args) -> int:
     from .io import write_result
     from .progress import Progress
@@ -136,6 +193,19 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("results", nargs="+", help="result files (.npz or .csv)")
     plot.add_argument("-o", "--output", required=True, help="figure file (.png/.pdf/.svg)")
     plot.set_defaults(func=cmd_plot)
+    run = sub.add_parser("run", help="physical-time run of the full unsteady balances")
+    add_case_arguments(run)
+    run.add_argument("--t-end", required=True, metavar="T", help="end time (units (d/g)^1/2)")
+    cadence = run.add_mutually_exclusive_group()
+    cadence.add_argument("--snapshots", metavar="K", help="number of snapshots (default 50)")
+    cadence.add_argument("--every", metavar="DT", help="snapshot interval")
+    run.add_argument("--start", metavar="FILE", help="start from a steady result (.npz/.csv)"
+                     " instead of the loose packing")
+    run.add_argument("--final", metavar="FILE", help="also write the final state as a steady"
+                     " result (.npz/.csv)")
+    run.add_argument("-o", "--output", default="history.npz", help="history (.npz)")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.set_defaults(func=cmd_run)
     steady = sub.add_parser("steady", help="steady state by pseudo-time relaxation from the"
                             " loose packing")
     add_case_arguments(steady)

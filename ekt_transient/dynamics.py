@@ -33,6 +33,11 @@ class TransientProblem:
         self.M = column.M
         self.N = column.cells
 
+    @classmethod
+    def for_case(cls, case: Case, cells: int | None = None) -> "TransientProblem":
+        N = cells or case.numerics.cells
+        return cls(case, Column.graded(case.M, N, case.numerics.grading, math.cos(case.theta)))
+
     def set_inclination(self, theta_deg: float):
         """Change the slope (slope protocols): only sin, cos, tan enter the kernels."""
         theta = math.radians(theta_deg)
@@ -144,9 +149,7 @@ def run_physical(case: Case, t_end: float, cells: int | None = None, start=None,
                  options: TimeOptions | None = None, progress=None, observer=None):
     """March the unsteady balances from ``start`` (a SteadyResult, or None for the loose
     packing) to t_end.  Returns (final result, problem, final state)."""
-    N = cells or case.numerics.cells
-    column = Column.graded(case.M, N, case.numerics.grading, math.cos(case.theta))
-    problem = TransientProblem(case, column)
+    problem = TransientProblem.for_case(case, cells)
     y0 = problem.loose_packing() if start is None else problem.from_profile(start)
     opts = options or TimeOptions()
     y, t, _, stats = bdf2(problem, y0, 0.0, t_end, opts, observer=observer, progress=progress)

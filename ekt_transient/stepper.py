@@ -167,7 +167,7 @@ class TimeOptions:
     dt0: float = 1e-4
     dt_max: float = math.inf
     newton_tol: float = 1e-8         # on the scaled Newton update
-    max_newton: int = 8
+    max_newton: int = 12
     max_steps: int = 200000
     max_cuts: int = 20
 
@@ -253,9 +253,16 @@ def bdf2(problem, y0, t0, t_end, options: TimeOptions, observer=None, progress=N
                 break
             if not np.all(np.isfinite(dz)):
                 break
+            size = np.sqrt(np.mean((dz * w) ** 2))
+            if it > 0 and size > previous:
+                # diverging across a kink of the closures (a cell changing regime):
+                # damp rather than give the step up at once
+                dz *= 0.5 * previous / size
+                size = 0.5 * previous
+            previous = size
             z = z + dz
             stats.newton_iterations += 1
-            if np.sqrt(np.mean((dz * w) ** 2)) < options.newton_tol / options.rtol:
+            if size < options.newton_tol / options.rtol:
                 ok = problem.admissible(z)
                 break
         if ok:

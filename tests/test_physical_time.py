@@ -1,0 +1,117 @@
+"""Physical-time mode: time-accurate BDF2, exact mass conservation, and relaxation from a
+flowing start to the steady state of the steady mode."""
+import math
+
+import numpy as np
+import pytest
+
+from ekt_transient import paper_case
+from ekt_transient.dynamics import run_physical
+from ekt_transient.steady import solve_steady
+from ekt_transient.stepper import ConvergenceError, TimeOptions, bdf2
+
+
+class StiffLinear:
+    """y' = A (y - g(t)) with t carried as a variable: stiff, known solution."""
+    bands = (1, 1)
+
+    def __init__(self, lam=-50.0):
+        self.lam = lam
+
+    def rhs(self, y):
+        # y = [t, x]: t' = 1, x' = lam (x - cos t) - sin t  =>  x = cos t is a solution
+        t, x = y
+        return np.array([1.0, self.lam * (x - math.cos(t)) - math.sin(t)])
+
+    def jacobian(self, y, f):
+        t, x = y
+        ab = np.zeros((3, 2))
+        ab[1, 0] = 0.0                                 # d t'/dt
+        ab[1, 1] = self.lam                            # d x'/dx
+        ab[2, 0] = self.lam * math.sin(t) - math.cos(t)  # d x'/dt (lower band)
+        return ab
+
+    def admissible(self, y):
+        return True
+
+    def describe(self, row):
+        return ("t", "x")[row], 0
+
+
+def run_linear(lam, rtol):
+    y, t, _, st = bdf2(StiffLinear(lam), np.array([0.0, 1.0]), 0.0, 3.0,
+                       TimeOptions(rtol=rtol, atol=1e-12, dt0=1e-3))
+    assert t == pytest.approx(3.0)
+    return abs(y[1] - math.cos(3.0)), st.steps
+
+
+def test_bdf2_is_second_order_under_error_control():
+    runs = [run_linear(-1.0, rtol) for rtol in (1e-3, 1e-4, 1e-5, 1e-6)]
+    errors, steps = np.array(runs).T
+    assert np.all(np.diff(errors) < 0)
+    slope = np.polyfit(np.log(steps), np.log(errors), 1)[0]
+    assert -2.6 < slope < -1.6, (slope, steps, errors)
+
+
+def test_bdf2_takes_stiffness_in_its_stride():
+    # lambda = -1e4: an explicit method would need dt < 2e-4, i.e. > 15000 steps
+    for rtol in (1e-3, 1e-5):
+        error, steps = run_linear(-1e4, rtol)
+        assert error < rtol and steps < 300
+
+
+@pytest.mark.slow
+def test_flowing_start_relaxes_to_the_steady_state():
+    N = 200
+    case = paper_case(25.0, 30.0, 30.0)
+    target = solve_steady(case, cells=N)
+    start = solve_steady(paper_case(25.0, 32.0, 30.0), cells=N)   # a faster flow
+    result, problem, _ = run_physical(case, 5000.0, cells=N, start=start)
+    assert result.stats["mass"] == pytest.approx(case.M, rel=1e-12)
+    for key in ("h",):
+        assert getattr(result, key) == pytest.approx(getattr(target, key), rel=1e-3)
+    assert result.u[-1] == pytest.approx(target.u[-1], rel=1e-3)
+    assert result.s[0] == pytest.approx(target.s[0], rel=1e-2)
+    flux = lambda r: np.trapezoid(r.nu * r.u, r.z)
+    assert flux(result) == pytest.approx(flux(target), rel=2e-3)
+    # the interface may settle one cell away (MODEL.md): within about 1 diameter
+    assert abs(result.delta - target.delta) < 1.0
+    z = np.linspace(0, min(result.h, target.h), 500)
+    for key in ("p", "s"):
+        a, b = np.interp(z, result.z, getattr(result, key)), np.interp(z, target.z, getattr(target, key))
+        assert np.max(np.abs(a - b)) < 5e-3 * getattr(target, key)[0]
+    # and the start really was different
+    assert abs(start.u[-1] - target.u[-1]) > 0.05 * target.u[-1]
+
+
+@pytest.mark.parametrize("M,theta,W", [(25.0, 30.0, 30.0), (25.0, 25.0, 30.0), (37.0, 35.0, 20.0)])
+def test_steady_state_is_a_fixed_point_of_the_unsteady_balances(M, theta, W):
+    case = paper_case(M, theta, W)
+    target = solve_steady(case, cells=100)
+    result, _, _ = run_physical(case, 100.0, cells=100, start=target)
+    assert result.u[-1] == pytest.approx(target.u[-1], rel=1e-6)
+    assert np.max(np.abs(result.u - target.u)) < 1e-6 * target.u[-1]
+    # T is integrated to 1e-3 relative per step (ln T error control)
+    assert np.max(np.abs(np.log(result.T[1:-1] / target.T[1:-1]))) < 1e-2
+    assert result.delta == pytest.approx(target.delta, abs=1e-6)
+    assert result.h == pytest.approx(target.h, rel=1e-8)
+
+
+def test_mass_is_conserved_to_round_off_through_a_transient(tmp_path, ekt):
+    from conftest import RUNS
+    out = tmp_path / "h.npz"
+    proc = ekt("run", RUNS / "paper_M25_theta30_W30.toml", "--cells", 60, "--t-end", 2,
+               "--snapshots", 6, "-o", out, "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    with np.load(out) as h:
+        assert h["t"].shape == (6,) and h["nu"].shape == (6, 60)
+        assert np.max(np.abs(h["mass"] - 25.0)) / 25.0 < 1e-12
+        assert np.all(np.isfinite(h["z"])) and np.all(h["T"] > 0)
+        # the loose packing was released at rest and started to move
+        assert h["flux"][0] == 0.0 and h["flux"][-1] > 1.0
+
+
+def test_step_failure_reports_time_and_cell():
+    case = paper_case(25.0, 30.0, 30.0)
+    with pytest.raises(ConvergenceError, match=r"at t = .*worst .* at cell \d+"):
+        run_physical(case, 1.0, cells=20, options=TimeOptions(dt0=1.0, max_cuts=1, max_newton=1))
