@@ -172,7 +172,7 @@ def prolong(problem_coarse: "SteadyProblem", x_coarse, problem_fine: "SteadyProb
 
 
 def solve_steady(case: Case, cells: int | None = None, progress=None, options=None,
-                 temperature_lag: float = 10.0, sequencing: bool = True) -> SteadyResult:
+                 temperature_lag: float = 100.0, sequencing: bool = True) -> SteadyResult:
     """Relax the loose packing of ``case`` to its flowing steady state.
 
     With ``sequencing`` the loose packing is relaxed on a coarse column (<= 100 cells) and

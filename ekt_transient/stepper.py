@@ -41,7 +41,7 @@ class ContinuationOptions:
     growth: float = 4.0              # max growth of dtau per step
     min_growth: float = 1.3          # growth per accepted step while |R| is not rising
     line_search: int = 4             # step halvings tried when |R| does not fall
-    dtau_trust: float = 1.0          # below this a step that raises |R| is still accepted
+    dtau_trust: float = 10.0         # below this a step that raises |R| is still accepted
     max_steps: int = 5000
     max_cuts: int = 25               # consecutive failed steps before giving up
     max_update: float = 1.0          # cap on |d ln nu|, |d ln T| per step
