@@ -1,0 +1,248 @@
+"""The paper's steady two-region boundary-value problem on scipy's ``solve_bvp``.
+
+Bed 0 <= z <= delta and collisional flow delta <= z <= h are each mapped onto xi in
+[0, 1] (z = delta xi and z = delta + (h - delta) xi); delta and h are unknown parameters.
+Per region the unknowns are (nu, s, u, q = Q / T, ln T, m): scaling Q by T and solving for
+ln T keeps the cold bed (T ~ 1e-9) resolved in relative terms.
+
+Conditions (14 = 12 + 2 parameters): base u = Q = m = 0; top (3.12)-(3.15); the
+collisional region starts at nu = nu_c - eps_i; and at the interface
+
+* ``interface="pressure"`` (default, MODEL.md's consistent form): p, s, u, Q, T, m
+  continuous, so the bed starts a little below nu_c and hydrostatics holds exactly;
+* ``interface="volume_fraction"`` (the paper's literal statement): nu, s, u, Q, T, m
+  continuous, which leaves a pressure jump at delta.
+
+The default initial guess is the transient's steady state for the same case.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from numba import njit
+from scipy.integrate import solve_bvp
+
+from . import closures as cl
+from . import kernels as K
+from .case import Case
+from .io import SteadyResult
+from .steady import solve_steady
+
+NV = 6
+NU, S, U, QT, LNT, MASS = range(NV)
+
+
+class BVPError(RuntimeError):
+    """solve_bvp did not converge; the message says why."""
+
+
+@njit(cache=True)
+def rhs_coll(Y, prm, out):
+    """d/dz of (nu, s, u, Q/T, ln T, m) in the collisional flow, (3.4)-(3.11)."""
+    e, eps, kn, nu_c = prm[K.E], prm[K.EPS], prm[K.KN], prm[K.NUC]
+    sin_t, cos_t = prm[K.SIN], prm[K.COS]
+    for j in range(Y.shape[1]):
+        nu = min(Y[NU, j], nu_c - 1e-15)
+        s = Y[S, j]
+        u = Y[U, j]
+        T = math.exp(Y[LNT, j])
+        w = math.sqrt(T)
+        Q = Y[QT, j] * T
+        G = cl.G_of(nu, nu_c)
+        Gn = cl.G_nu(nu, nu_c)
+        D = cl.D_of(G, w, kn)
+        f1 = cl.f1_of(nu, G, e)
+        f2 = cl.f2_of(nu, G, e)
+        f3 = cl.f3_of(nu, G, eps)
+        f4 = cl.f4_of(nu, G, e)
+        f5 = cl.f5_of(nu, G, Gn, e)
+        pT = cl.dp_dT_coll(nu, T, e, kn, nu_c)
+        pnu = cl.dp_dnu_coll(nu, T, e, kn, nu_c)
+        dnu = (pT * D * Q - f4 * w * nu * cos_t) / (pnu * f4 * w - pT * f5 * w * T)
+        du = s * D / (f2 * w)
+        L = cl.L_of(nu, G, du, w, e, eps)
+        dQ = s * du - f3 * w * T / (L * D)
+        dw = -Q * D / (2.0 * f4 * T) - f5 * w * dnu / (2.0 * f4)
+        dlnT = 2.0 * dw / w
+        out[NU, j] = dnu
+        out[S, j] = -nu * sin_t + 2.0 * cl.wall_friction(u, w, prm[K.MU], prm[K.CW]) * f1 * T / D / prm[K.WALL]
+        out[U, j] = du
+        out[QT, j] = dQ / T - Y[QT, j] * dlnT
+        out[LNT, j] = dlnT
+        out[MASS, j] = nu
+
+
+@njit(cache=True)
+def rhs_bed(Y, prm, out):
+    """d/dz of (nu, s, u, Q/T, ln T, m) in the erodible bed, (3.17)-(3.22)."""
+    e, eps, kn, nu_c, a_el = prm[K.E], prm[K.EPS], prm[K.KN], prm[K.NUC], prm[K.AEL]
+    sin_t, cos_t = prm[K.SIN], prm[K.COS]
+    Minf = cl.Mcond_inf(e)
+    Jinf = cl.J_inf(e)
+    Lc = cl.L_c(nu_c, eps)
+    sq = math.sqrt(kn)
+    for j in range(Y.shape[1]):
+        nu = Y[NU, j]
+        s = Y[S, j]
+        u = Y[U, j]
+        T = math.exp(Y[LNT, j])
+        w = math.sqrt(T)
+        q = Y[QT, j]
+        Q = q * T
+        pb = (5.0 / 6.0) * (1.0 + e) * nu * sq * w + a_el * (nu - nu_c) * kn
+        dnu = ((cl.SQRT_PI * (1.0 + e) * Q / (4.0 * Minf * w) - nu * cos_t)
+               / ((5.0 / 6.0) * (1.0 + e) * sq * w + a_el * kn))
+        dQ = -5.0 * (1.0 - eps * eps) * nu * sq * T / (cl.SQRT_PI * Lc)
+        dw = -3.0 * cl.SQRT_PI * Q / (10.0 * nu * Minf * sq * w)
+        dlnT = 2.0 * dw / w
+        out[NU, j] = dnu
+        out[S, j] = -nu * sin_t + 2.0 * cl.wall_friction(u, w, prm[K.MU], prm[K.CW]) * pb / prm[K.WALL]
+        out[U, j] = 5.0 * cl.SQRT_PI * (1.0 + e) * s * w / (4.0 * Jinf * pb)
+        out[QT, j] = dQ / T - q * dlnT
+        out[LNT, j] = dlnT
+        out[MASS, j] = nu
+
+
+def singular_gap(T, prm):
+    """nu_c - nu_s(T): how far below nu_c the (3.4) denominator changes sign at T."""
+    return prm[K.NUC] - K.capped_nu(prm[K.NUC], T, prm)
+
+
+class TwoRegionBVP:
+    """``eps_i`` fixes nu_c - nu at the start of the collisional region; by default it is
+    ``eps_factor`` times the singular gap at the interface temperature (a nonlinear
+    condition), i.e. just outside the near-singular layer wherever that lies."""
+
+    def __init__(self, case: Case, eps_i: float | None = None, interface: str = "pressure",
+                 eps_factor: float = 2.0):
+        if interface not in ("pressure", "volume_fraction"):
+            raise ValueError(f"interface = {interface!r}; use 'pressure' or 'volume_fraction'")
+        if eps_i is None and not eps_factor > 1.0:
+            raise ValueError(f"eps_factor = {eps_factor} must exceed 1 (outside the singular layer)")
+        self.case = case
+        self.eps_i = eps_i
+        self.eps_factor = eps_factor
+        self.interface = interface
+        self.prm = K.make_params(case.material, case.theta, case.W)
+        self.nu_c = case.material.critical_volume_fraction
+
+    def fun(self, xi, Y, params):
+        delta, h = params
+        out = np.empty_like(Y)
+        bed, coll = Y[:NV], Y[NV:]
+        rhs_bed(np.ascontiguousarray(bed), self.prm, out[:NV])
+        rhs_coll(np.ascontiguousarray(coll), self.prm, out[NV:])
+        out[:NV] *= delta
+        out[NV:] *= (h - delta)
+        return out
+
+    def p_bed(self, y):
+        T = math.exp(y[LNT])
+        return cl.p_bed(y[NU], T, *self._bed_args())
+
+    def _bed_args(self):
+        m = self.case.material
+        return (m.restitution_normal, m.stiffness, self.nu_c, m.elastic_coefficient)
+
+    def p_coll(self, y):
+        m = self.case.material
+        return cl.p_coll(y[NU], math.exp(y[LNT]), m.restitution_normal, m.stiffness, self.nu_c)
+
+    def bc(self, ya, yb, params):
+        th = self.case.theta
+        base, bed_top = ya[:NV], yb[:NV]
+        coll_bottom, top = ya[NV:], yb[NV:]
+        T_h = math.exp(top[LNT])
+        p_h = self.p_coll(top)
+        res = [
+            base[U], base[QT], base[MASS],                                     # base
+            3.0 * T_h - math.sqrt(2.0) / (12.0 * top[NU]),                   # (3.12)
+            top[S] - p_h * math.tan(th),                                       # (3.13)
+            top[QT] * T_h + p_h * math.sqrt(T_h) * math.tan(th) ** 2,          # (3.14)
+            top[MASS] - self.case.M,                                           # (3.15)
+            (coll_bottom[NU] - (self.nu_c - self.gap(coll_bottom))) / self.gap(coll_bottom),  # nu_delta
+        ]
+        if self.interface == "pressure":
+            scale = max(abs(self.p_coll(coll_bottom)), 1e-12)
+            res.append((self.p_bed(bed_top) - self.p_coll(coll_bottom)) / scale)
+        else:
+            res.append(bed_top[NU] - coll_bottom[NU])
+        for k in (S, U, QT, LNT, MASS):
+            res.append(bed_top[k] - coll_bottom[k])
+        return np.array(res)
+
+    def gap(self, y):
+        """nu_c - nu_delta imposed at the start of the collisional region."""
+        if self.eps_i is not None:
+            return self.eps_i
+        return self.eps_factor * singular_gap(math.exp(y[LNT]), self.prm)
+
+    # ------------------------------------------------------------ guess and result
+    def guess_from(self, result: SteadyResult, nodes: int = 400):
+        """Map a steady profile (any solver, any N) onto the two regions."""
+        delta, h = float(result.delta), float(result.h)
+        if not math.isfinite(delta) or delta <= 0:
+            raise BVPError("the guess has no bed (delta absent): the two-region BVP needs one")
+        xi = np.linspace(0.0, 1.0, nodes)
+        xi = 0.5 * (1 - np.cos(np.pi * xi))  # cluster nodes at the base, interface and top
+        z_bed, z_coll = delta * xi, delta + (h - delta) * xi
+        Y = np.empty((2 * NV, nodes))
+        for region, z in ((0, z_bed), (1, z_coll)):
+            off = region * NV
+            Y[off + NU] = np.interp(z, result.z, result.nu)
+            Y[off + S] = np.interp(z, result.z, result.s)
+            Y[off + U] = np.interp(z, result.z, result.u)
+            T = np.exp(np.interp(z, result.z, np.log(result.T)))
+            Y[off + QT] = np.interp(z, result.z, result.Q) / T
+            Y[off + LNT] = np.log(T)
+            Y[off + MASS] = np.interp(z, result.z, result.m)
+        gap = self.gap(Y[NV:, 0])
+        Y[NV + NU] = np.minimum(Y[NV + NU], self.nu_c - gap)
+        Y[NV + NU, 0] = self.nu_c - gap
+        Y[U, 0] = 0.0
+        Y[QT, 0] = 0.0
+        Y[MASS, 0] = 0.0
+        return xi, Y, np.array([delta, h])
+
+    def to_result(self, sol, wall_time, label=""):
+        delta, h = sol.p
+        xi = sol.x
+        bed, coll = sol.y[:NV], sol.y[NV:]
+        z = np.concatenate([delta * xi, delta + (h - delta) * xi[1:]])
+        Y = np.concatenate([bed, coll[:, 1:]], axis=1)
+        T = np.exp(Y[LNT])
+        m = self.case.material
+        nb = len(xi)
+        p = np.array([cl.p_bed(Y[NU, j], T[j], m.restitution_normal, m.stiffness, self.nu_c,
+                               m.elastic_coefficient) if j < nb else
+                      cl.p_coll(Y[NU, j], T[j], m.restitution_normal, m.stiffness, self.nu_c)
+                      for j in range(len(z))])
+        return SteadyResult(z=z, nu=Y[NU], u=Y[U], T=T, p=p, s=Y[S], Q=Y[QT] * T, m=Y[MASS],
+                            delta=float(delta), h=float(h), p_h=float(p[-1]), M=self.case.M,
+                            theta_deg=self.case.theta_deg, W=self.case.W,
+                            converged=bool(sol.success),
+                            stats=dict(nodes=int(len(xi)), wall_time=wall_time,
+                                       eps_i=float(self.gap(coll[:, 0])),
+                                       eps_factor=float(self.eps_factor if self.eps_i is None else math.nan),
+                                       interface=self.interface,
+                                       max_rms_residual=float(np.max(sol.rms_residuals)),
+                                       pressure_jump=float(p[nb] - p[nb - 1])),
+                            label=label or f"{self.case.name} (BVP)")
+
+
+def solve_bvp_case(case: Case, guess: SteadyResult | None = None, eps_i: float | None = None,
+                   interface: str = "pressure", tol: float = 1e-6, max_nodes: int = 200000,
+                   guess_cells: int = 400, eps_factor: float = 2.0) -> SteadyResult:
+    """Solve the two-region BVP; the default guess is ``ekt steady`` at ``guess_cells``."""
+    start = time.perf_counter()
+    if guess is None:
+        guess = solve_steady(case, cells=guess_cells)
+    problem = TwoRegionBVP(case, eps_i=eps_i, interface=interface, eps_factor=eps_factor)
+    xi, Y, params = problem.guess_from(guess)
+    sol = solve_bvp(problem.fun, problem.bc, xi, Y, p=params, tol=tol, max_nodes=max_nodes)
+    if not sol.success:
+        raise BVPError(f"solve_bvp did not converge for {case.name}: {sol.message} "
+                       f"(max rms residual {np.max(sol.rms_residuals):.2e}, {len(sol.x)} nodes)")
+    return problem.to_result(sol, time.perf_counter() - start)
