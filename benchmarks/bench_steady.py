@@ -28,16 +28,20 @@ from ekt_transient.steady import solve_steady  # noqa: E402
 
 
 def bvp_time(case, repeat):
-    try:
-        from ekt_transient.bvp import solve_bvp_case  # noqa: F401  (lands with the BVP issue)
-    except ImportError:
-        return None
-    times = []
+    """Median time of the BVP alone (guess given) and with its default guess."""
+    from ekt_transient.bvp import solve_bvp_case
+
+    guess = solve_steady(case, cells=400)
+    solve_bvp_case(case, guess=guess)  # warm
+    alone, total = [], []
     for _ in range(repeat):
         t = time.perf_counter()
+        solve_bvp_case(case, guess=guess)
+        alone.append(time.perf_counter() - t)
+        t = time.perf_counter()
         solve_bvp_case(case)
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
+        total.append(time.perf_counter() - t)
+    return statistics.median(alone), statistics.median(total)
 
 
 def newton_iteration_cost(case, N, repeat=20):
@@ -86,8 +90,9 @@ def main(argv=None):
         at_n = newton_iteration_cost(case, N)
         print(f"{N:>6} {med:>9.3f} {min(times):>8.3f} {last.stats['steps']:>6} {newton:>7} "
               f"{1e3 * med / newton:>14.3f} {1e3 * at_n:>11.3f} {1e6 * at_n / N:>8.2f}")
-    b = bvp_time(case, args.repeat)
-    print("BVP (solve_bvp) median s:", "n/a (BVP not built yet)" if b is None else f"{b:.3f}")
+    alone, total = bvp_time(case, args.repeat)
+    print(f"BVP (solve_bvp, tol 1e-6) median s: {alone:.3f} from a given guess, "
+          f"{total:.3f} including its default guess (ekt steady at N = 400)")
     if args.cold:
         with tempfile.TemporaryDirectory() as cache:
             env = dict(os.environ, NUMBA_CACHE_DIR=cache)

@@ -11,7 +11,8 @@ collisional region starts at nu = nu_c - eps_i; and at the interface
 * ``interface="pressure"`` (default, MODEL.md's consistent form): p, s, u, Q, T, m
   continuous, so the bed starts a little below nu_c and hydrostatics holds exactly;
 * ``interface="volume_fraction"`` (the paper's literal statement): nu, s, u, Q, T, m
-  continuous, which leaves a pressure jump at delta.
+  continuous, which leaves a pressure jump at delta (stat ``pressure_jump`` = bed side
+  minus collisional side).
 
 The default initial guess is the transient's steady state for the same case.
 """
@@ -210,8 +211,9 @@ class TwoRegionBVP:
         delta, h = sol.p
         xi = sol.x
         bed, coll = sol.y[:NV], sol.y[NV:]
-        z = np.concatenate([delta * xi, delta + (h - delta) * xi[1:]])
-        Y = np.concatenate([bed, coll[:, 1:]], axis=1)
+        # both sides of the interface are kept: two nodes at z = delta
+        z = np.concatenate([delta * xi, delta + (h - delta) * xi])
+        Y = np.concatenate([bed, coll], axis=1)
         T = np.exp(Y[LNT])
         m = self.case.material
         nb = len(xi)
@@ -228,7 +230,8 @@ class TwoRegionBVP:
                                        eps_factor=float(self.eps_factor if self.eps_i is None else math.nan),
                                        interface=self.interface,
                                        max_rms_residual=float(np.max(sol.rms_residuals)),
-                                       pressure_jump=float(p[nb] - p[nb - 1])),
+                                       pressure_jump=float(self.p_bed(bed[:, -1])
+                                                           - self.p_coll(coll[:, 0]))),
                             label=label or f"{self.case.name} (BVP)")
 
 

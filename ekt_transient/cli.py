@@ -159,6 +159,31 @@ def cmd_run(args) -> int:
     return EXIT_OK
 
 
+def cmd_bvp(args) -> int:
+    from .bvp import BVPError, solve_bvp_case
+    from .io import read_result, write_result
+    from .stepper import ConvergenceError
+
+    case = case_from_args(args)
+    path = output_path(args)
+    eps_i = _positive(args.eps_i, "--eps-i") if args.eps_i else None
+    factor = _positive(args.eps_factor, "--eps-factor")
+    if eps_i is None and factor <= 1.0:
+        raise UsageError(f"--eps-factor = {args.eps_factor} is outside (1, inf)")
+    guess = read_result(args.guess) if args.guess else None
+    try:
+        result = solve_bvp_case(case, guess=guess, eps_i=eps_i, interface=args.interface,
+                                eps_factor=factor)
+    except (BVPError, ConvergenceError) as exc:
+        print(f"error: BVP not solved: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    write_result(path, result)
+    print(f"wrote {path}: delta = {result.delta:.3f}, h = {result.h:.3f}, p(0) = {result.p[0]:.4f}, "
+          f"u_top = {result.u[-1]:.4f}, eps_i = {result.stats['eps_i']:.2e}, "
+          f"{result.stats['nodes']} nodes, {result.stats['wall_time']:.2f} s")
+    return EXIT_OK
+
+
 def cmd_steady(args) -> int:
     from .io import write_result
     from .progress import Progress
@@ -206,6 +231,19 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("-o", "--output", default="history.npz", help="history (.npz)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=cmd_run)
+    bvp = sub.add_parser("bvp", help="the paper's two-region steady BVP (solve_bvp), seeded by"
+                         " the transient")
+    add_case_arguments(bvp)
+    bvp.add_argument("--guess", metavar="FILE", help="initial guess: any steady result"
+                     " (default: ekt steady at N = 400)")
+    bvp.add_argument("--eps-i", metavar="X", help="nu_c - nu where the collisional region"
+                     " starts (default: --eps-factor times the singular gap)")
+    bvp.add_argument("--eps-factor", metavar="K", default="2", help="multiple of the"
+                     " near-singular gap at the interface temperature (default 2)")
+    bvp.add_argument("--interface", choices=("pressure", "volume_fraction"), default="pressure",
+                     help="continuity of p (consistent, default) or of nu (the paper's literal form)")
+    bvp.add_argument("-o", "--output", default="bvp.npz", help="result (.npz or .csv)")
+    bvp.set_defaults(func=cmd_bvp)
     steady = sub.add_parser("steady", help="steady state by pseudo-time relaxation from the"
                             " loose packing")
     add_case_arguments(steady)
