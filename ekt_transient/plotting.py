@@ -24,16 +24,21 @@ def result_label(result: SteadyResult) -> str:
 
 
 def profile_figure(results: list[SteadyResult], markers: list[bool] | None = None):
-    """Draw the five panels; ``markers[i]`` draws result i as markers instead of a line."""
+    """Draw the five panels; ``markers[i]`` draws result i as (about 60) markers instead
+    of a line, in the colour of the line drawn before it (e.g. transient, then BVP)."""
     markers = markers or [False] * len(results)
     fig, axes = plt.subplots(1, len(PANELS), figsize=(16, 5.2), sharey=True)
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for index, (result, as_markers) in enumerate(zip(results, markers)):
+    index = -1
+    for result, as_markers in zip(results, markers):
+        if not as_markers or index < 0:
+            index += 1
         colour = colours[index % len(colours)]
         style = dict(ls="none", marker="o", ms=3, mfc="none") if as_markers else dict(lw=1.6)
+        every = max(1, len(result.z) // 60) if as_markers else 1
         for ax, (key, title, log) in zip(axes, PANELS):
-            values = np.asarray(getattr(result, key), dtype=float)
-            z = np.asarray(result.z, dtype=float)
+            values = np.asarray(getattr(result, key), dtype=float)[::every]
+            z = np.asarray(result.z, dtype=float)[::every]
             if log:
                 keep = values > 0
                 ax.semilogx(values[keep], z[keep], color=colour, **style,

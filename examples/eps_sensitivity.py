@@ -1,0 +1,55 @@
+"""Sensitivity of the BVP to where the collisional region is stopped (eps_i), and the
+pressure jump left by the paper's literal nu-continuity, for the three paper cases.
+
+    python examples/eps_sensitivity.py
+"""
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from ekt_transient import load_case  # noqa: E402
+from ekt_transient.bvp import BVPError, solve_bvp_case  # noqa: E402
+from ekt_transient.steady import solve_steady  # noqa: E402
+
+CASES = ["paper_M25_theta30_W30", "paper_M25_theta25_W30", "paper_M37_theta35_W20"]
+
+
+def row(tag, r, hydro):
+    flux = np.trapezoid(r.nu * r.u, r.z)
+    jump = r.stats.get("pressure_jump", 0.0)
+    return (f"{tag:<26} eps_i {r.stats.get('eps_i', math.nan):8.2e}  delta {r.delta:8.4f}  "
+            f"h {r.h:8.4f}  s(0) {r.s[0]:7.4f}  u_top {r.u[-1]:8.4f}  flux {flux:8.4f}  "
+            f"p(0)/(p_h+M cos) - 1 {r.p[0] / hydro - 1:+.2e}  jump {jump:+.3e}")
+
+
+def main():
+    for name in CASES:
+        case = load_case(ROOT / "runs" / f"{name}.toml")
+        fine = solve_steady(case, cells=1600)
+        guess = solve_steady(case, cells=400)
+        hydro = lambda r: r.p_h + case.M * math.cos(case.theta)
+        print(f"\n{name}")
+        print(row("transient N=1600", fine, hydro(fine)))
+        runs = [("p-continuous, 1.2 x gap", dict(eps_factor=1.2)),
+                ("p-continuous, 2 x gap", dict(eps_factor=2.0)),
+                ("p-continuous, 4 x gap", dict(eps_factor=4.0))]
+        runs += [(f"p-continuous, eps {e:g}", dict(eps_i=e)) for e in (1e-6, 3e-6, 1e-5)]
+        runs += [(f"nu-continuous, eps {e:g}", dict(eps_i=e, interface="volume_fraction"))
+                 for e in (1e-6, 1e-5, 1e-4)]
+        for tag, kw in runs:
+            try:
+                r = solve_bvp_case(case, guess=guess, **kw)
+                print(row(tag, r, hydro(r)))
+            except BVPError as exc:
+                print(f"{tag:<26} not solved: {exc}")
+
+
+if __name__ == "__main__":
+    main()
