@@ -133,8 +133,12 @@ class TwoRegionBVP:
         delta, h = params
         out = np.empty_like(Y)
         bed, coll = Y[:NV], Y[NV:]
-        rhs_bed(np.ascontiguousarray(bed), self.prm, out[:NV])
-        rhs_coll(np.ascontiguousarray(coll), self.prm, out[NV:])
+        try:
+            rhs_bed(np.ascontiguousarray(bed), self.prm, out[:NV])
+            rhs_coll(np.ascontiguousarray(coll), self.prm, out[NV:])
+        except ZeroDivisionError:
+            # a Newton trial outside the closures' domain: let solve_bvp see it fail
+            out[:] = np.nan
         out[:NV] *= delta
         out[NV:] *= (h - delta)
         return out
@@ -244,7 +248,10 @@ def solve_bvp_case(case: Case, guess: SteadyResult | None = None, eps_i: float |
         guess = solve_steady(case, cells=guess_cells)
     problem = TwoRegionBVP(case, eps_i=eps_i, interface=interface, eps_factor=eps_factor)
     xi, Y, params = problem.guess_from(guess)
-    sol = solve_bvp(problem.fun, problem.bc, xi, Y, p=params, tol=tol, max_nodes=max_nodes)
+    try:
+        sol = solve_bvp(problem.fun, problem.bc, xi, Y, p=params, tol=tol, max_nodes=max_nodes)
+    except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
+        raise BVPError(f"solve_bvp failed for {case.name}: {exc}") from None
     if not sol.success:
         raise BVPError(f"solve_bvp did not converge for {case.name}: {sol.message} "
                        f"(max rms residual {np.max(sol.rms_residuals):.2e}, {len(sol.x)} nodes)")

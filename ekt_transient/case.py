@@ -36,14 +36,35 @@ def _spec(default, lo=None, hi=None, lo_closed=False, hi_closed=False, kind="flo
 
 @dataclass(frozen=True)
 class Control:
-    """The control parameters of a flow: mass hold-up, inclination and sidewall spacing."""
+    """The control parameters of a flow: mass hold-up, inclination and sidewall spacing.
+
+    ``inclination_deg`` is a number or a schedule ``[[t0, theta0], [t1, theta1], ...]``
+    (piecewise linear in time, constant outside); steady solvers use its final angle."""
     mass_holdup: float = _spec(None, 0.0, None, doc="M, mass per unit basal area")
-    inclination_deg: float = _spec(None, 0.0, 90.0, doc="theta, degrees")
+    inclination_deg: float = _spec(None, 0.0, 90.0, kind="angle", doc="theta, degrees")
     wall_spacing: float = _spec(None, 0.0, None, doc="W, sidewall separation")
+    schedule: tuple | None = None
 
     @property
     def theta(self) -> float:
         return math.radians(self.inclination_deg)
+
+    def inclination_at(self, t: float) -> float:
+        """theta(t) in degrees."""
+        if self.schedule is None:
+            return self.inclination_deg
+        times = [p[0] for p in self.schedule]
+        angles = [p[1] for p in self.schedule]
+        return float(_interp(t, times, angles))
+
+
+def _interp(t, xs, ys):
+    if t <= xs[0]:
+        return ys[0]
+    for k in range(1, len(xs)):
+        if t <= xs[k]:
+            return ys[k - 1] + (ys[k] - ys[k - 1]) * (t - xs[k - 1]) / (xs[k] - xs[k - 1])
+    return ys[-1]
 
 
 @dataclass(frozen=True)
@@ -113,8 +134,18 @@ class Case:
         return case_from_dict(data, name=self.name)
 
     def to_dict(self) -> dict:
-        return {"case": asdict(self.control), "material": asdict(self.material),
+        control = asdict(self.control)
+        schedule = control.pop("schedule")
+        if schedule is not None:
+            control["inclination_deg"] = [list(p) for p in schedule]
+        return {"case": control, "material": asdict(self.material),
                 "initial": asdict(self.initial), "numerics": asdict(self.numerics)}
+
+    def with_schedule(self, schedule) -> "Case":
+        """The same case under a slope schedule [[t, theta], ...] (validated)."""
+        data = self.to_dict()
+        data["case"]["inclination_deg"] = [list(map(float, p)) for p in schedule]
+        return case_from_dict(data, name=self.name)
 
 
 def _fmt(x) -> str:
@@ -130,9 +161,30 @@ def _range_text(meta) -> str:
     return f"{left}, {right}"
 
 
-def _check_value(section: str, key: str, value, meta):
-    name = f"{section}.{key}"
+def _check_schedule(name, value, meta):
+    """[[t, theta], ...]: times >= 0 strictly increasing, every angle in range."""
+    if len(value) == 0:
+        raise CaseError(f"{name} = [] must be an angle or a schedule [[t, theta], ...]")
+    pairs = []
+    for k, pair in enumerate(value):
+        if not isinstance(pair, list) or len(pair) != 2:
+            raise CaseError(f"{name}[{k}] = {pair!r} must be a pair [t, theta]")
+        t = _check_value(f"{name}[{k}]", "t", pair[0], dict(meta, lo=0.0, hi=None, lo_closed=True,
+                                                               kind="float"), dotted=False)
+        th = _check_value(f"{name}[{k}]", "theta", pair[1], dict(meta, kind="float"), dotted=False)
+        if pairs and t <= pairs[-1][0]:
+            raise CaseError(f"{name}[{k}] time {_fmt(t)} must be after {_fmt(pairs[-1][0])}")
+        pairs.append((t, th))
+    return tuple(pairs)
+
+
+def _check_value(section: str, key: str, value, meta, dotted=True):
+    name = f"{section}.{key}" if dotted else f"{section} {key}"
     kind = meta["kind"]
+    if kind == "angle":
+        if isinstance(value, list):
+            return _check_schedule(name, value, meta)
+        kind = "float"
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise CaseError(f"{name} = {value!r} must be a{'n integer' if kind == 'int' else ' number'}"
                         f" in {_range_text(meta)}")
@@ -169,15 +221,21 @@ def case_from_dict(data: dict, name: str = "case") -> Case:
             raise CaseError(f"{section} must be a table, got {table!r}")
         known = {f.name: f for f in fields(cls)}
         for key in table:
-            if key not in known:
+            if key not in known or not known[key].metadata:
                 raise CaseError(f"unknown key {section}.{key}; allowed: " + ", ".join(known))
         values = {}
         for key, f in known.items():
+            if not f.metadata:
+                continue  # derived fields (the schedule)
             if key in table:
                 values[key] = _check_value(section, key, table[key], f.metadata)
             elif f.default is None:
                 raise CaseError(f"missing key {section}.{key} ({f.metadata['doc']}),"
                                 f" allowed range {_range_text(f.metadata)}")
+        if section == "case" and isinstance(values.get("inclination_deg"), tuple):
+            sched = values["inclination_deg"]
+            values["schedule"] = sched
+            values["inclination_deg"] = sched[-1][1]
         parts[section] = cls(**values)
     case = Case(control=parts["case"], material=parts["material"], initial=parts["initial"],
                 numerics=parts["numerics"], name=name)

@@ -117,45 +117,88 @@ def _positive(text, name, kind=float):
 def cmd_run(args) -> int:
     from pathlib import Path
 
-    from .dynamics import TransientProblem
-    from .history import History, output_times
+    from .controller import Run, RunSettings, dem_protocol
+    from .history import output_times
     from .io import read_result, write_result
     from .progress import Progress
-    from .stepper import ConvergenceError, TimeOptions, bdf2
+    from .stepper import ConvergenceError
 
-    case = case_from_args(args)
-    t_end = _positive(args.t_end, "--t-end")
-    snapshots = _positive(args.snapshots, "--snapshots", int) if args.snapshots else None
-    if snapshots is not None and snapshots < 2:
-        raise UsageError(f"--snapshots = {snapshots} is outside [2, inf)")
-    every = _positive(args.every, "--every") if args.every else None
     path = output_path(args, allowed=(".npz",))
     final = None
     if args.final:
         final = Path(args.final)
         if final.suffix.lower() not in (".npz", ".csv"):
             raise UsageError(f"--final {final} must end in .npz or .csv")
-    start = read_result(args.start) if args.start else None
-    times = output_times(t_end, snapshots, every)
-    progress = Progress(f"run {case.name} N={case.numerics.cells}", quiet=args.quiet)
-    problem = TransientProblem.for_case(case)
-    history = History(problem, times)
-    y0 = problem.loose_packing() if start is None else problem.from_profile(start)
+    every_ckpt = _positive(args.checkpoint_every, "--checkpoint-every") if args.checkpoint_every else None
+    checkpoint = args.checkpoint or (str(path.with_suffix("")) + ".ckpt.npz" if every_ckpt else None)
+    if args.restart:
+        if args.case or args.t_end or args.protocol or args.start:
+            raise UsageError("--restart takes the case, --t-end and the protocol from the checkpoint;"
+                             " give only -o (and --final, --quiet)")
+        run = Run.restart(args.restart, checkpoint=checkpoint)
+        case = run.case
+    else:
+        case = case_from_args(args)
+        if args.t_end is None:
+            raise UsageError("the following arguments are required: --t-end")
+        t_end = _positive(args.t_end, "--t-end")
+        snapshots = _positive(args.snapshots, "--snapshots", int) if args.snapshots else None
+        if snapshots is not None and snapshots < 2:
+            raise UsageError(f"--snapshots = {snapshots} is outside [2, inf)")
+        every = _positive(args.every, "--every") if args.every else None
+        if args.protocol == "dem":
+            case = dem_protocol(case, steep_deg=_angle(args.steep_deg, "--steep-deg"))
+        start = read_result(args.start) if args.start else None
+        run = Run(case, RunSettings(t_end, output_times(t_end, snapshots, every),
+                                    checkpoint=checkpoint, checkpoint_every=every_ckpt))
+    progress = Progress(f"run {case.name} N={run.problem.N}", quiet=args.quiet)
     try:
-        y, t, _, stats = bdf2(problem, y0, 0.0, t_end, TimeOptions(), observer=history.observe,
-                              progress=progress.physical)
+        y0 = None if args.restart or start is None else run.problem.from_profile(start)
+        history = run.run(y0, progress=progress.physical)
     except ConvergenceError as exc:
         progress.close()
         return report_failure(exc)
     progress.close()
     history.write(path)
+    y, t, stats = run.final
     if final is not None:
-        write_result(final, problem.to_result(y, t, stats, label=case.name))
+        write_result(final, run.problem.to_result(y, t, stats, label=case.name))
     d = history.diagnostics
     print(f"wrote {path}: {len(history.t)} snapshots to t = {t:.4g}, {stats.steps} steps "
           f"({stats.rejected} rejected), final delta = {d['delta'][-1]:.3f}, "
           f"h = {d['h'][-1]:.3f}, steady residual {d['steady_residual'][-1]:.2e}, "
           f"{stats.wall_time:.1f} s")
+    return EXIT_OK
+
+
+def _angle(text, name):
+    try:
+        value = float(text)
+    except ValueError:
+        raise UsageError(f"{name} = {text!r} must be a number in (0, 90)") from None
+    if not 0.0 < value < 90.0:
+        raise UsageError(f"{name} = {text} is outside (0, 90)")
+    return value
+
+
+def cmd_animate(args) -> int:
+    from .controller import read_history
+    from .plotting import animate_history
+
+    out = output_path(args, allowed=(".gif", ".mp4"))
+    history = read_history(args.history)
+    frames = animate_history(history, out, fps=int(_positive(args.fps, "--fps", int)))
+    print(f"wrote {out}: {frames} frames")
+    return EXIT_OK
+
+
+def cmd_spacetime(args) -> int:
+    from .controller import read_history
+    from .plotting import spacetime_figure
+
+    out = output_path(args, allowed=(".png", ".pdf", ".svg"))
+    spacetime_figure(read_history(args.history), out)
+    print(f"wrote {out}")
     return EXIT_OK
 
 
@@ -220,17 +263,33 @@ def build_parser() -> argparse.ArgumentParser:
     plot.set_defaults(func=cmd_plot)
     run = sub.add_parser("run", help="physical-time run of the full unsteady balances")
     add_case_arguments(run)
-    run.add_argument("--t-end", required=True, metavar="T", help="end time (units (d/g)^1/2)")
+    run.add_argument("--t-end", metavar="T", help="end time (units (d/g)^1/2)")
     cadence = run.add_mutually_exclusive_group()
     cadence.add_argument("--snapshots", metavar="K", help="number of snapshots (default 50)")
     cadence.add_argument("--every", metavar="DT", help="snapshot interval")
+    run.add_argument("--protocol", choices=("dem",), help="dem: the DEM preparation, a steep"
+                     " slope (--steep-deg, 70) for 10 time units, lowered to the case's over 10")
+    run.add_argument("--steep-deg", default="70", metavar="DEG", help="steep angle of --protocol dem")
     run.add_argument("--start", metavar="FILE", help="start from a steady result (.npz/.csv)"
                      " instead of the loose packing")
     run.add_argument("--final", metavar="FILE", help="also write the final state as a steady"
                      " result (.npz/.csv)")
+    run.add_argument("--checkpoint-every", metavar="DT", help="write a checkpoint every DT")
+    run.add_argument("--checkpoint", metavar="FILE", help="checkpoint file (default"
+                     " OUTPUT.ckpt.npz)")
+    run.add_argument("--restart", metavar="CKPT", help="continue a checkpointed run")
     run.add_argument("-o", "--output", default="history.npz", help="history (.npz)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=cmd_run)
+    anim = sub.add_parser("animate", help="animate a history: nu, u, T against z, interface")
+    anim.add_argument("history")
+    anim.add_argument("-o", "--output", required=True, help="bed.gif or bed.mp4")
+    anim.add_argument("--fps", default="12")
+    anim.set_defaults(func=cmd_animate)
+    st = sub.add_parser("spacetime", help="nu(z, t) with delta(t), h(t), flux(t), theta(t)")
+    st.add_argument("history")
+    st.add_argument("-o", "--output", required=True, help="figure (.png/.pdf/.svg)")
+    st.set_defaults(func=cmd_spacetime)
     bvp = sub.add_parser("bvp", help="the paper's two-region steady BVP (solve_bvp), seeded by"
                          " the transient")
     add_case_arguments(bvp)
@@ -261,7 +320,7 @@ def main(argv=None) -> int:
             parser.print_help()
             return EXIT_USAGE
         return args.func(args)
-    except (UsageError, CaseError, ResultFileError) as exc:
+    except (UsageError, CaseError, ResultFileError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:

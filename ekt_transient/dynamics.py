@@ -32,11 +32,17 @@ class TransientProblem:
         self.mc = column.centres
         self.M = column.M
         self.N = column.cells
+        self.set_time(0.0)
 
     @classmethod
     def for_case(cls, case: Case, cells: int | None = None) -> "TransientProblem":
         N = cells or case.numerics.cells
         return cls(case, Column.graded(case.M, N, case.numerics.grading, math.cos(case.theta)))
+
+    def set_time(self, t: float):
+        """Slope schedules: the kernels see theta(t) of the case."""
+        if self.case.control.schedule is not None:
+            self.set_inclination(self.case.control.inclination_at(t))
 
     def set_inclination(self, theta_deg: float):
         """Change the slope (slope protocols): only sin, cos, tan enter the kernels."""

@@ -226,6 +226,8 @@ def bdf2(problem, y0, t0, t_end, options: TimeOptions, observer=None, progress=N
             a1 = -(1.0 + omega) ** 2 / (1.0 + 2.0 * omega)
             a2 = omega ** 2 / (1.0 + 2.0 * omega)
             beta = (1.0 + omega) / (1.0 + 2.0 * omega)
+        if hasattr(problem, "set_time"):
+            problem.set_time(t)  # f_n below is at t_n; the corrector at t_n + dt
         history = -a1 * y - (a2 * y_prev if y_prev is not None else 0.0)
         # predictor: the quadratic through y_{n-1}, y_n with slope f_n at t_n (third order),
         # or the explicit Euler step on the first step
@@ -236,6 +238,8 @@ def bdf2(problem, y0, t0, t_end, options: TimeOptions, observer=None, progress=N
             c2 = (y_prev - y + f_n * dt_prev) / dt_prev ** 2
             y_pred = y + f_n * dt + c2 * dt ** 2
         z = y_pred.copy()
+        if hasattr(problem, "set_time"):
+            problem.set_time(t + dt)
         w = _weights(problem, y, options)
         ok = False
         f = None

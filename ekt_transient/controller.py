@@ -1,0 +1,152 @@
+"""The run loop of physical-time runs: output cadence, checkpoints and restarts.
+
+case -> TransientProblem -> bdf2 (stepper) -> History (snapshots) -> files.
+
+A checkpoint holds the case (as TOML text), the run's settings, the integrator state and
+the history so far; ``restart`` continues it and reproduces the uninterrupted run (the
+same steps: checkpoint times are stopping points of the integrator in both).
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .case import Case, CaseError, case_from_dict, dump_toml
+from .dynamics import TransientProblem
+from .history import DIAGNOSTICS, SNAPSHOT_FIELDS, History
+from .io import ResultFileError, atomic_write_bytes, npz_bytes
+from .stepper import TimeOptions, bdf2
+
+DEM_STEEP_DEG = 70.0
+DEM_STEEP_TIME = 10.0   # at 70 deg the loose packing is bed-free and fully sheared by then
+DEM_RAMP_TIME = 10.0
+
+
+def dem_protocol(case: Case, steep_deg: float = DEM_STEEP_DEG, steep_time: float = DEM_STEEP_TIME,
+                 ramp_time: float = DEM_RAMP_TIME) -> Case:
+    """The DEM preparation of the paper: flow at a steep angle until the column is fully
+    mobile, then lower the slope to the case's angle; the bed then forms from the base."""
+    final = case.control.inclination_deg
+    return case.with_schedule([[0.0, steep_deg], [steep_time, steep_deg],
+                               [steep_time + ramp_time, final]])
+
+
+@dataclass
+class RunSettings:
+    t_end: float
+    output_times: np.ndarray
+    checkpoint: str | None = None
+    checkpoint_every: float | None = None
+
+
+class Run:
+    def __init__(self, case: Case, settings: RunSettings, cells: int | None = None):
+        self.case = case
+        self.settings = settings
+        self.problem = TransientProblem.for_case(case, cells)
+        self.history = History(self.problem, settings.output_times)
+        self.next_checkpoint = (settings.checkpoint_every if settings.checkpoint_every
+                                else math.inf)
+        self.state = None     # integrator state to resume from
+        self.options = TimeOptions()
+        self.result = None
+
+    # bdf2 observer: snapshots and checkpoints are both stopping points
+    def observe(self, t, y, dt, y_prev, dt_prev):
+        nxt = self.history.observe(t, y)
+        if self.settings.checkpoint and t >= self.next_checkpoint * (1 - 1e-12):
+            self.write_checkpoint(t, y, dt, y_prev, dt_prev)
+            while self.next_checkpoint <= t * (1 + 1e-12):
+                self.next_checkpoint += self.settings.checkpoint_every
+        stops = [s for s in (nxt, self.next_checkpoint) if s is not None and math.isfinite(s)]
+        return min(stops) if stops else None
+
+    def run(self, y0=None, progress=None):
+        if self.state is None:
+            y0 = self.problem.loose_packing() if y0 is None else y0
+            t0 = 0.0
+        else:
+            y0, t0 = None, self.state[0]
+        y, t, (dt, y_prev, dt_prev), stats = bdf2(
+            self.problem, y0, t0, self.settings.t_end, self.options, observer=self.observe,
+            progress=progress, state=self.state)
+        self.final = (y, t, stats)
+        return self.history
+
+    # ------------------------------------------------------------ checkpoints
+    def write_checkpoint(self, t, y, dt, y_prev, dt_prev):
+        h = self.history
+        data = dict(
+            kind=np.asarray("ekt_transient checkpoint"), case_toml=np.asarray(dump_toml(self.case)),
+            case_name=np.asarray(self.case.name), cells=np.asarray(self.problem.N),
+            t_end=np.asarray(self.settings.t_end), output_times=np.asarray(self.settings.output_times),
+            checkpoint_every=np.asarray(self.settings.checkpoint_every),
+            next_checkpoint=np.asarray(self.next_checkpoint),
+            t=np.asarray(t), dt=np.asarray(dt), y=y,
+            y_prev=y_prev if y_prev is not None else np.zeros(0),
+            dt_prev=np.asarray(dt_prev if dt_prev is not None else math.nan),
+            history_next=np.asarray(h._next), history_t=np.asarray(h.t),
+        )
+        for k in SNAPSHOT_FIELDS:
+            data[f"history_{k}"] = np.asarray(h.profiles[k]).reshape(len(h.t), -1)
+        for k in DIAGNOSTICS:
+            data[f"history_d_{k}"] = np.asarray(h.diagnostics[k], dtype=float)
+        atomic_write_bytes(self.settings.checkpoint, npz_bytes(data))
+
+    @classmethod
+    def restart(cls, path, checkpoint: str | None = None) -> "Run":
+        path = Path(path)
+        if not path.exists():
+            raise ResultFileError(f"checkpoint {path} does not exist")
+        try:
+            with np.load(path, allow_pickle=False) as d:
+                data = {k: d[k] for k in d.files}
+        except Exception as exc:
+            raise ResultFileError(f"checkpoint {path} cannot be read: {exc}") from None
+        if str(data.get("kind", "")) != "ekt_transient checkpoint":
+            raise ResultFileError(f"{path} is not an ekt_transient checkpoint")
+        try:
+            case = case_from_dict(tomllib.loads(str(data["case_toml"])), name=str(data["case_name"]))
+        except (tomllib.TOMLDecodeError, CaseError) as exc:
+            raise ResultFileError(f"checkpoint {path} holds a bad case: {exc}") from None
+        every = float(data["checkpoint_every"])
+        settings = RunSettings(float(data["t_end"]), data["output_times"],
+                               checkpoint=checkpoint or str(path), checkpoint_every=every)
+        run = cls(case, settings, cells=int(data["cells"]))
+        run.next_checkpoint = float(data["next_checkpoint"])
+        y_prev = data["y_prev"] if data["y_prev"].size else None
+        dt_prev = float(data["dt_prev"])
+        run.state = (float(data["t"]), float(data["dt"]), data["y"], y_prev,
+                     None if math.isnan(dt_prev) else dt_prev)
+        h = run.history
+        h._next = int(data["history_next"])
+        h.t = list(map(float, data["history_t"]))
+        for k in SNAPSHOT_FIELDS:
+            h.profiles[k] = list(data[f"history_{k}"])
+        for k in DIAGNOSTICS:
+            h.diagnostics[k] = list(data[f"history_d_{k}"])
+        if run.problem.case.control.schedule is not None:
+            run.problem.set_time(run.state[0])
+        return run
+
+
+def read_history(path) -> dict:
+    """Read a history written by ``ekt run`` (checks the contract)."""
+    path = Path(path)
+    if not path.exists():
+        raise ResultFileError(f"history {path} does not exist")
+    try:
+        with np.load(path, allow_pickle=False) as d:
+            data = {k: d[k] for k in d.files}
+    except Exception as exc:
+        raise ResultFileError(f"history {path} cannot be read: {exc}") from None
+    missing = [k for k in ("t",) + SNAPSHOT_FIELDS + DIAGNOSTICS if k not in data]
+    if missing:
+        raise ResultFileError(f"history {path} lacks {', '.join(missing)}")
+    if data["t"].size == 0:
+        raise ResultFileError(f"history {path} has no snapshots")
+    return data
