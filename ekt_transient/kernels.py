@@ -400,9 +400,13 @@ def dynamic_rhs(y, dm, mc, M, prm, f):
         sig[i] = (4.0 / 3.0) * cell_diag[i, ETA] * nu[i] * dv[i] / dm[i]
     for i in range(N):
         normal = cell_diag[i, PCELL] - sig[i]
+        # compression work on the fluctuation energy: the rate-dependent (collisional) part
+        # of the pressure only; the elastic part a_el (nu - nu_c) k_n of the bed stores its
+        # work reversibly in the contacts
+        elastic = prm[AEL] * (nu[i] - prm[NUC]) * prm[KN] if nu[i] >= prm[NUC] else 0.0
         f[4 * i] = -nu[i] * dv[i] / dm[i]
         energy = (-(face_diag[i + 1, QFACE] - face_diag[i, QFACE]) + cell_diag[i, PROD]
-                  - cell_diag[i, GAMMA] - normal * dv[i])
+                  - cell_diag[i, GAMMA] - (normal - elastic) * dv[i])
         f[4 * i + 1] = energy / (1.5 * dm[i] * T[i])
         f[4 * i + 2] = (face_diag[i + 1, SFACE] - face_diag[i, SFACE] + dm[i] * prm[SIN]
                         - cell_diag[i, WALLF]) / dm[i]

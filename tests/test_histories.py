@@ -1,0 +1,151 @@
+"""Bed formation in time: slope protocols, histories, animation, space-time diagrams,
+checkpoint/restart (including a run killed with SIGKILL) and atomic outputs."""
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from conftest import RUNS
+from ekt_transient import paper_case
+from ekt_transient.controller import Run, RunSettings, dem_protocol, read_history
+from ekt_transient.history import DIAGNOSTICS, output_times
+from ekt_transient.steady import solve_steady
+
+CASE30 = RUNS / "paper_M25_theta30_W30.toml"
+
+
+def tilt(theta_to, t_end=40.0, N=100):
+    case = paper_case(25.0, 30.0, 30.0)
+    start = solve_steady(case, cells=N)
+    run = Run(case.with_schedule([[0.0, 30.0], [5.0, theta_to]]),
+              RunSettings(t_end, output_times(t_end, 21)), cells=N)
+    history = run.run(run.problem.from_profile(start))
+    return np.array(history.t), np.array(history.diagnostics["delta"]), history
+
+
+def test_bed_grows_when_the_slope_is_lowered_and_erodes_when_raised():
+    t, d_low, h_low = tilt(27.0)
+    _, d_high, _ = tilt(33.0)
+    assert d_low[-1] > d_low[0] + 1.0           # deposition
+    assert d_high[-1] < d_high[0] - 1.0         # erosion
+    assert np.all(np.diff(d_low[t > 6]) > -0.05) and np.all(np.diff(d_high[t > 6]) < 0.05)
+    assert h_low.diagnostics["theta_deg"][0] == pytest.approx(30.0)
+    assert h_low.diagnostics["theta_deg"][-1] == pytest.approx(27.0)
+    assert np.max(np.abs(np.array(h_low.diagnostics["mass"]) - 25.0)) < 1e-12 * 25
+
+
+@pytest.mark.slow
+def test_dem_protocol_ends_at_the_flowing_steady_state():
+    from test_bvp import differences
+    N = 200
+    case = paper_case(25.0, 30.0, 30.0)
+    target = solve_steady(case, cells=N)
+    run = Run(dem_protocol(case), RunSettings(3000.0, output_times(3000.0, 31)), cells=N)
+    history = run.run()
+    y, t, stats = run.final
+    final = run.problem.to_result(y, t, stats)
+    assert history.diagnostics["theta_deg"][-1] == pytest.approx(30.0)
+    d = differences(final, target)
+    for key, limit in dict(p=5e-3, s=5e-3, nu=5e-3, u=0.02, delta=1.0, h=0.01, s0=0.01,
+                           u_top=0.01, flux=0.01).items():
+        assert d[key] <= limit, (key, d[key])
+
+
+def test_history_contract_animation_and_spacetime(tmp_path, ekt):
+    out = tmp_path / "h.npz"
+    proc = ekt("run", CASE30, "--cells", 50, "--protocol", "dem", "--t-end", 30,
+               "--snapshots", 100, "-o", out, "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    h = read_history(out)
+    assert h["t"].shape == (100,) and h["z"].shape == (100, 50)
+    for key in DIAGNOSTICS:
+        assert h[key].shape == (100,), key
+    assert np.isnan(h["delta"][5]) and np.isfinite(h["delta"][-1])   # bed-free at 70 deg, then a bed
+    assert h["theta_deg"][0] == pytest.approx(70.0) and h["theta_deg"][-1] == pytest.approx(30.0)
+    assert np.max(np.abs(h["mass"] - 25.0)) < 1e-12 * 25
+    gif = tmp_path / "a.gif"
+    proc = ekt("animate", out, "-o", gif)
+    assert proc.returncode == 0, proc.stderr
+    from PIL import Image
+    with Image.open(gif) as im:
+        assert im.n_frames >= 100
+    png = tmp_path / "st.png"
+    assert ekt("spacetime", out, "-o", png).returncode == 0
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.gif", "h.npz", "st.png"]
+
+
+def test_mp4_without_ffmpeg_is_a_clear_message(tmp_path, ekt, monkeypatch):
+    import shutil
+    out = tmp_path / "h.npz"
+    assert ekt("run", CASE30, "--cells", 20, "--t-end", 0.5, "--snapshots", 3, "-o", out,
+               "--quiet").returncode == 0
+    have_ffmpeg = shutil.which("ffmpeg") is not None
+    try:
+        import imageio_ffmpeg  # noqa: F401
+        have_ffmpeg = True
+    except ImportError:
+        pass
+    proc = ekt("animate", out, "-o", tmp_path / "a.mp4")
+    if have_ffmpeg:
+        assert proc.returncode == 0
+    else:
+        assert proc.returncode == 2 and "MP4 needs ffmpeg" in proc.stderr
+        assert not (tmp_path / "a.mp4").exists()
+
+
+def run_cli(args, **kw):
+    return subprocess.Popen([sys.executable, "-m", "ekt_transient", *map(str, args)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, **kw)
+
+
+def test_restart_after_sigkill_reproduces_the_uninterrupted_run(tmp_path):
+    common = ["--cells", 40, "--t-end", 6, "--snapshots", 13, "--checkpoint-every", 0.5, "--quiet"]
+    full = tmp_path / "full.npz"
+    p = run_cli(["run", CASE30, *common, "-o", full])
+    assert p.wait() == 0, p.stderr.read()
+    killed = tmp_path / "killed.npz"
+    ckpt = tmp_path / "killed.ckpt.npz"
+    p = run_cli(["run", CASE30, *common, "-o", killed])
+    deadline = time.time() + 120
+    while not ckpt.exists() and time.time() < deadline and p.poll() is None:
+        time.sleep(0.05)
+    time.sleep(0.3)
+    assert p.poll() is None, "run finished before it could be killed"
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait()
+    assert not killed.exists()                      # no half-written history
+    np.load(ckpt)                                   # the checkpoint is whole
+    restarted = tmp_path / "restarted.npz"
+    p = run_cli(["run", "--restart", ckpt, "-o", restarted, "--quiet"])
+    assert p.wait() == 0, p.stderr.read()
+    a, b = read_history(full), read_history(restarted)
+    assert a["t"].shape == b["t"].shape
+    for key in ("t", "z", "nu", "u", "T", "p", "s", "delta", "h", "flux"):
+        x, y = np.nan_to_num(a[key]), np.nan_to_num(b[key])
+        assert np.max(np.abs(x - y)) <= 1e-10 * max(1.0, np.max(np.abs(x))), key
+
+
+def test_restart_refuses_bad_checkpoints(tmp_path, ekt):
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, x=np.zeros(3))
+    proc = ekt("run", "--restart", bad, "-o", tmp_path / "o.npz")
+    assert proc.returncode == 2 and "not an ekt_transient checkpoint" in proc.stderr
+    proc = ekt("run", "--restart", tmp_path / "none.npz", "-o", tmp_path / "o.npz")
+    assert proc.returncode == 2 and "does not exist" in proc.stderr
+    proc = ekt("run", CASE30, "--restart", bad, "-o", tmp_path / "o.npz")
+    assert proc.returncode == 2 and "--restart takes the case" in proc.stderr
+
+
+def test_schedule_validation_through_the_cli(tmp_path, ekt):
+    f = tmp_path / "s.toml"
+    f.write_text(CASE30.read_text().replace("inclination_deg = 30.0", "inclination_deg = [[0, 30], [0, 25]]"))
+    proc = ekt("check", f)
+    assert proc.returncode == 2 and "case.inclination_deg[1] time 0 must be after 0" in proc.stderr
+    f.write_text(CASE30.read_text().replace("inclination_deg = 30.0", "inclination_deg = [[0, 30], [5, 95]]"))
+    proc = ekt("check", f)
+    assert proc.returncode == 2 and "case.inclination_deg[1] theta = 95 is outside (0, 90)" in proc.stderr
