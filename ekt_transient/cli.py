@@ -129,6 +129,8 @@ def cmd_run(args) -> int:
         final = Path(args.final)
         if final.suffix.lower() not in (".npz", ".csv"):
             raise UsageError(f"--final {final} must end in .npz or .csv")
+    if args.netcdf and not args.netcdf.lower().endswith(".nc"):
+        raise UsageError(f"--netcdf {args.netcdf} must end in .nc")
     every_ckpt = _positive(args.checkpoint_every, "--checkpoint-every") if args.checkpoint_every else None
     checkpoint = args.checkpoint or (str(path.with_suffix("")) + ".ckpt.npz" if every_ckpt else None)
     if args.restart:
@@ -160,6 +162,10 @@ def cmd_run(args) -> int:
         return report_failure(exc)
     progress.close()
     history.write(path)
+    if args.netcdf:
+        from .history import write_netcdf
+
+        write_netcdf(args.netcdf, history.arrays())
     y, t, stats = run.final
     if final is not None:
         write_result(final, run.problem.to_result(y, t, stats, label=case.name))
@@ -274,6 +280,7 @@ def build_parser() -> argparse.ArgumentParser:
                      " instead of the loose packing")
     run.add_argument("--final", metavar="FILE", help="also write the final state as a steady"
                      " result (.npz/.csv)")
+    run.add_argument("--netcdf", metavar="FILE", help="also write the history as NetCDF (.nc)")
     run.add_argument("--checkpoint-every", metavar="DT", help="write a checkpoint every DT")
     run.add_argument("--checkpoint", metavar="FILE", help="checkpoint file (default"
                      " OUTPUT.ckpt.npz)")

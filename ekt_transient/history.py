@@ -103,3 +103,50 @@ def output_times(t_end: float, snapshots: int | None = None, every: float | None
         k = snapshots or 50
         times = list(np.linspace(0.0, t_end, k))
     return sorted(set(float(t) for t in times))
+
+
+UNITS = dict(t="(d/g)^1/2", z="d", nu="1", u="(g d)^1/2", T="g d", p="rho_p g d", s="rho_p g d",
+             delta="d", h="d", flux="rho_p d (g d)^1/2", mass="rho_p d",
+             kinetic="rho_p g d^2", fluctuation="rho_p g d^2", production="rho_p (g d)^3/2",
+             dissipation="rho_p (g d)^3/2", wall_work="rho_p (g d)^3/2",
+             top_energy_flux="rho_p (g d)^3/2", top_work="rho_p (g d)^3/2", theta_deg="degree",
+             steady_residual="1")
+
+
+def write_netcdf(path, arrays: dict) -> None:
+    """The history as NetCDF (classic format via scipy.io): dimensions (time, cell),
+    units as attributes; written to a temporary file and renamed."""
+    import os
+    import tempfile
+    from pathlib import Path
+
+    from scipy.io import netcdf_file
+
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(suffix=".nc", dir=path.parent if str(path.parent) else ".")
+    os.close(fd)
+    try:
+        with netcdf_file(tmp, "w") as nc:
+            nc.title = "ekt_transient history"
+            nc.mass_holdup = float(arrays["M"])
+            nc.wall_spacing = float(arrays["W"])
+            K, N = arrays["z"].shape
+            nc.createDimension("time", K)
+            nc.createDimension("cell", N)
+            var = nc.createVariable("t", "d", ("time",))
+            var[:] = arrays["t"]
+            var.units = UNITS["t"]
+            for key in SNAPSHOT_FIELDS:
+                var = nc.createVariable(key, "d", ("time", "cell"))
+                var[:] = arrays[key]
+                var.units = UNITS[key]
+            for key in DIAGNOSTICS:
+                var = nc.createVariable(key, "d", ("time",))
+                var[:] = arrays[key]
+                var.units = UNITS[key]
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise

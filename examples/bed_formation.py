@@ -1,0 +1,48 @@
+"""Watch an erodible bed form: the paper's DEM preparation (a loose packing flowing at 70
+deg until fully mobile, then the slope lowered to 30 deg) run to the flowing steady state,
+with an animation and a space-time diagram.  About a minute from a clean checkout.
+
+    python examples/bed_formation.py [--out bed_formation] [--cells 100] [--t-end 600]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from ekt_transient import load_case  # noqa: E402
+from ekt_transient.controller import Run, RunSettings, dem_protocol  # noqa: E402
+from ekt_transient.plotting import animate_history, spacetime_figure  # noqa: E402
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="bed_formation")
+    ap.add_argument("--cells", type=int, default=100)
+    ap.add_argument("--t-end", type=float, default=600.0)
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    case = dem_protocol(load_case(ROOT / "runs" / "paper_M25_theta30_W30.toml"))
+    # dense output while the bed forms, sparse afterwards
+    times = np.unique(np.concatenate([np.linspace(0, 60, 121), np.linspace(60, args.t_end, 40)]))
+    run = Run(case, RunSettings(args.t_end, times), cells=args.cells)
+    history = run.run()
+    history.write(out / "history.npz")
+    arrays = history.arrays()
+    d = arrays["delta"]
+    first = arrays["t"][np.argmax(np.isfinite(d))]
+    print(f"bed first seen at t = {first:.1f}; delta = {d[-1]:.2f}, h = {arrays['h'][-1]:.2f} "
+          f"at t = {arrays['t'][-1]:.0f}")
+    frames = animate_history(arrays, out / "bed.gif")
+    spacetime_figure(arrays, out / "spacetime.png")
+    print(f"wrote {out}/history.npz, bed.gif ({frames} frames), spacetime.png")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,51 @@
+"""Raise and lower the slope under a flowing steady state and watch the bed erode and grow:
+(25, 30 deg, 30) at steady state, tilted to 33 deg (the bed erodes), back to 30, then to
+27 deg (the bed grows).  Under a minute from a clean checkout.
+
+    python examples/tilt.py [--out tilt] [--cells 100]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from ekt_transient import load_case  # noqa: E402
+from ekt_transient.controller import Run, RunSettings  # noqa: E402
+from ekt_transient.history import output_times  # noqa: E402
+from ekt_transient.plotting import spacetime_figure  # noqa: E402
+from ekt_transient.steady import solve_steady  # noqa: E402
+
+SCHEDULE = [[0, 30], [10, 33], [150, 33], [160, 30], [300, 30], [310, 27], [450, 27]]
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="tilt")
+    ap.add_argument("--cells", type=int, default=100)
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    case = load_case(ROOT / "runs" / "paper_M25_theta30_W30.toml")
+    start = solve_steady(case, cells=args.cells)
+    t_end = float(SCHEDULE[-1][0])
+    run = Run(case.with_schedule(SCHEDULE), RunSettings(t_end, output_times(t_end, 181)),
+              cells=args.cells)
+    history = run.run(run.problem.from_profile(start))
+    arrays = history.arrays()
+    history.write(out / "history.npz")
+    for t_mark in (0, 150, 300, 450):
+        k = int(np.argmin(np.abs(arrays["t"] - t_mark)))
+        print(f"t = {arrays['t'][k]:5.0f}  theta = {arrays['theta_deg'][k]:4.1f}  "
+              f"delta = {arrays['delta'][k]:6.2f}  flux = {arrays['flux'][k]:6.2f}")
+    spacetime_figure(arrays, out / "spacetime.png")
+    print(f"wrote {out}/history.npz, spacetime.png")
+
+
+if __name__ == "__main__":
+    main()
