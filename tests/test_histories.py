@@ -149,3 +149,18 @@ def test_schedule_validation_through_the_cli(tmp_path, ekt):
     f.write_text(CASE30.read_text().replace("inclination_deg = 30.0", "inclination_deg = [[0, 30], [5, 95]]"))
     proc = ekt("check", f)
     assert proc.returncode == 2 and "case.inclination_deg[1] theta = 95 is outside (0, 90)" in proc.stderr
+
+
+def test_netcdf_history_has_named_dimensions_and_units(tmp_path, ekt):
+    from scipy.io import netcdf_file
+    out, nc = tmp_path / "h.npz", tmp_path / "h.nc"
+    proc = ekt("run", CASE30, "--cells", 20, "--t-end", 0.5, "--snapshots", 4, "-o", out,
+               "--netcdf", nc, "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    with netcdf_file(nc, "r", mmap=False) as f:
+        assert f.dimensions == {"time": 4, "cell": 20}
+        assert f.variables["nu"].dimensions == ("time", "cell")
+        assert f.variables["T"].units == b"g d" and f.variables["t"].units == b"(d/g)^1/2"
+        np.testing.assert_allclose(f.variables["nu"][:], read_history(out)["nu"])
+    proc = ekt("run", CASE30, "--t-end", 1, "--netcdf", tmp_path / "x.cdf", "-o", tmp_path / "y.npz")
+    assert proc.returncode == 2 and "must end in .nc" in proc.stderr
