@@ -256,3 +256,52 @@ def solve_bvp_case(case: Case, guess: SteadyResult | None = None, eps_i: float |
         raise BVPError(f"solve_bvp did not converge for {case.name}: {sol.message} "
                        f"(max rms residual {np.max(sol.rms_residuals):.2e}, {len(sol.x)} nodes)")
     return problem.to_result(sol, time.perf_counter() - start)
+
+
+def solve_bvp_continued(case: Case, step_deg: float = 1.0, max_raise_deg: float = 12.0,
+                        guess_cells: int = 400, **kw) -> SteadyResult:
+    """The BVP where the transient guess alone does not converge: find the nearest steeper
+    slope (up to ``max_raise_deg``) at which ``ekt steady`` converges with a bed, solve the
+    BVP there, then continue it down to the case's slope in steps of ``step_deg``, each
+    solve seeded by the last.  Raises BVPError with the reason when that fails too."""
+    from .stepper import ConvergenceError
+
+    theta0 = case.theta_deg
+    try:
+        guess = solve_steady(case, cells=guess_cells)
+    except ConvergenceError as exc:
+        reason = f"the transient did not converge: {exc}"
+    else:
+        if not math.isfinite(guess.delta):
+            raise BVPError(f"{case.name}: the steady state has no erodible bed (h = {guess.h:.2f});"
+                           " the two-region BVP does not apply")
+        try:
+            return solve_bvp_case(case, guess=guess, **kw)
+        except BVPError as exc:
+            reason = str(exc)
+    start = None
+    raise_deg = step_deg
+    while raise_deg <= max_raise_deg + 1e-9:
+        steeper = case.with_overrides(**{"case.inclination_deg": min(theta0 + raise_deg, 89.0)})
+        try:
+            guess = solve_steady(steeper, cells=guess_cells)
+            if math.isfinite(guess.delta):
+                start = (raise_deg, solve_bvp_case(steeper, guess=guess, **kw))
+                break
+        except (BVPError, ConvergenceError):
+            pass
+        raise_deg += step_deg
+    if start is None:
+        raise BVPError(f"{case.name}: no converged start within {max_raise_deg:g} deg above "
+                       f"theta = {theta0:g} ({reason})")
+    raise_deg, result = start
+    while raise_deg > 1e-9:
+        raise_deg = max(0.0, raise_deg - step_deg)
+        here = case.with_overrides(**{"case.inclination_deg": theta0 + raise_deg})
+        try:
+            result = solve_bvp_case(here, guess=result, **kw)
+        except BVPError as exc:
+            raise BVPError(f"{case.name}: continuation in theta stopped at "
+                           f"{theta0 + raise_deg:g} deg: {exc}") from None
+    result.stats["continued_from_deg"] = theta0 + start[0]
+    return result

@@ -209,7 +209,7 @@ def cmd_spacetime(args) -> int:
 
 
 def cmd_bvp(args) -> int:
-    from .bvp import BVPError, solve_bvp_case
+    from .bvp import BVPError, solve_bvp_case, solve_bvp_continued
     from .io import read_result, write_result
     from .stepper import ConvergenceError
 
@@ -221,8 +221,12 @@ def cmd_bvp(args) -> int:
         raise UsageError(f"--eps-factor = {args.eps_factor} is outside (1, inf)")
     guess = read_result(args.guess) if args.guess else None
     try:
-        result = solve_bvp_case(case, guess=guess, eps_i=eps_i, interface=args.interface,
-                                eps_factor=factor)
+        if guess is not None:
+            result = solve_bvp_case(case, guess=guess, eps_i=eps_i, interface=args.interface,
+                                    eps_factor=factor)
+        else:  # the transient's steady state, continued in theta where that is not enough
+            result = solve_bvp_continued(case, eps_i=eps_i, interface=args.interface,
+                                         eps_factor=factor)
     except (BVPError, ConvergenceError) as exc:
         print(f"error: BVP not solved: {exc}", file=sys.stderr)
         return EXIT_FAILED

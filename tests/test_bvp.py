@@ -136,3 +136,24 @@ def test_refinement_brings_the_transient_to_the_bvp(case3):
     # flux at the singular point itself: the two limits differ slightly, so differences
     # fall and then level off (orders recorded in the issue note)
     assert min(orders.values()) > 0.7
+
+
+@pytest.mark.slow
+def test_continuation_in_theta_where_the_transient_alone_fails():
+    from ekt_transient.bvp import solve_bvp_continued
+    from ekt_transient.stepper import ConvergenceError
+    case = paper_case(30.0, 24.0, 30.0)
+    with pytest.raises(ConvergenceError):
+        solve_steady(case, cells=400)          # the direct route fails here ...
+    r = solve_bvp_continued(case)              # ... continuation from a steeper slope works
+    assert r.stats["continued_from_deg"] > 24.0
+    assert r.converged and r.theta_deg == 24.0
+    assert r.p[0] == pytest.approx(r.p_h + 30.0 * math.cos(math.radians(24.0)), rel=1e-6)
+    assert r.m[-1] == pytest.approx(30.0, rel=1e-6) and 0 < r.delta < r.h
+
+
+def test_bvp_cli_says_when_there_is_no_bed(tmp_path, ekt):
+    proc = ekt("bvp", "--M", 15, "--theta", 45, "--W", 15, "--cells", 100, "-o", tmp_path / "b.npz")
+    assert proc.returncode == 1
+    assert "no erodible bed" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "b.npz").exists()
