@@ -49,7 +49,6 @@ def newton_iteration_cost(case, N, repeat=20):
     solve) on the steady state: what one pseudo-step costs on the finest level."""
     import math
 
-    import numpy as np
     from scipy.linalg import solve_banded
 
     from ekt_transient.column import Column, pack

@@ -91,7 +91,6 @@ def animate_history(history, path, fps=12):
     """nu, u (log), T (log) against z, side by side, with the interface delta(t) as a line
     and time and theta in the title; axes fixed across frames.  GIF via Pillow; MP4 via
     ffmpeg (imageio-ffmpeg's binary if installed).  Returns the number of frames."""
-    import io as _io
     import os
     import tempfile
     from pathlib import Path

@@ -15,7 +15,7 @@ from . import kernels as K
 from .case import Case
 from .column import EQUATION_NAMES, NVAR, Column, pack, unpack
 from .io import SteadyResult
-from .stepper import ContinuationOptions, ConvergenceError, pseudo_transient
+from .stepper import ContinuationOptions, pseudo_transient
 
 
 class SteadyProblem:
@@ -33,8 +33,6 @@ class SteadyProblem:
         self.N = column.cells
         # per-equation pseudo-time scaling (any positive value leaves the steady state alone)
         self.temperature_lag = temperature_lag
-        self._R = np.empty(NVAR * self.N)
-        self._ab = np.empty((11, NVAR * self.N))
 
     def residual(self, x):
         R, scale, *_ = self.diagnostics(x)

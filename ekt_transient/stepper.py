@@ -243,6 +243,7 @@ def bdf2(problem, y0, t0, t_end, options: TimeOptions, observer=None, progress=N
         w = _weights(problem, y, options)
         ok = False
         f = None
+        previous = math.inf
         for it in range(options.max_newton):
             f = problem.rhs(z)
             G = a0 * z - history - beta * dt * f

@@ -5,7 +5,6 @@ import math
 import numpy as np
 import pytest
 
-from ekt_transient import closures as cl
 from ekt_transient import paper_case
 from ekt_transient.bvp import solve_bvp_case
 from ekt_transient.steady import solve_steady

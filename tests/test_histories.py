@@ -86,8 +86,8 @@ def test_mp4_without_ffmpeg_is_a_clear_message(tmp_path, ekt, monkeypatch):
                "--quiet").returncode == 0
     have_ffmpeg = shutil.which("ffmpeg") is not None
     try:
-        import imageio_ffmpeg  # noqa: F401
-        have_ffmpeg = True
+        import imageio_ffmpeg
+        have_ffmpeg = imageio_ffmpeg is not None
     except ImportError:
         pass
     proc = ekt("animate", out, "-o", tmp_path / "a.mp4")
