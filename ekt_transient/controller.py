@@ -11,14 +11,13 @@ from __future__ import annotations
 import math
 import tomllib
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from .case import Case, CaseError, case_from_dict, dump_toml
 from .dynamics import TransientProblem
 from .history import DIAGNOSTICS, SNAPSHOT_FIELDS, History
-from .io import ResultFileError, atomic_write_bytes, npz_bytes
+from .io import ResultFileError, atomic_write_bytes, load_npz, npz_bytes
 from .stepper import TimeOptions, bdf2
 
 DEM_STEEP_DEG = 70.0
@@ -99,14 +98,7 @@ class Run:
 
     @classmethod
     def restart(cls, path, checkpoint: str | None = None) -> "Run":
-        path = Path(path)
-        if not path.exists():
-            raise ResultFileError(f"checkpoint {path} does not exist")
-        try:
-            with np.load(path, allow_pickle=False) as d:
-                data = {k: d[k] for k in d.files}
-        except Exception as exc:
-            raise ResultFileError(f"checkpoint {path} cannot be read: {exc}") from None
+        data = load_npz(path, "checkpoint")
         if str(data.get("kind", "")) != "ekt_transient checkpoint":
             raise ResultFileError(f"{path} is not an ekt_transient checkpoint")
         try:
@@ -136,14 +128,7 @@ class Run:
 
 def read_history(path) -> dict:
     """Read a history written by ``ekt run`` (checks the contract)."""
-    path = Path(path)
-    if not path.exists():
-        raise ResultFileError(f"history {path} does not exist")
-    try:
-        with np.load(path, allow_pickle=False) as d:
-            data = {k: d[k] for k in d.files}
-    except Exception as exc:
-        raise ResultFileError(f"history {path} cannot be read: {exc}") from None
+    data = load_npz(path, "history")
     missing = [k for k in ("t",) + SNAPSHOT_FIELDS + DIAGNOSTICS if k not in data]
     if missing:
         raise ResultFileError(f"history {path} lacks {', '.join(missing)}")

@@ -14,24 +14,18 @@ from . import kernels as K
 from .case import Case
 from .column import Column
 from .io import SteadyResult
-from .steady import SteadyProblem, interface_height
+from .steady import ColumnProblem, SteadyProblem, interface_height
 from .stepper import TimeOptions, bdf2
 
 NDYN = 4
 DYN_EQUATIONS = ("mass", "fluctuation energy", "x-momentum", "z-momentum")
 
 
-class TransientProblem:
+class TransientProblem(ColumnProblem):
     bands = (2 * NDYN - 1, 2 * NDYN - 1)
 
     def __init__(self, case: Case, column: Column):
-        self.case = case
-        self.column = column
-        self.prm = K.make_params(case.material, case.theta, case.W)
-        self.dm = column.dm
-        self.mc = column.centres
-        self.M = column.M
-        self.N = column.cells
+        super().__init__(case, column)
         self.set_time(0.0)
 
     @classmethod

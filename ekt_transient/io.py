@@ -114,6 +114,18 @@ def csv_text(result: SteadyResult) -> str:
     return "\n".join(lines) + "\n" + buffer.getvalue()
 
 
+def load_npz(path, what: str) -> dict:
+    """All arrays of an .npz, or ResultFileError naming ``what`` if missing or unreadable."""
+    path = Path(path)
+    if not path.exists():
+        raise ResultFileError(f"{what} {path} does not exist")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return {k: data[k] for k in data.files}
+    except Exception as exc:  # zipfile, pickle, value errors: all mean "not our file"
+        raise ResultFileError(f"{what} {path} cannot be read: {exc}") from None
+
+
 def _scalar(value):
     value = np.asarray(value)
     if value.dtype.kind == "b":
@@ -128,17 +140,16 @@ def _scalar(value):
 def read_result(path) -> SteadyResult:
     """Read a steady result written by :func:`write_result` (npz or csv)."""
     path = Path(path)
-    if not path.exists():
-        raise ResultFileError(f"result file {path} does not exist")
-    try:
-        if path.suffix.lower() == ".csv":
+    if path.suffix.lower() == ".csv":
+        if not path.exists():
+            raise ResultFileError(f"result file {path} does not exist")
+        try:
             return _read_csv(path)
-        with np.load(path, allow_pickle=False) as data:
-            contents = {k: data[k] for k in data.files}
-    except ResultFileError:
-        raise
-    except Exception as exc:  # zipfile, pickle, value errors: all mean "not our file"
-        raise ResultFileError(f"result file {path} cannot be read: {exc}") from None
+        except ResultFileError:
+            raise
+        except Exception as exc:
+            raise ResultFileError(f"result file {path} cannot be read: {exc}") from None
+    contents = load_npz(path, "result file")
     missing = [k for k in PROFILE_FIELDS + SCALAR_FIELDS if k not in contents]
     if missing:
         raise ResultFileError(f"result file {path} lacks {', '.join(missing)}")

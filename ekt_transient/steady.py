@@ -18,12 +18,11 @@ from .io import SteadyResult
 from .stepper import ContinuationOptions, pseudo_transient
 
 
-class SteadyProblem:
-    """The steady column residual with the quasi-static z-momentum."""
+class ColumnProblem:
+    """What every problem on the column holds: the case, the mass grid and the kernels'
+    parameter vector."""
 
-    bands = (5, 5)
-
-    def __init__(self, case: Case, column: Column, temperature_lag: float = 1.0):
+    def __init__(self, case: Case, column: Column):
         self.case = case
         self.column = column
         self.prm = K.make_params(case.material, case.theta, case.W)
@@ -31,6 +30,15 @@ class SteadyProblem:
         self.mc = column.centres
         self.M = column.M
         self.N = column.cells
+
+
+class SteadyProblem(ColumnProblem):
+    """The steady column residual with the quasi-static z-momentum."""
+
+    bands = (5, 5)
+
+    def __init__(self, case: Case, column: Column, temperature_lag: float = 1.0):
+        super().__init__(case, column)
         # per-equation pseudo-time scaling (any positive value leaves the steady state alone)
         self.temperature_lag = temperature_lag
 
