@@ -14,7 +14,7 @@ from . import kernels as K
 from .case import Case
 from .column import Column
 from .io import SteadyResult
-from .steady import ColumnProblem, SteadyProblem, interface_height
+from .steady import ColumnProblem, SteadyProblem
 from .stepper import TimeOptions, bdf2
 
 NDYN = 4
@@ -116,28 +116,13 @@ class TransientProblem(ColumnProblem):
         face = np.empty((self.N + 1, K.NDIAG_FACE))
         top = np.empty(4)
         K.column_terms(nu, T, u, self.dm, self.prm, cell, face, top)
-        dz = cell[:, K.DZ]
-        z_faces = np.concatenate([[0.0], np.cumsum(dz)])
-        zc = z_faces[:-1] + 0.5 * dz
-        h = float(z_faces[-1])
-        T_h, nu_h, p_h, u_h = top
-        s_face, Q_face = face[:, K.SFACE], face[:, K.QFACE]
         # base: pressure from the z-momentum of the lowest half cell
         p_base = cell[0, K.PCELL] + self.prm[K.COS] * 0.5 * self.dm[0]
-        prof = dict(
-            z=np.concatenate([[0.0], zc, [h]]),
-            nu=np.concatenate([[nu[0]], nu, [nu_h]]),
-            u=np.concatenate([[0.0], u, [u_h]]),
-            T=np.concatenate([[T[0]], T, [T_h]]),
-            p=np.concatenate([[p_base], cell[:, K.PCELL], [p_h]]),
-            s=np.concatenate([[s_face[0]], 0.5 * (s_face[1:] + s_face[:-1]), [s_face[-1]]]),
-            Q=np.concatenate([[Q_face[0]], 0.5 * (Q_face[1:] + Q_face[:-1]), [Q_face[-1]]]),
-            m=np.concatenate([[0.0], self.mc, [self.M]]),
-        )
-        delta = interface_height(prof["z"], prof["nu"], self.prm[K.NUC])
+        prof, h, delta = self.profiles(nu, T, u, cell, face, top, (nu[0], T[0], p_base))
+        p_h = top[K.TOP_PH]
         st = dict(cells=self.N, t=float(t), steps=stats.steps, rejected_steps=stats.rejected,
                   newton_iterations=stats.newton_iterations, wall_time=stats.wall_time,
-                  mass=float(np.sum(nu * dz)), steady_residual=self.steady_residual(y))
+                  mass=float(np.sum(nu * cell[:, K.DZ])), steady_residual=self.steady_residual(y))
         theta_deg = math.degrees(math.atan2(self.prm[K.SIN], self.prm[K.COS]))
         return SteadyResult(**prof, delta=delta, h=h, p_h=float(p_h), M=self.M,
                             theta_deg=theta_deg, W=self.case.W,

@@ -31,6 +31,29 @@ class ColumnProblem:
         self.M = column.M
         self.N = column.cells
 
+    def profiles(self, nu, T, u, cell, face, top, base):
+        """The result contract's profiles (base, cell centres, top) from the cell states and
+        the diagnostics of ``kernels.column_terms``; ``base`` = (nu, T, p) at z = 0.
+        Returns (profiles, h, delta)."""
+        dz = cell[:, K.DZ]
+        z_faces = np.concatenate([[0.0], np.cumsum(dz)])
+        h = float(z_faces[-1])
+        T_h, nu_h, p_h, u_h = top
+        nu_base, T_base, p_base = base
+        s_face, Q_face = face[:, K.SFACE], face[:, K.QFACE]
+        centre = lambda f: np.concatenate([[f[0]], 0.5 * (f[1:] + f[:-1]), [f[-1]]])
+        prof = dict(
+            z=np.concatenate([[0.0], z_faces[:-1] + 0.5 * dz, [h]]),
+            nu=np.concatenate([[nu_base], nu, [nu_h]]),
+            u=np.concatenate([[0.0], u, [u_h]]),
+            T=np.concatenate([[T_base], T, [T_h]]),
+            p=np.concatenate([[p_base], cell[:, K.PCELL], [p_h]]),
+            s=centre(s_face),
+            Q=centre(Q_face),
+            m=np.concatenate([[0.0], self.mc, [self.M]]),
+        )
+        return prof, h, interface_height(prof["z"], prof["nu"], self.prm[K.NUC])
+
 
 class SteadyProblem(ColumnProblem):
     """The steady column residual with the quasi-static z-momentum."""
@@ -104,29 +127,11 @@ class SteadyProblem(ColumnProblem):
     def to_result(self, x, converged, stats, label=""):
         R, scale, cell, face, top = self.diagnostics(x)
         _, T, u = unpack(x)
-        nu = cell[:, K.NUCELL]
-        dz = cell[:, K.DZ]
-        z_faces = np.concatenate([[0.0], np.cumsum(dz)])
-        zc = z_faces[:-1] + 0.5 * dz
-        h = float(z_faces[-1])
-        s_face, Q_face = face[:, K.SFACE], face[:, K.QFACE]
-        T_h, nu_h, p_h, u_h = top
+        p_h = top[K.TOP_PH]
         p_base = p_h + math.cos(self.case.theta) * self.M
         # base values: zero flux => T' = 0 to second order; nu from the equation of state
-        T_base = T[0]
-        nu_base = K.nu_of_pressure(p_base, T_base, self.prm)
-        zz = np.concatenate([[0.0], zc, [h]])
-        prof = dict(
-            z=zz,
-            nu=np.concatenate([[nu_base], nu, [nu_h]]),
-            u=np.concatenate([[0.0], u, [u_h]]),
-            T=np.concatenate([[T_base], T, [T_h]]),
-            p=np.concatenate([[p_base], cell[:, K.PCELL], [p_h]]),
-            s=np.concatenate([[s_face[0]], 0.5 * (s_face[1:] + s_face[:-1]), [s_face[-1]]]),
-            Q=np.concatenate([[Q_face[0]], 0.5 * (Q_face[1:] + Q_face[:-1]), [Q_face[-1]]]),
-            m=np.concatenate([[0.0], self.mc, [self.M]]),
-        )
-        delta = interface_height(prof["z"], prof["nu"], self.prm[K.NUC])
+        base = (K.nu_of_pressure(p_base, T[0], self.prm), T[0], p_base)
+        prof, h, delta = self.profiles(cell[:, K.NUCELL], T, u, cell, face, top, base)
         st = dict(cells=self.N, steps=stats.steps, newton_iterations=stats.newton_iterations,
                   rejected_steps=stats.rejected, wall_time=stats.wall_time,
                   residual=stats.residual)
