@@ -15,7 +15,7 @@ from . import kernels as K
 from .case import Case
 from .column import EQUATION_NAMES, NVAR, Column, pack, unpack
 from .io import SteadyResult
-from .stepper import ContinuationOptions, pseudo_transient
+from .stepper import ContinuationOptions, ConvergenceError, pseudo_transient
 
 
 class ColumnProblem:
@@ -182,13 +182,57 @@ def prolong(problem_coarse: "SteadyProblem", x_coarse, problem_fine: "SteadyProb
     return pack(p, np.exp(lnT), u)
 
 
+def top_bed_cell(problem: "SteadyProblem", x) -> int | None:
+    """Index of the highest cell on the bed side (nu >= nu_c), None without a bed."""
+    nu = problem.diagnostics(x)[2][:, K.NUCELL]
+    bed = np.nonzero(nu >= problem.prm[K.NUC])[0]
+    return int(bed[-1]) if bed.size else None
+
+
+def deposition_branch(problem: "SteadyProblem", x, options, stats, max_moves: int = 3):
+    """Of the discrete steady states that differ by the regime of the top bed cell, the
+    lower one.
+
+    Where the bed surface falls in the upper part of a cell, the discrete equations have
+    two steady states one cell apart (MODEL.md, near-singular layer): that cell in the bed,
+    or on the collisional side just above it.  A bed built by deposition (the DEM
+    preparation, `ekt run --protocol dem`) settles into the lower one, erosion into the
+    upper.  So the top bed cell is tried on the collisional side (its T raised until
+    p = 0.99 p_sat): if the relaxation stays there, the lower state is kept; otherwise it
+    returns to the same state and nothing changes."""
+    nu_c = problem.prm[K.NUC]
+    A = (5.0 / 6.0) * (1.0 + problem.prm[K.E]) * math.sqrt(problem.prm[K.KN])
+    for _ in range(max_moves):
+        k = top_bed_cell(problem, x)
+        if k is None or k == problem.N - 1:
+            return x
+        p, T, u = unpack(x)
+        T_trial = T.copy()
+        T_trial[k] = (p[k] / (0.99 * A * nu_c)) ** 2
+        try:
+            x_new, st = pseudo_transient(problem, pack(p, T_trial, u),
+                                         replace(options, dtau0=options.dtau_refined))
+        except ConvergenceError:
+            return x
+        stats.steps += st.steps
+        stats.rejected += st.rejected
+        stats.newton_iterations += st.newton_iterations
+        if top_bed_cell(problem, x_new) != k - 1:
+            return x     # back to the same state (or somewhere else): no fold here
+        x = x_new
+    return x
+
+
 def solve_steady(case: Case, cells: int | None = None, progress=None, options=None,
-                 temperature_lag: float = 100.0, sequencing: bool = True) -> SteadyResult:
+                 temperature_lag: float = 100.0, sequencing: bool = True,
+                 deposition: bool = True) -> SteadyResult:
     """Relax the loose packing of ``case`` to its flowing steady state.
 
     With ``sequencing`` the loose packing is relaxed on a coarse column (<= 100 cells) and
     the steady state is carried up through columns of doubling N, each relaxed again:
-    the same steady equations, a start close to their solution."""
+    the same steady equations, a start close to their solution.  With ``deposition``,
+    where the discrete equations have two steady states one cell apart, the lower one
+    (:func:`deposition_branch`) -- the one the DEM protocol of `ekt run` ends at."""
     N = cells or case.numerics.cells
     opts = options or ContinuationOptions(tolerance=case.numerics.tolerance,
                                           max_steps=case.numerics.max_steps)
@@ -215,6 +259,8 @@ def solve_steady(case: Case, cells: int | None = None, progress=None, options=No
             total.newton_iterations += stats.newton_iterations
             total.residual = stats.residual
             total.history.extend(stats.history)
+    if deposition:
+        x = deposition_branch(problem, x, replace(opts, dtau0=opts.dtau_refined), total)
     total.wall_time = time.perf_counter() - start
     result = problem.to_result(x, True, total, label=case.name)
     result.stats["levels"] = len(levels)

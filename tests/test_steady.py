@@ -15,10 +15,10 @@ NU_C = 0.587
 _cache = {}
 
 
-def steady(M, theta, W, N):
-    key = (M, theta, W, N)
+def steady(M, theta, W, N, deposition=True):
+    key = (M, theta, W, N, deposition)
     if key not in _cache:
-        _cache[key] = solve_steady(paper_case(M, theta, W), cells=N)
+        _cache[key] = solve_steady(paper_case(M, theta, W), cells=N, deposition=deposition)
     return _cache[key]
 
 
@@ -101,9 +101,14 @@ def test_self_convergence_under_refinement(M, theta, W):
 
     The interface is defined to within about a cell (MODEL.md), so delta and the fields
     it drives converge at first order; velocity, stresses and the integrated flux at
-    about second order.  Measured orders are printed for the record."""
+    about second order.  Where the discrete equations have two steady states one cell
+    apart, the self-convergence is measured on the upper one (the state the relaxation
+    from the loose packing reaches without the deposition step) -- one branch throughout,
+    so the fold's intermittency (present at some N, absent at others) does not enter --
+    and the default (deposition) state is checked to lie within a cell below it.
+    Measured orders are printed for the record."""
     Ns = [100, 200, 400, 800, 1600]
-    runs = [steady(M, theta, W, N) for N in Ns]
+    runs = [steady(M, theta, W, N, deposition=False) for N in Ns]
     orders = {}
     for key, log in [("u", False), ("s", False), ("p", False), ("T", True), ("nu", False)]:
         d = [profile_difference(runs[i], runs[i + 1], key, log) for i in range(len(Ns) - 1)]
@@ -115,3 +120,27 @@ def test_self_convergence_under_refinement(M, theta, W):
     # every field converges; the integrated mass flux at about second order
     assert orders["flux"] > 1.8
     assert min(orders.values()) > 0.7
+    # the deposition state is the same or the one a cell below, so it converges with it
+    for N, upper in zip(Ns, runs):
+        lower = steady(M, theta, W, N)
+        k = int(np.nonzero(upper.nu[1:-1] >= NU_C)[0][-1])
+        dz = upper.z[k + 2] - upper.z[k + 1]
+        assert 0.0 <= upper.delta - lower.delta < dz, (N, upper.delta, lower.delta, dz)
+        assert abs(np.trapezoid(lower.nu * lower.u, lower.z) / flux[Ns.index(N)] - 1) < 2e-3
+
+def test_two_steady_states_one_cell_apart_and_the_deposition_one_is_returned():
+    """MODEL.md: the interface of a discrete solution is defined to within a cell.  For
+    (37, 35 deg, 20) at N = 200 the bed surface falls high in a cell and both regimes of
+    that cell give a steady state; `ekt steady` returns the lower (deposition) one."""
+    case = paper_case(37.0, 35.0, 20.0)
+    lower = solve_steady(case, cells=200)
+    upper = solve_steady(case, cells=200, deposition=False)
+    assert lower.converged and upper.converged
+    bed = lambda r: int(np.nonzero(r.nu[1:-1] >= NU_C)[0][-1])
+    assert bed(upper) == bed(lower) + 1                  # one cell apart
+    assert 0.05 < upper.delta - lower.delta < 0.5        # less than a cell (dz ~ 0.46)
+    for r in (lower, upper):                             # both are the flowing state
+        assert r.p[1:-1] == pytest.approx(r.p_h + math.cos(math.radians(35.0)) * (37.0 - r.m[1:-1]), rel=1e-7)
+    # integrated quantities agree far better than the profiles near the interface
+    assert lower.u[-1] == pytest.approx(upper.u[-1], rel=1e-3)
+    assert lower.h == pytest.approx(upper.h, rel=1e-3)
