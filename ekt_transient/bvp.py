@@ -239,6 +239,9 @@ class TwoRegionBVP:
                             label=label or f"{self.case.name} (BVP)")
 
 
+START_TOL = 1e-6   # what a transient guess is good for in one solve
+
+
 def solve_bvp_case(case: Case, guess: SteadyResult | None = None, eps_i: float | None = None,
                    interface: str = "pressure", tol: float = 1e-6, max_nodes: int = 200000,
                    guess_cells: int = 400, eps_factor: float = 2.0) -> SteadyResult:
@@ -248,13 +251,19 @@ def solve_bvp_case(case: Case, guess: SteadyResult | None = None, eps_i: float |
         guess = solve_steady(case, cells=guess_cells)
     problem = TwoRegionBVP(case, eps_i=eps_i, interface=interface, eps_factor=eps_factor)
     xi, Y, params = problem.guess_from(guess)
-    try:
-        sol = solve_bvp(problem.fun, problem.bc, xi, Y, p=params, tol=tol, max_nodes=max_nodes)
-    except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
-        raise BVPError(f"solve_bvp failed for {case.name}: {exc}") from None
-    if not sol.success:
-        raise BVPError(f"solve_bvp did not converge for {case.name}: {sol.message} "
-                       f"(max rms residual {np.max(sol.rms_residuals):.2e}, {len(sol.x)} nodes)")
+    # a tolerance tighter than the guess deserves is reached in two solves: first to
+    # START_TOL from the guess, then to tol from that solution and its mesh
+    for stage_tol in sorted({max(tol, START_TOL), tol}, reverse=True):
+        try:
+            sol = solve_bvp(problem.fun, problem.bc, xi, Y, p=params, tol=stage_tol,
+                            max_nodes=max_nodes)
+        except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
+            raise BVPError(f"solve_bvp failed for {case.name}: {exc}") from None
+        if not sol.success:
+            raise BVPError(f"solve_bvp did not converge for {case.name} at tol {stage_tol:g}: "
+                           f"{sol.message} (max rms residual {np.max(sol.rms_residuals):.2e}, "
+                           f"{len(sol.x)} nodes)")
+        xi, Y, params = sol.x, sol.y, sol.p
     return problem.to_result(sol, time.perf_counter() - start)
 
 

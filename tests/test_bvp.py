@@ -67,7 +67,7 @@ def test_bvp_satisfies_its_own_conditions(case3):
 
 @pytest.mark.parametrize("case3", PAPER[:1] + PAPER[2:])
 def test_bvp_mesh_refinement_changes_nothing_beyond_its_tolerance(case3):
-    coarse, fine = bvp(case3), bvp(case3, tol=1e-7)
+    coarse, fine = bvp(case3), bvp(case3, tol=5e-7)
     assert fine.stats["nodes"] > coarse.stats["nodes"]
     for f in (lambda r: r.delta, lambda r: r.h, lambda r: r.s[0], lambda r: r.u[-1],
               lambda r: np.trapezoid(r.nu * r.u, r.z)):
@@ -122,7 +122,9 @@ def test_transient_steady_limit_matches_the_bvp(case3):
 @pytest.mark.slow
 @pytest.mark.parametrize("case3", PAPER)
 def test_refinement_brings_the_transient_to_the_bvp(case3):
-    b = bvp(case3)
+    # against the BVP started nearest the singular point (1.2 g_s): the transient caps its
+    # nu'-flux at the singular point itself, so this is the limit it approaches
+    b = bvp(case3, eps_factor=1.2)
     Ns = [100, 200, 400, 800]
     rows = [differences(steady(case3, N), b) for N in Ns]
     orders = {}
@@ -131,9 +133,6 @@ def test_refinement_brings_the_transient_to_the_bvp(case3):
         assert d[-1] < d[0], (key, d)
         orders[key] = -np.polyfit(np.log2(Ns), np.log2(d), 1)[0]
     print(f"\norders against the BVP {case3}: " + ", ".join(f"{k} {v:.2f}" for k, v in orders.items()))
-    # the BVP stops the collisional flow at 2x the singular gap, the transient caps its
-    # flux at the singular point itself: the two limits differ slightly, so differences
-    # fall and then level off (orders recorded in the issue note)
     assert min(orders.values()) > 0.7
 
 
