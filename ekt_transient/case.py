@@ -95,6 +95,9 @@ class Numerics:
                                " (0 = uniform in mass)")
     tolerance: float = _spec(1e-8, 0.0, 1e-2, doc="scaled steady residual per equation")
     max_steps: int = _spec(5000, 1, None, lo_closed=True, kind="int", doc="pseudo-time steps")
+    normal_viscosity_max: float = _spec(1000.0, 0.0, None,
+                                        doc="bound on the viscosity of the viscous normal stress"
+                                            " (physical time only)")
 
 
 SECTIONS = {"case": Control, "material": Material, "initial": Initial, "numerics": Numerics}

@@ -26,6 +26,7 @@ class TransientProblem(ColumnProblem):
 
     def __init__(self, case: Case, column: Column):
         super().__init__(case, column)
+        self.prm[K.ETA_N_MAX] = case.numerics.normal_viscosity_max
         self.set_time(0.0)
 
     @classmethod

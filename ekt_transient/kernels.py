@@ -26,8 +26,8 @@ from numba import njit
 from . import closures as cl
 
 # indices into the parameter vector
-E, EPS, KN, NUC, AEL, MU, CW, WALL, SIN, COS, CS, TAN = range(12)
-NPARAM = 12
+E, EPS, KN, NUC, AEL, MU, CW, WALL, SIN, COS, CS, TAN, ETA_N_MAX = range(13)
+NPARAM = 13
 # diagnostics per cell (DIAG_CELL) and per face (DIAG_FACE)
 DZ, PCELL, GAMMA, PROD, PHI, WALLF, NUCELL, ETA = range(8)
 NDIAG_CELL = 8
@@ -49,6 +49,7 @@ def make_params(material, theta: float, W: float) -> np.ndarray:
     prm[WALL] = W
     prm[SIN], prm[COS], prm[TAN] = math.sin(theta), math.cos(theta), math.tan(theta)
     prm[CS] = singular_constant(prm[E], prm[KN], prm[NUC])
+    prm[ETA_N_MAX] = 1e300
     return prm
 
 
@@ -378,8 +379,13 @@ def dynamic_rhs(y, dm, mc, M, prm, f):
         dm du/dt = ds + dm sin(theta) - 2 mu_w p dz / W
         dm_f dv/dt = -d(p - sigma) - dm_f cos(theta)
 
-    with sigma = (4/3) eta dv/dz the viscous normal stress that damps the vertical motion
-    (it vanishes at steady state); the top face carries the load p_h."""
+    with sigma = (4/3) eta_n dv/dz the viscous normal stress that damps the vertical motion
+    (it vanishes at steady state); the top face carries the load p_h.  eta_n is the shear
+    viscosity eta bounded by prm[ETA_N_MAX]: eta_n = eta / (1 + eta / eta_max).  In a cold
+    bed eta ~ p / T^1/2 reaches 1e8 and more, and the elastic bed (modulus
+    nu a_el k_n ~ 1e3) would take eta / (nu a_el k_n) ~ 1e5 time units to consolidate under
+    the unbounded stress; with the bound it settles in ~eta_max / 1e3, while the
+    collisional flow (eta of order 1) is untouched."""
     N = dm.shape[0]
     nu = np.empty(N)
     T = np.empty(N)
@@ -397,7 +403,9 @@ def dynamic_rhs(y, dm, mc, M, prm, f):
         dv[i] = y[4 * i + 3] - v_dn
     column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top)
     for i in range(N):
-        sig[i] = (4.0 / 3.0) * cell_diag[i, ETA] * nu[i] * dv[i] / dm[i]
+        eta = cell_diag[i, ETA]
+        eta_n = eta / (1.0 + eta / prm[ETA_N_MAX])     # bounded: see the docstring
+        sig[i] = (4.0 / 3.0) * eta_n * nu[i] * dv[i] / dm[i]
     for i in range(N):
         normal = cell_diag[i, PCELL] - sig[i]
         # compression work on the fluctuation energy: the rate-dependent (collisional) part
@@ -438,6 +446,8 @@ def fd_step(xj, var, nvar):
     """Finite-difference increment: absolute for ln variables, relative for velocities."""
     if var >= 2:
         return 1e-7 * (abs(xj) + 1e-6)
+    if var == 0 and nvar == 4:
+        return 1e-9
     return 1e-7
 
 

@@ -11,6 +11,7 @@ import pytest
 
 from conftest import RUNS
 from ekt_transient import paper_case
+from ekt_transient.case import load_case
 from ekt_transient.controller import Run, RunSettings, dem_protocol, read_history
 from ekt_transient.history import DIAGNOSTICS, output_times
 from ekt_transient.steady import solve_steady
@@ -38,21 +39,59 @@ def test_bed_grows_when_the_slope_is_lowered_and_erodes_when_raised():
     assert np.max(np.abs(np.array(h_low.diagnostics["mass"]) - 25.0)) < 1e-12 * 25
 
 
+PAPER_FILES = sorted(RUNS.glob("paper_*.toml"))
+
+
 @pytest.mark.slow
-def test_dem_protocol_ends_at_the_flowing_steady_state():
-    from test_bvp import differences
-    N = 200
-    case = paper_case(25.0, 30.0, 30.0)
-    target = solve_steady(case, cells=N)
-    run = Run(dem_protocol(case), RunSettings(3000.0, output_times(3000.0, 31)), cells=N)
+@pytest.mark.parametrize("path", PAPER_FILES, ids=lambda p: p.stem)
+def test_dem_protocol_ends_at_the_flowing_steady_state(path):
+    """The acceptance run of the histories issue, for each paper case file at its own N:
+    the DEM protocol ends at `ekt steady` within the steady-vs-BVP tolerances (all of
+    them, the temperatures included)."""
+    from test_bvp import LIMITS, differences
+    case = load_case(path)
+    target = solve_steady(case)
+    t_end = 3000.0
+    run = Run(dem_protocol(case), RunSettings(t_end, output_times(t_end, 31)))
     history = run.run()
     y, t, stats = run.final
     final = run.problem.to_result(y, t, stats)
-    assert history.diagnostics["theta_deg"][-1] == pytest.approx(30.0)
+    assert final.converged                              # steady residual below tolerance
+    assert history.diagnostics["theta_deg"][-1] == pytest.approx(case.theta_deg)
+    assert np.max(np.abs(np.array(history.diagnostics["mass"]) - case.M)) < 1e-12 * case.M
     d = differences(final, target)
-    for key, limit in dict(p=5e-3, s=5e-3, nu=5e-3, u=0.02, delta=1.0, h=0.01, s0=0.01,
-                           u_top=0.01, flux=0.01).items():
+    for key, limit in LIMITS.items():
         assert d[key] <= limit, (key, d[key])
+
+
+def test_bounded_normal_viscosity_removes_the_slow_consolidation_of_cold_beds():
+    """Slowest decay rate of the linearised transient at a steady state: with the shear
+    viscosity unbounded in the viscous normal stress a 36-diameter cold bed consolidates
+    over ~1e5 time units; bounded (the default) the slowest mode is the flow's own, the
+    same for bounds 1e2 and 1e3."""
+    from ekt_transient import kernels as K
+    from ekt_transient.dynamics import TransientProblem
+    case = paper_case(37.0, 35.0, 20.0)
+    start = solve_steady(case, cells=60)
+
+    def slowest_rate(bound):
+        problem = TransientProblem.for_case(case, 60)
+        problem.prm[K.ETA_N_MAX] = bound
+        y = problem.from_profile(start)
+        ab = problem.jacobian(y, problem.rhs(y))
+        l, u = problem.bands
+        n = y.size
+        J = np.zeros((n, n))
+        for j in range(n):
+            for i in range(max(0, j - u), min(n, j + l + 1)):
+                J[i, j] = ab[u + i - j, j]
+        return -np.max(np.linalg.eigvals(J).real)
+
+    assert case.numerics.normal_viscosity_max == 1000.0
+    unbounded, default, lower = slowest_rate(1e300), slowest_rate(1e3), slowest_rate(1e2)
+    assert unbounded < 1e-4
+    assert default > 1e-3
+    assert default == pytest.approx(lower, rel=0.05)
 
 
 def test_history_contract_animation_and_spacetime(tmp_path, ekt):
