@@ -47,6 +47,8 @@ BAD_FILES = [
     ("T0 <= 0", GOOD + "[initial]\ntemperature = -1\n", "initial.temperature = -1 is outside (0, inf)"),
     ("cells < 10", GOOD + "[numerics]\ncells = 5\n", "numerics.cells = 5 is outside [10, inf)"),
     ("cells fractional", GOOD + "[numerics]\ncells = 50.5\n", "numerics.cells = 50.5 must be an integer"),
+    ("normal viscosity bound 0", GOOD + "[numerics]\nnormal_viscosity_max = 0\n",
+     "numerics.normal_viscosity_max = 0 is outside (0, inf)"),
     ("table as value", "case = 3\n", "case must be a table"),
 ]
 
