@@ -182,6 +182,15 @@ def prolong(problem_coarse: "SteadyProblem", x_coarse, problem_fine: "SteadyProb
     return pack(p, np.exp(lnT), u)
 
 
+def accumulate(total, stats):
+    """Add a later relaxation's statistics to the run's."""
+    total.steps += stats.steps
+    total.rejected += stats.rejected
+    total.newton_iterations += stats.newton_iterations
+    total.residual = stats.residual
+    total.history.extend(stats.history)
+
+
 def top_bed_cell(problem: "SteadyProblem", x) -> int | None:
     """Index of the highest cell on the bed side (nu >= nu_c), None without a bed."""
     nu = problem.diagnostics(x)[2][:, K.NUCELL]
@@ -200,24 +209,25 @@ def deposition_branch(problem: "SteadyProblem", x, options, stats, max_moves: in
     upper.  So the top bed cell is tried on the collisional side (its T raised until
     p = 0.99 p_sat): if the relaxation stays there, the lower state is kept; otherwise it
     returns to the same state and nothing changes."""
-    nu_c = problem.prm[K.NUC]
-    A = (5.0 / 6.0) * (1.0 + problem.prm[K.E]) * math.sqrt(problem.prm[K.KN])
+    prm = problem.prm
+    # saturated pressure p_sat(T) = P(nu_c, T), proportional to T^1/2
+    p_sat_1 = K.cell_pressure(prm[K.NUC], 1.0, prm)
     for _ in range(max_moves):
         k = top_bed_cell(problem, x)
         if k is None or k == problem.N - 1:
             return x
         p, T, u = unpack(x)
         T_trial = T.copy()
-        T_trial[k] = (p[k] / (0.99 * A * nu_c)) ** 2
+        T_trial[k] = (p[k] / (0.99 * p_sat_1)) ** 2
         try:
             x_new, st = pseudo_transient(problem, pack(p, T_trial, u),
                                          replace(options, dtau0=options.dtau_refined))
         except ConvergenceError:
             return x
-        stats.steps += st.steps
-        stats.rejected += st.rejected
-        stats.newton_iterations += st.newton_iterations
+        residual = stats.residual
+        accumulate(stats, st)    # the trial's work counts either way
         if top_bed_cell(problem, x_new) != k - 1:
+            stats.residual = residual
             return x     # back to the same state (or somewhere else): no fold here
         x = x_new
     return x
@@ -254,11 +264,7 @@ def solve_steady(case: Case, cells: int | None = None, progress=None, options=No
         if total is None:
             total = stats
         else:
-            total.steps += stats.steps
-            total.rejected += stats.rejected
-            total.newton_iterations += stats.newton_iterations
-            total.residual = stats.residual
-            total.history.extend(stats.history)
+            accumulate(total, stats)
     if deposition:
         x = deposition_branch(problem, x, replace(opts, dtau0=opts.dtau_refined), total)
     total.wall_time = time.perf_counter() - start
