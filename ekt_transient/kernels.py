@@ -447,6 +447,7 @@ def fd_step(xj, var, nvar):
     if var >= 2:
         return 1e-7 * (abs(xj) + 1e-6)
     if var == 0 and nvar == 4:
+        # ln nu of the transient: the near-singular zone below nu_c is ~2e-7 wide in nu
         return 1e-9
     return 1e-7
 

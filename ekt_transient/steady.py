@@ -266,7 +266,7 @@ def solve_steady(case: Case, cells: int | None = None, progress=None, options=No
         else:
             accumulate(total, stats)
     if deposition:
-        x = deposition_branch(problem, x, replace(opts, dtau0=opts.dtau_refined), total)
+        x = deposition_branch(problem, x, opts, total)
     total.wall_time = time.perf_counter() - start
     result = problem.to_result(x, True, total, label=case.name)
     result.stats["levels"] = len(levels)

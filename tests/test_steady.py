@@ -22,6 +22,11 @@ def steady(M, theta, W, N, deposition=True):
     return _cache[key]
 
 
+def top_bed_index(r):
+    """Index (among the cells) of the highest cell with nu >= nu_c."""
+    return int(np.nonzero(r.nu[1:-1] >= NU_C)[0][-1])
+
+
 def wall_friction_integral(r):
     mu_w = np.array([cl.wall_friction(u, math.sqrt(T), 0.5, 0.14) for u, T in zip(r.u, r.T)])
     return np.trapezoid(mu_w * r.p, r.z)
@@ -123,10 +128,11 @@ def test_self_convergence_under_refinement(M, theta, W):
     # the deposition state is the same or the one a cell below, so it converges with it
     for N, upper in zip(Ns, runs):
         lower = steady(M, theta, W, N)
-        k = int(np.nonzero(upper.nu[1:-1] >= NU_C)[0][-1])
+        k = top_bed_index(upper)
         dz = upper.z[k + 2] - upper.z[k + 1]
         assert 0.0 <= upper.delta - lower.delta < dz, (N, upper.delta, lower.delta, dz)
         assert abs(np.trapezoid(lower.nu * lower.u, lower.z) / flux[Ns.index(N)] - 1) < 2e-3
+
 
 def test_two_steady_states_one_cell_apart_and_the_deposition_one_is_returned():
     """MODEL.md: the interface of a discrete solution is defined to within a cell.  For
@@ -136,8 +142,7 @@ def test_two_steady_states_one_cell_apart_and_the_deposition_one_is_returned():
     lower = solve_steady(case, cells=200)
     upper = solve_steady(case, cells=200, deposition=False)
     assert lower.converged and upper.converged
-    bed = lambda r: int(np.nonzero(r.nu[1:-1] >= NU_C)[0][-1])
-    assert bed(upper) == bed(lower) + 1                  # one cell apart
+    assert top_bed_index(upper) == top_bed_index(lower) + 1     # one cell apart
     assert 0.05 < upper.delta - lower.delta < 0.5        # less than a cell (dz ~ 0.46)
     for r in (lower, upper):                             # both are the flowing state
         assert r.p[1:-1] == pytest.approx(r.p_h + math.cos(math.radians(35.0)) * (37.0 - r.m[1:-1]), rel=1e-7)
