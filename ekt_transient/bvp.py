@@ -8,7 +8,7 @@ ln T keeps the cold bed (T ~ 1e-9) resolved in relative terms.
 Conditions (14 = 12 + 2 parameters): base u = Q = m = 0; top (3.12)-(3.15); the
 collisional region starts at nu = nu_c - eps_i; and at the interface
 
-* ``interface="pressure"`` (default, MODEL.md's consistent form): p, s, u, Q, T, m
+* ``interface="pressure"`` (default, the consistent form of docs/model.md): p, s, u, Q, T, m
   continuous, so the bed starts a little below nu_c and hydrostatics holds exactly;
 * ``interface="volume_fraction"`` (the paper's literal statement): nu, s, u, Q, T, m
   continuous, which leaves a pressure jump at delta (stat ``pressure_jump`` = bed side
@@ -26,9 +26,9 @@ from numba import njit
 from scipy.integrate import solve_bvp
 
 from . import closures as cl
-from . import kernels as K
-from .case import Case
-from .io import SteadyResult
+from .case import Case, dump_toml
+from .io import Profile
+from .kernels import AEL, COS, CS, CW, EPS, KN, MU, NUC, SIN, WALL, E, make_params
 from .steady import solve_steady
 
 NV = 6
@@ -42,8 +42,8 @@ class BVPError(RuntimeError):
 @njit(cache=True)
 def rhs_coll(Y, prm, out):
     """d/dz of (nu, s, u, Q/T, ln T, m) in the collisional flow, (3.4)-(3.11)."""
-    e, eps, kn, nu_c = prm[K.E], prm[K.EPS], prm[K.KN], prm[K.NUC]
-    sin_t, cos_t = prm[K.SIN], prm[K.COS]
+    e, eps, kn, nu_c = prm[E], prm[EPS], prm[KN], prm[NUC]
+    sin_t, cos_t = prm[SIN], prm[COS]
     for j in range(Y.shape[1]):
         nu = min(Y[NU, j], nu_c - 1e-15)
         s = Y[S, j]
@@ -68,7 +68,7 @@ def rhs_coll(Y, prm, out):
         dw = -Q * D / (2.0 * f4 * T) - f5 * w * dnu / (2.0 * f4)
         dlnT = 2.0 * dw / w
         out[NU, j] = dnu
-        out[S, j] = -nu * sin_t + 2.0 * cl.wall_friction(u, w, prm[K.MU], prm[K.CW]) * f1 * T / D / prm[K.WALL]
+        out[S, j] = -nu * sin_t + 2.0 * cl.wall_friction(u, w, prm[MU], prm[CW]) * f1 * T / D / prm[WALL]
         out[U, j] = du
         out[QT, j] = dQ / T - Y[QT, j] * dlnT
         out[LNT, j] = dlnT
@@ -78,8 +78,8 @@ def rhs_coll(Y, prm, out):
 @njit(cache=True)
 def rhs_bed(Y, prm, out):
     """d/dz of (nu, s, u, Q/T, ln T, m) in the erodible bed, (3.17)-(3.22)."""
-    e, eps, kn, nu_c, a_el = prm[K.E], prm[K.EPS], prm[K.KN], prm[K.NUC], prm[K.AEL]
-    sin_t, cos_t = prm[K.SIN], prm[K.COS]
+    e, eps, kn, nu_c, a_el = prm[E], prm[EPS], prm[KN], prm[NUC], prm[AEL]
+    sin_t, cos_t = prm[SIN], prm[COS]
     Minf = cl.Mcond_inf(e)
     Jinf = cl.J_inf(e)
     Lc = cl.L_c(nu_c, eps)
@@ -92,14 +92,14 @@ def rhs_bed(Y, prm, out):
         w = math.sqrt(T)
         q = Y[QT, j]
         Q = q * T
-        pb = (5.0 / 6.0) * (1.0 + e) * nu * sq * w + a_el * (nu - nu_c) * kn
+        pb = cl.p_bed(nu, T, e, kn, nu_c, a_el)
         dnu = ((cl.SQRT_PI * (1.0 + e) * Q / (4.0 * Minf * w) - nu * cos_t)
                / ((5.0 / 6.0) * (1.0 + e) * sq * w + a_el * kn))
         dQ = -5.0 * (1.0 - eps * eps) * nu * sq * T / (cl.SQRT_PI * Lc)
         dw = -3.0 * cl.SQRT_PI * Q / (10.0 * nu * Minf * sq * w)
         dlnT = 2.0 * dw / w
         out[NU, j] = dnu
-        out[S, j] = -nu * sin_t + 2.0 * cl.wall_friction(u, w, prm[K.MU], prm[K.CW]) * pb / prm[K.WALL]
+        out[S, j] = -nu * sin_t + 2.0 * cl.wall_friction(u, w, prm[MU], prm[CW]) * pb / prm[WALL]
         out[U, j] = 5.0 * cl.SQRT_PI * (1.0 + e) * s * w / (4.0 * Jinf * pb)
         out[QT, j] = dQ / T - q * dlnT
         out[LNT, j] = dlnT
@@ -108,7 +108,19 @@ def rhs_bed(Y, prm, out):
 
 def singular_gap(T, prm):
     """nu_c - nu_s(T): how far below nu_c the (3.4) denominator changes sign at T."""
-    return prm[K.NUC] - K.capped_nu(prm[K.NUC], T, prm)
+    return prm[NUC] - cl.singular_volume_fraction(T, prm[KN], prm[NUC], prm[CS])
+
+
+@njit(cache=True)
+def in_domain(Y):
+    """Explicit domain check of a solve_bvp trial: T a positive normal number (ln T above
+    -700) and nu nonzero, so that no closure divides by zero.  (NaN entries propagate as
+    NaN and fail the trial on their own.)"""
+    for j in range(Y.shape[1]):
+        for off in (0, NV):
+            if Y[off + LNT, j] < -700.0 or Y[off + NU, j] == 0.0:
+                return False
+    return True
 
 
 class TwoRegionBVP:
@@ -126,19 +138,18 @@ class TwoRegionBVP:
         self.eps_i = eps_i
         self.eps_factor = eps_factor
         self.interface = interface
-        self.prm = K.make_params(case.material, case.theta, case.W)
+        self.prm = make_params(case.material, case.theta, case.W)
         self.nu_c = case.material.critical_volume_fraction
 
     def fun(self, xi, Y, params):
         delta, h = params
         out = np.empty_like(Y)
+        if not in_domain(np.ascontiguousarray(Y)):
+            out[:] = np.nan     # a Newton trial outside the closures' domain: it fails
+            return out
         bed, coll = Y[:NV], Y[NV:]
-        try:
-            rhs_bed(np.ascontiguousarray(bed), self.prm, out[:NV])
-            rhs_coll(np.ascontiguousarray(coll), self.prm, out[NV:])
-        except ZeroDivisionError:
-            # a Newton trial outside the closures' domain: let solve_bvp see it fail
-            out[:] = np.nan
+        rhs_bed(np.ascontiguousarray(bed), self.prm, out[:NV])
+        rhs_coll(np.ascontiguousarray(coll), self.prm, out[NV:])
         out[:NV] *= delta
         out[NV:] *= (h - delta)
         return out
@@ -185,7 +196,7 @@ class TwoRegionBVP:
         return self.eps_factor * singular_gap(math.exp(y[LNT]), self.prm)
 
     # ------------------------------------------------------------ guess and result
-    def guess_from(self, result: SteadyResult, nodes: int = 400):
+    def guess_from(self, result: Profile, nodes: int = 400):
         """Map a steady profile (any solver, any N) onto the two regions."""
         delta, h = float(result.delta), float(result.h)
         if not math.isfinite(delta) or delta <= 0:
@@ -225,11 +236,12 @@ class TwoRegionBVP:
                                m.elastic_coefficient) if j < nb else
                       cl.p_coll(Y[NU, j], T[j], m.restitution_normal, m.stiffness, self.nu_c)
                       for j in range(len(z))])
-        return SteadyResult(z=z, nu=Y[NU], u=Y[U], T=T, p=p, s=Y[S], Q=Y[QT] * T, m=Y[MASS],
-                            delta=float(delta), h=float(h), p_h=float(p[-1]), M=self.case.M,
-                            theta_deg=self.case.theta_deg, W=self.case.W,
-                            converged=bool(sol.success),
-                            stats=dict(nodes=int(len(xi)), wall_time=wall_time,
+        return Profile(z=z, nu=Y[NU], u=Y[U], T=T, p=p, s=Y[S], Q=Y[QT] * T, m=Y[MASS],
+                       delta=float(delta), h=float(h), p_h=float(p[-1]), M=self.case.M,
+                       theta_deg=self.case.theta_deg, W=self.case.W,
+                       converged=bool(sol.success), case_toml=dump_toml(self.case),
+                       solver="bvp", route=f"solve_bvp, interface {self.interface}",
+                       stats=dict(nodes=int(len(xi)), wall_time=wall_time,
                                        eps_i=float(self.gap(coll[:, 0])),
                                        eps_factor=float(self.eps_factor if self.eps_i is None else math.nan),
                                        interface=self.interface,
@@ -242,10 +254,39 @@ class TwoRegionBVP:
 START_TOL = 1e-6   # what a transient guess is good for in one solve
 
 
-def solve_bvp_case(case: Case, guess: SteadyResult | None = None, eps_i: float | None = None,
+def solve_bvp_case(case: Case, guess: Profile | None = None, eps_i: float | None = None,
                    interface: str = "pressure", tol: float = 1e-6, max_nodes: int = 200000,
-                   guess_cells: int = 400, eps_factor: float = 2.0) -> SteadyResult:
-    """Solve the two-region BVP; the default guess is ``ekt steady`` at ``guess_cells``."""
+                   guess_cells: int = 400, eps_factor: float = 2.0) -> Profile:
+    """Solve the two-region BVP (3.4)-(3.22) with scipy's ``solve_bvp``.
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    guess : Profile, optional
+        Initial guess, any profile with a bed (default: ``ekt steady`` at ``guess_cells``).
+    eps_i : float, optional
+        nu_c - nu where the collisional region starts (default ``eps_factor`` times the
+        singular gap at the interface temperature).
+    interface : {"pressure", "volume_fraction"}
+        Continuity of p (consistent, default) or of nu (the paper's literal statement).
+    tol, max_nodes : float, int
+        ``solve_bvp``'s tolerance and node budget.
+    guess_cells : int
+        N of the default transient guess.
+    eps_factor : float
+        Multiple (> 1) of the singular gap.
+
+    Returns
+    -------
+    Profile
+        Both sides of the interface are kept (two nodes at z = delta); ``solver = "bvp"``.
+
+    Raises
+    ------
+    BVPError
+        solve_bvp did not converge (the message says why).
+    """
     start = time.perf_counter()
     if guess is None:
         guess = solve_steady(case, cells=guess_cells)
@@ -268,7 +309,7 @@ def solve_bvp_case(case: Case, guess: SteadyResult | None = None, eps_i: float |
 
 
 def solve_bvp_continued(case: Case, step_deg: float = 1.0, max_raise_deg: float = 12.0,
-                        guess_cells: int = 400, **kw) -> SteadyResult:
+                        guess_cells: int = 400, **kw) -> Profile:
     """The BVP where the transient guess alone does not converge: find the nearest steeper
     slope (up to ``max_raise_deg``) at which ``ekt steady`` converges with a bed, solve the
     BVP there, then continue it down to the case's slope in steps of ``step_deg``, each

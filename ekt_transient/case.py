@@ -8,7 +8,7 @@ A case file has four tables; only ``[case]`` is required::
     inclination_deg = 30.0    # theta, degrees
     wall_spacing = 30.0       # W, sidewall separation (diameters)
 
-    [material]   # defaults: MODEL.md / the paper
+    [material]   # defaults: the paper (docs/model.md)
     [initial]    # loose packing: volume_fraction, temperature
     [numerics]   # cells, grading, tolerance, ...
 
@@ -69,7 +69,7 @@ def _interp(t, xs, ys):
 
 @dataclass(frozen=True)
 class Material:
-    """Grain and wall properties (MODEL.md table; the paper's DEM values by default)."""
+    """Grain and wall properties (docs/model.md table; the paper's DEM values by default)."""
     restitution_normal: float = _spec(0.88, 0.0, 1.0, hi_closed=True, doc="e_n")
     restitution_tangential: float = _spec(1.0, -1.0, 1.0, True, True, doc="e_t")
     friction: float = _spec(0.5, 0.0, None, lo_closed=True, doc="mu (particle and wall)")
@@ -128,7 +128,7 @@ class Case:
     def W(self) -> float:
         return self.control.wall_spacing
 
-    def with_overrides(self, **overrides) -> "Case":
+    def with_overrides(self, **overrides) -> Case:
         """Return a validated copy with ``section.key`` style overrides applied."""
         data = self.to_dict()
         for dotted, value in overrides.items():
@@ -144,7 +144,7 @@ class Case:
         return {"case": control, "material": asdict(self.material),
                 "initial": asdict(self.initial), "numerics": asdict(self.numerics)}
 
-    def with_schedule(self, schedule) -> "Case":
+    def with_schedule(self, schedule) -> Case:
         """The same case under a slope schedule [[t, theta], ...] (validated)."""
         data = self.to_dict()
         data["case"]["inclination_deg"] = [list(map(float, p)) for p in schedule]
@@ -223,9 +223,10 @@ def case_from_dict(data: dict, name: str = "case") -> Case:
         if not isinstance(table, dict):
             raise CaseError(f"{section} must be a table, got {table!r}")
         known = {f.name: f for f in fields(cls)}
+        allowed = [k for k, f in known.items() if f.metadata]
         for key in table:
-            if key not in known or not known[key].metadata:
-                raise CaseError(f"unknown key {section}.{key}; allowed: " + ", ".join(known))
+            if key not in allowed:
+                raise CaseError(f"unknown key {section}.{key}; allowed: " + ", ".join(allowed))
         values = {}
         for key, f in known.items():
             if not f.metadata:
@@ -250,7 +251,25 @@ def case_from_dict(data: dict, name: str = "case") -> Case:
 
 
 def load_case(path, overrides: dict | None = None) -> Case:
-    """Read a TOML case file, apply ``section.key`` overrides, validate."""
+    """Read a TOML case file, apply overrides, validate.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        Case file with a ``[case]`` table (``[material]``, ``[initial]``, ``[numerics]``
+        optional).
+    overrides : dict, optional
+        ``{"section.key": value}``, e.g. ``{"numerics.cells": 400}``.
+
+    Returns
+    -------
+    Case
+
+    Raises
+    ------
+    CaseError
+        One line naming the field and the allowed range.
+    """
     path = Path(path)
     try:
         text = path.read_bytes().decode("utf-8")
@@ -282,7 +301,30 @@ def case_from_overrides(overrides: dict, name: str = "case") -> Case:
 
 
 def paper_case(M: float, theta_deg: float, W: float, **numerics) -> Case:
-    """Convenience constructor with the default material."""
+    """A case with the paper's material (all defaults) for given control parameters.
+
+    Parameters
+    ----------
+    M : float
+        Mass hold-up (units rho_p d).
+    theta_deg : float
+        Inclination in degrees, 0 < theta < 90.
+    W : float
+        Sidewall spacing (diameters).
+    **numerics
+        Fields of the ``[numerics]`` table, e.g. ``cells=400``.
+
+    Returns
+    -------
+    Case
+        Validated; named ``M{M}_theta{theta}_W{W}``.
+
+    Examples
+    --------
+    >>> case = paper_case(25, 30, 30, cells=400)
+    >>> case.M, case.theta_deg, case.numerics.cells
+    (25.0, 30.0, 400)
+    """
     data = {"case": {"mass_holdup": M, "inclination_deg": theta_deg, "wall_spacing": W}}
     if numerics:
         data["numerics"] = numerics

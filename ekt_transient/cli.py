@@ -52,6 +52,9 @@ def add_case_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def case_from_args(args):
+    if not args.case and all(getattr(args, f) is None for f in ("M", "theta", "W")):
+        raise UsageError(f"ekt {args.command} needs a case file (CASE.toml) or --M, --theta"
+                         " and --W")
     overrides = {}
     for flag, (field, kind, _text) in CASE_FLAGS.items():
         value = getattr(args, flag)
@@ -80,16 +83,21 @@ def cmd_plot(args) -> int:
     return EXIT_OK
 
 
-def output_path(args, default_suffix=".npz", allowed=(".npz", ".csv")):
-    """The -o path, checked before any work: known suffix, existing folder."""
+def checked_output(text, allowed, what="output"):
+    """An output path checked before any work: known suffix, existing folder."""
     from pathlib import Path
 
-    path = Path(args.output)
+    path = Path(text)
     if path.suffix.lower() not in allowed:
-        raise UsageError(f"output {path} must end in {' or '.join(allowed)}")
-    if not path.parent.exists() and str(path.parent):
+        raise UsageError(f"{what} {path} must end in {' or '.join(allowed)}")
+    if str(path.parent) and not path.parent.is_dir():
         raise UsageError(f"output folder {path.parent} does not exist")
     return path
+
+
+def output_path(args, allowed=(".npz", ".csv", ".nc")):
+    """The -o path, checked before any work."""
+    return checked_output(args.output, allowed)
 
 
 def report_failure(exc) -> int:
@@ -115,7 +123,6 @@ def _positive(text, name, kind=float):
 
 
 def cmd_run(args) -> int:
-    from pathlib import Path
 
     from .controller import Run, RunSettings, dem_protocol
     from .history import output_times
@@ -124,15 +131,13 @@ def cmd_run(args) -> int:
     from .stepper import ConvergenceError
 
     path = output_path(args, allowed=(".npz",))
-    final = None
-    if args.final:
-        final = Path(args.final)
-        if final.suffix.lower() not in (".npz", ".csv"):
-            raise UsageError(f"--final {final} must end in .npz or .csv")
-    if args.netcdf and not args.netcdf.lower().endswith(".nc"):
-        raise UsageError(f"--netcdf {args.netcdf} must end in .nc")
+    final = checked_output(args.final, (".npz", ".csv", ".nc"), "--final") if args.final else None
+    if args.netcdf:
+        checked_output(args.netcdf, (".nc",), "--netcdf")
     every_ckpt = _positive(args.checkpoint_every, "--checkpoint-every") if args.checkpoint_every else None
     checkpoint = args.checkpoint or (str(path.with_suffix("")) + ".ckpt.npz" if every_ckpt else None)
+    if checkpoint:
+        checked_output(checkpoint, (".npz",), "--checkpoint")
     if args.restart:
         if args.case or args.t_end or args.protocol or args.start:
             raise UsageError("--restart takes the case, --t-end and the protocol from the checkpoint;"
@@ -163,17 +168,16 @@ def cmd_run(args) -> int:
     progress.close()
     history.write(path)
     if args.netcdf:
-        from .history import write_netcdf
+        from .history import write_history_netcdf
 
-        write_netcdf(args.netcdf, history.arrays())
+        write_history_netcdf(args.netcdf, history.arrays())
     y, t, stats = run.final
+    last = run.problem.to_result(y, t, stats, label=case.name)
     if final is not None:
-        write_result(final, run.problem.to_result(y, t, stats, label=case.name))
-    d = history.diagnostics
+        write_result(final, last)
     print(f"wrote {path}: {len(history.t)} snapshots to t = {t:.4g}, {stats.steps} steps "
-          f"({stats.rejected} rejected), final delta = {d['delta'][-1]:.3f}, "
-          f"h = {d['h'][-1]:.3f}, steady residual {d['steady_residual'][-1]:.2e}, "
-          f"{stats.wall_time:.1f} s")
+          f"({stats.rejected} rejected); final state: {last.summary()}, "
+          f"steady residual {last.stats['steady_residual']:.2e}; {stats.wall_time:.1f} s")
     return EXIT_OK
 
 
@@ -188,7 +192,7 @@ def _angle(text, name):
 
 
 def cmd_animate(args) -> int:
-    from .controller import read_history
+    from .history import read_history
     from .plotting import animate_history
 
     out = output_path(args, allowed=(".gif", ".mp4"))
@@ -199,7 +203,7 @@ def cmd_animate(args) -> int:
 
 
 def cmd_spacetime(args) -> int:
-    from .controller import read_history
+    from .history import read_history
     from .plotting import spacetime_figure
 
     out = output_path(args, allowed=(".png", ".pdf", ".svg"))
@@ -231,8 +235,7 @@ def cmd_bvp(args) -> int:
         print(f"error: BVP not solved: {exc}", file=sys.stderr)
         return EXIT_FAILED
     write_result(path, result)
-    print(f"wrote {path}: delta = {result.delta:.3f}, h = {result.h:.3f}, p(0) = {result.p[0]:.4f}, "
-          f"u_top = {result.u[-1]:.4f}, eps_i = {result.stats['eps_i']:.2e}, "
+    print(f"wrote {path}: {result.summary()}, eps_i = {result.stats['eps_i']:.2e}, "
           f"{result.stats['nodes']} nodes, {result.stats['wall_time']:.2f} s")
     return EXIT_OK
 
@@ -253,16 +256,18 @@ def cmd_steady(args) -> int:
         return report_failure(exc)
     progress.close()
     write_result(path, result)
-    delta = "no bed" if result.delta != result.delta else f"delta = {result.delta:.3f}"
-    print(f"wrote {path}: {delta}, h = {result.h:.3f}, p(0) = {result.p[0]:.4f}, "
-          f"u_top = {result.u[-1]:.4f}, {result.stats['steps']} pseudo-steps, "
+    print(f"wrote {path}: {result.summary()}; {result.stats['steps']} pseudo-steps, "
+          f"route {result.route}, residual {result.stats['residual']:.1e}, "
           f"{result.stats['wall_time']:.2f} s")
     return EXIT_OK
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from ._version import __version__
+
     parser = _Parser(prog="ekt", description="Extended kinetic theory of granular flow over"
-                     " and within an erodible bed: transient column solver.")
+                     " and within an erodible bed: transient column solver (docs/model.md).")
+    parser.add_argument("--version", action="version", version=f"ekt_transient {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     check = sub.add_parser("check", help="validate a case and print it fully resolved")
     add_case_arguments(check)
@@ -282,14 +287,16 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--steep-deg", default="70", metavar="DEG", help="steep angle of --protocol dem")
     run.add_argument("--start", metavar="FILE", help="start from a steady result (.npz/.csv)"
                      " instead of the loose packing")
-    run.add_argument("--final", metavar="FILE", help="also write the final state as a steady"
-                     " result (.npz/.csv)")
+    run.add_argument("--final", metavar="FILE", help="also write the final state as a"
+                     " result (.npz/.csv/.nc)")
     run.add_argument("--netcdf", metavar="FILE", help="also write the history as NetCDF (.nc)")
     run.add_argument("--checkpoint-every", metavar="DT", help="write a checkpoint every DT")
     run.add_argument("--checkpoint", metavar="FILE", help="checkpoint file (default"
                      " OUTPUT.ckpt.npz)")
-    run.add_argument("--restart", metavar="CKPT", help="continue a checkpointed run")
-    run.add_argument("-o", "--output", default="history.npz", help="history (.npz)")
+    run.add_argument("--restart", metavar="CKPT", help="continue a checkpointed run (the case,"
+                     " --t-end and the protocol come from the checkpoint)")
+    run.add_argument("-o", "--output", default="history.npz", help="history (.npz;"
+                     " default history.npz)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=cmd_run)
     anim = sub.add_parser("animate", help="animate a history: nu, u, T against z, interface")
@@ -312,12 +319,14 @@ def build_parser() -> argparse.ArgumentParser:
                      " near-singular gap at the interface temperature (default 2)")
     bvp.add_argument("--interface", choices=("pressure", "volume_fraction"), default="pressure",
                      help="continuity of p (consistent, default) or of nu (the paper's literal form)")
-    bvp.add_argument("-o", "--output", default="bvp.npz", help="result (.npz or .csv)")
+    bvp.add_argument("-o", "--output", default="bvp.npz", help="result (.npz, .csv or .nc;"
+                     " default bvp.npz)")
     bvp.set_defaults(func=cmd_bvp)
     steady = sub.add_parser("steady", help="steady state by pseudo-time relaxation from the"
                             " loose packing")
     add_case_arguments(steady)
-    steady.add_argument("-o", "--output", default="steady.npz", help="result (.npz or .csv)")
+    steady.add_argument("-o", "--output", default="steady.npz", help="result (.npz, .csv or"
+                        " .nc; default steady.npz)")
     steady.add_argument("--quiet", action="store_true", help="no progress bar")
     steady.set_defaults(func=cmd_steady)
     return parser

@@ -4,7 +4,7 @@ Every function here is a pure scalar function of the local state and the materia
 constants; none knows about grids.  They are ``numba.njit(cache=True)`` so that the
 residual kernels can call them, and they are equally callable from Python.
 
-Notation follows ``MODEL.md``: ``nu`` volume fraction, ``T`` granular temperature,
+Notation follows ``docs/model.md``: ``nu`` volume fraction, ``T`` granular temperature,
 ``w = sqrt(T)``, ``du`` = du/dz, ``G = nu chi0``; ``e`` is e_n, ``eps`` the effective
 restitution, ``kn`` the normal stiffness, ``nu_c`` the critical volume fraction.
 Names ending in ``_nu`` are analytic derivatives with respect to ``nu``.
@@ -236,7 +236,7 @@ def nu_slope_denominator(nu, T, e, kn, nu_c):
     """Denominator of (3.4): dp/dnu f4 w - dp/dT f5 w^3.
 
     It equals D dp/dnu times the effective conductivity at fixed pressure and
-    changes sign just below nu_c (the near-singular layer of MODEL.md).
+    changes sign just below nu_c (the near-singular layer, docs/model.md).
     """
     G = G_of(nu, nu_c)
     Gn = G_nu(nu, nu_c)
@@ -310,3 +310,131 @@ def pressure(nu, T, e, kn, nu_c, a_el):
 def wall_friction(u, w, mu, C):
     """Effective sidewall friction mu_w = mu (1 - exp(-C u / w)) (Appendix A); odd in u."""
     return mu * (1.0 - math.exp(-C * abs(u) / w)) * (1.0 if u >= 0.0 else -1.0)
+
+
+@njit(cache=True)
+def p_elastic(nu, kn, nu_c, a_el):
+    """Rate-independent (elastic) part of the bed pressure (2.10): a_el (nu - nu_c) k_n in
+    the bed, zero in the collisional flow.  Its work is stored reversibly in the contacts."""
+    if nu < nu_c:
+        return 0.0
+    return a_el * (nu - nu_c) * kn
+
+
+@njit(cache=True)
+def shear_viscosity(nu, T, e, kn, nu_c, a_el):
+    """s / u' in whichever regime nu lies: (2.2) below nu_c, (2.11) at or above."""
+    if nu < nu_c:
+        return shear_viscosity_coll(nu, T, e, kn, nu_c)
+    return shear_viscosity_bed(nu, T, e, kn, nu_c, a_el)
+
+
+@njit(cache=True)
+def conductivity(nu, T, e, kn, nu_c):
+    """Coefficient of -T' in Q in whichever regime nu lies: (2.7) below nu_c, (2.13) at or
+    above."""
+    if nu < nu_c:
+        return conductivity_coll(nu, T, e, kn, nu_c)
+    return conductivity_bed(nu, e, kn)
+
+
+@njit(cache=True)
+def nu_flux_coefficient(nu, T, e, kn, nu_c):
+    """f5 w^3 G / (D G_nu): the nu'-part of the collisional flux (2.7) written as a
+    coefficient of -(ln G)'.  Unlike f5 w^3 / D it stays finite as nu -> nu_c."""
+    G = G_of(nu, nu_c)
+    Gn = G_nu(nu, nu_c)
+    w = math.sqrt(T)
+    return f5_of(nu, G, Gn, e) * w * T * G / (D_of(G, w, kn) * Gn)
+
+
+@njit(cache=True)
+def volume_fraction_of_pressure(p, T, e, kn, nu_c, a_el):
+    """Invert the equation of state p = pressure(nu, T) for nu.
+
+    The pressure increases with nu in both regimes and is continuous at nu_c.  In the bed
+    it is linear in nu (exact inversion); below, a safeguarded Newton iteration on
+    y = ln(nu/(nu_c-nu)), which maps (0, nu_c) onto the real line and tames the steep rise
+    of the pressure near nu_c."""
+    w = math.sqrt(T)
+    A = (5.0 / 6.0) * (1.0 + e) * math.sqrt(kn) * w
+    if p >= A * nu_c:                       # at or above the saturated pressure: bed
+        return (p + a_el * nu_c * kn) / (A + a_el * kn)
+    # collisional: bracket in y and start from the dilute (p = nu T) or dense estimate
+    # y <= 30 keeps nu_c - nu >= 5e-14, distinct from nu_c in double precision; closer
+    # than that the pressure is within 1e-12 of the saturated pressure anyway
+    lo, hi = -40.0, 30.0
+    nu = min(p / T, 0.5 * nu_c)
+    y = math.log(nu / (nu_c - nu))
+    for _ in range(200):
+        nu = nu_c / (1.0 + math.exp(-y))
+        f = p_coll(nu, T, e, kn, nu_c) - p
+        if f > 0.0:
+            hi = y
+        else:
+            lo = y
+        dnu_dy = nu * (nu_c - nu) / nu_c
+        df = dp_dnu_coll(nu, T, e, kn, nu_c) * dnu_dy
+        step = f / df if df > 0.0 else 0.0
+        y_new = y - step
+        if not (lo < y_new < hi) or df <= 0.0:
+            y_new = 0.5 * (lo + hi)
+        y_new = min(hi, max(lo, y_new))
+        if abs(y_new - y) < 1e-13 * (1.0 + abs(y)):
+            y = y_new
+            break
+        y = y_new
+    return nu_c / (1.0 + math.exp(-y))
+
+
+# ------------------------------------------------------- the near-singular layer
+def singular_constant(e, kn, nu_c, T_ref=1e-3):
+    """c_s = (12/5) G w / kn^1/2 at the point just below nu_c where the (3.4) denominator
+    changes sign (about 61.96 for the paper's material; nearly independent of T, since G w
+    is fixed there).  Returns 1e300 (no cap) when the material has no such point."""
+    lo, hi = 1e-14, 1e-2
+    if not (nu_slope_denominator(nu_c - lo, T_ref, e, kn, nu_c) < 0.0
+            < nu_slope_denominator(nu_c - hi, T_ref, e, kn, nu_c)):
+        return 1e300
+    for _ in range(200):
+        mid = math.sqrt(lo * hi)
+        if nu_slope_denominator(nu_c - mid, T_ref, e, kn, nu_c) > 0.0:
+            hi = mid
+        else:
+            lo = mid
+    G = G_of(nu_c - math.sqrt(lo * hi), nu_c)
+    return 2.4 * G * math.sqrt(T_ref) / math.sqrt(kn)
+
+
+@njit(cache=True)
+def singular_volume_fraction(T, kn, nu_c, c_s):
+    """nu_s(T) < nu_c where G reaches the singular-point value G_s(T) = c_s kn^1/2 / (2.4 w)."""
+    G_s = c_s * math.sqrt(kn) / (2.4 * math.sqrt(T))
+    # near nu_c, G ~ 2 nu_c / (nu_c - nu): invert once, then Newton corrections
+    nu_s = nu_c - 2.0 * nu_c / G_s
+    for _ in range(3):
+        g = G_of(nu_s, nu_c)
+        nu_s = nu_s - (g - G_s) / G_nu(nu_s, nu_c)
+        if nu_s >= nu_c:
+            nu_s = 0.5 * (nu_s - (g - G_s) / G_nu(nu_s, nu_c) + nu_c)
+    return nu_s
+
+
+@njit(cache=True)
+def capped_volume_fraction(nu, T, kn, nu_c, c_s):
+    """min(nu, nu_s(T)): the volume fraction at which G is evaluated in the nu'-flux and
+    the collisional dissipation, capped at the singular point."""
+    return min(nu, singular_volume_fraction(T, kn, nu_c, c_s))
+
+
+# ------------------------------------------------------------ top of the flow
+@njit(cache=True)
+def top_volume_fraction(T_h):
+    """(3.12): 3 T_h = 2^1/2 / (12 nu_h), twice the ballistic height = the mean free path."""
+    return math.sqrt(2.0) / (36.0 * T_h)
+
+
+@njit(cache=True)
+def top_energy_flux(p_h, T_h, tan_theta):
+    """(3.14): Q_h = -p_h w_h tan^2(theta), the energy fed from the ballistic layer."""
+    return -p_h * math.sqrt(T_h) * tan_theta * tan_theta

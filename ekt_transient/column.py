@@ -5,8 +5,9 @@ exactly.  The mass grid is graded smoothly (a fixed analytic map, the same for e
 that the dilute top (small nu, where a unit of mass is many diameters tall) gets finer
 mass cells than the dense bed.
 
-State layout: per cell ``(ln p, ln T, u)`` (nu follows from the equation of state), cell-major in one vector of length 3 N, so
-that every residual of cell i depends on cells i-1, i, i+1 only (bandwidth 5).
+State layouts (:data:`STEADY`, :data:`TRANSIENT`): the unknowns of each cell, cell-major in
+one vector, so that every residual of cell i depends on cells i-1, i, i+1 only and the
+Jacobian is banded with bandwidth 2 n - 1 on either side of the diagonal.
 """
 from __future__ import annotations
 
@@ -15,12 +16,55 @@ from dataclasses import dataclass
 
 import numpy as np
 
-NVAR = 3
-# p_h of a dilute top, 2^1/2 / 36 (MODEL.md), used only to grade the grid
+# p_h of a dilute top, 2^1/2 / 36 (docs/model.md), used only to grade the grid
 DILUTE_TOP_PRESSURE = math.sqrt(2.0) / 36.0
-LN_P, LN_T, VEL = 0, 1, 2
-FIELD_NAMES = ("pressure", "temperature", "velocity")
-EQUATION_NAMES = ("z-momentum (hydrostatic)", "fluctuation energy", "x-momentum")
+
+
+@dataclass(frozen=True)
+class Layout:
+    """The unknowns of one cell (their names, in storage order) and the equation each
+    row of a cell is: the one record that kernels, problems, histories, the benchmarks
+    and the Jacobians read.  A state vector holds ``n`` values per cell, cell-major."""
+    fields: tuple[str, ...]
+    equations: tuple[str, ...]
+
+    @property
+    def n(self) -> int:
+        return len(self.fields)
+
+    @property
+    def bands(self) -> tuple[int, int]:
+        """(lower, upper) bandwidths of a three-cell stencil."""
+        return (2 * self.n - 1, 2 * self.n - 1)
+
+    def index(self, name: str) -> int:
+        return self.fields.index(name)
+
+    def view(self, x: np.ndarray, name: str) -> np.ndarray:
+        """The values of one unknown in every cell (a strided view of ``x``)."""
+        return x[self.index(name)::self.n]
+
+    def pack(self, cells: int, **values) -> np.ndarray:
+        """A state vector from one array (or scalar) per unknown, every unknown given."""
+        missing = set(self.fields) - set(values)
+        if missing:
+            raise ValueError(f"pack: missing {', '.join(sorted(missing))}")
+        x = np.empty(self.n * cells)
+        for name, value in values.items():
+            x[self.index(name)::self.n] = value
+        return x
+
+    def describe(self, row: int) -> tuple[str, int]:
+        """(equation name, cell index) of a row of the residual."""
+        return self.equations[row % self.n], row // self.n
+
+
+#: steady problem: ln p, ln T, u per cell (nu from the equation of state)
+STEADY = Layout(fields=("ln_p", "ln_T", "u"),
+                equations=("z-momentum (hydrostatic)", "fluctuation energy", "x-momentum"))
+#: physical time: ln nu, ln T, u per cell and the vertical velocity v at its upper face
+TRANSIENT = Layout(fields=("ln_nu", "ln_T", "u", "v"),
+                   equations=("mass", "fluctuation energy", "x-momentum", "z-momentum"))
 
 
 @dataclass(frozen=True)
@@ -46,7 +90,7 @@ class Column:
 
     @classmethod
     def graded(cls, M: float, cells: int, grading: float = 0.5, cos_theta: float = 1.0,
-               p_top: float = DILUTE_TOP_PRESSURE) -> "Column":
+               p_top: float = DILUTE_TOP_PRESSURE) -> Column:
         """Faces equally spaced in the blended coordinate
 
             xi(m) = (1 - g) m / M + g ln(p_base / p(m)) / ln(p_base / p_top),
@@ -72,11 +116,11 @@ class Column:
         return cls(faces=faces)
 
 def pack(p, T, u) -> np.ndarray:
-    x = np.empty(NVAR * len(p))
-    x[LN_P::NVAR], x[LN_T::NVAR], x[VEL::NVAR] = np.log(p), np.log(T), u
-    return x
+    """Steady state vector from p, T, u per cell."""
+    return STEADY.pack(len(p), ln_p=np.log(p), ln_T=np.log(T), u=u)
 
 
 def unpack(x: np.ndarray):
-    """(p, T, u) per cell."""
-    return np.exp(x[LN_P::NVAR]), np.exp(x[LN_T::NVAR]), x[VEL::NVAR].copy()
+    """(p, T, u) per cell of a steady state vector."""
+    return (np.exp(STEADY.view(x, "ln_p")), np.exp(STEADY.view(x, "ln_T")),
+            STEADY.view(x, "u").copy())

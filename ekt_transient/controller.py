@@ -9,6 +9,8 @@ same steps: checkpoint times are stopping points of the integrator in both).
 from __future__ import annotations
 
 import math
+import os
+import signal
 import tomllib
 from dataclasses import dataclass
 
@@ -16,9 +18,13 @@ import numpy as np
 
 from .case import Case, CaseError, case_from_dict, dump_toml
 from .dynamics import TransientProblem
-from .history import DIAGNOSTICS, SNAPSHOT_FIELDS, History
+from .history import DIAGNOSTICS, SNAPSHOT_FIELDS, History, output_times
 from .io import ResultFileError, atomic_write_bytes, load_npz, npz_bytes
 from .stepper import TimeOptions, bdf2
+
+# fault injection for the restart test: SIGKILL this process right after writing this many
+# checkpoints (a known point of the run, whatever the machine's speed)
+KILL_AFTER_CHECKPOINTS = "EKT_KILL_AFTER_CHECKPOINTS"
 
 DEM_STEEP_DEG = 70.0
 DEM_STEEP_TIME = 10.0   # at 70 deg the loose packing is bed-free and fully sheared by then
@@ -52,7 +58,7 @@ class Run:
                                 else math.inf)
         self.state = None     # integrator state to resume from
         self.options = TimeOptions()
-        self.result = None
+        self.checkpoints_written = 0
 
     # bdf2 observer: snapshots and checkpoints are both stopping points
     def observe(self, t, y, dt, y_prev, dt_prev):
@@ -95,9 +101,12 @@ class Run:
         for k in DIAGNOSTICS:
             data[f"history_d_{k}"] = np.asarray(h.diagnostics[k], dtype=float)
         atomic_write_bytes(self.settings.checkpoint, npz_bytes(data))
+        self.checkpoints_written += 1
+        if os.environ.get(KILL_AFTER_CHECKPOINTS) == str(self.checkpoints_written):
+            os.kill(os.getpid(), signal.SIGKILL)
 
     @classmethod
-    def restart(cls, path, checkpoint: str | None = None) -> "Run":
+    def restart(cls, path, checkpoint: str | None = None) -> Run:
         data = load_npz(path, "checkpoint")
         if str(data.get("kind", "")) != "ekt_transient checkpoint":
             raise ResultFileError(f"{path} is not an ekt_transient checkpoint")
@@ -126,12 +135,43 @@ class Run:
         return run
 
 
-def read_history(path) -> dict:
-    """Read a history written by ``ekt run`` (checks the contract)."""
-    data = load_npz(path, "history")
-    missing = [k for k in ("t",) + SNAPSHOT_FIELDS + DIAGNOSTICS if k not in data]
-    if missing:
-        raise ResultFileError(f"history {path} lacks {', '.join(missing)}")
-    if data["t"].size == 0:
-        raise ResultFileError(f"history {path} has no snapshots")
-    return data
+def run_history(case: Case, t_end: float, snapshots: int | None = 50,
+                every: float | None = None, cells: int | None = None, start=None,
+                protocol: str | None = None, progress=None) -> History:
+    """Run physical time and return its :class:`history.History`.
+
+    Parameters
+    ----------
+    case : Case
+        The case (a slope schedule in it is followed).
+    t_end : float
+        End time, units (d/g)^1/2.
+    snapshots : int, optional
+        Number of snapshots from t = 0 to t_end (default 50), unless ``every`` is given.
+    every : float, optional
+        Snapshot interval instead of a count.
+    cells : int, optional
+        Number of mass cells (default: the case's).
+    start : Profile, optional
+        Start from a steady profile instead of the loose packing.
+    protocol : {"dem"}, optional
+        "dem": the DEM preparation (:func:`dem_protocol`) before the case's slope.
+    progress : callable, optional
+        ``progress.Progress.physical`` or any callable with that signature.
+
+    Returns
+    -------
+    History
+        Snapshots (``.t``, ``.profiles``, ``.diagnostics``), ``.final`` (the last state
+        as a :class:`io.Profile`), ``.write(path)``, ``.to_xarray()``.
+    """
+    if protocol == "dem":
+        case = dem_protocol(case)
+    elif protocol is not None:
+        raise ValueError(f"protocol = {protocol!r}; allowed: 'dem' or None")
+    run = Run(case, RunSettings(t_end, output_times(t_end, snapshots, every)), cells=cells)
+    y0 = None if start is None else run.problem.from_profile(start)
+    history = run.run(y0, progress=progress)
+    y, t, stats = run.final
+    history.final = run.problem.to_result(y, t, stats, label=case.name)
+    return history

@@ -1,8 +1,8 @@
 """Physical time: the full unsteady balances of the Lagrangian column, marched by BDF2.
 
-Unknowns per cell: ln nu, ln T, u and the vertical velocity v at the cell's upper face
-(v = 0 at the impermeable base).  Mass is conserved exactly: cells keep their mass and
-z follows from dz = dm / nu.
+Unknowns per cell (layout ``column.TRANSIENT``): ln nu, ln T, u and the vertical velocity
+v at the cell's upper face (v = 0 at the impermeable base).  Mass is conserved exactly:
+cells keep their mass and z follows from dz = dm / nu.
 """
 from __future__ import annotations
 
@@ -10,131 +10,142 @@ import math
 
 import numpy as np
 
-from . import kernels as K
+from . import kernels
 from .case import Case
-from .column import Column
-from .io import SteadyResult
-from .steady import ColumnProblem, SteadyProblem
+from .column import TRANSIENT, Column
+from .io import Profile
+from .problem import ColumnProblem
 from .stepper import TimeOptions, bdf2
-
-NDYN = 4
-DYN_EQUATIONS = ("mass", "fluctuation energy", "x-momentum", "z-momentum")
 
 
 class TransientProblem(ColumnProblem):
-    bands = (2 * NDYN - 1, 2 * NDYN - 1)
+    """The unsteady column: dy/dt = f(y) for y in the layout ``column.TRANSIENT``.
+
+    Parameters
+    ----------
+    case : Case
+        The case; a slope schedule in it is followed through :meth:`set_time`.
+    column : Column
+        The Lagrangian mass grid.
+    """
+
+    layout = TRANSIENT
+    bands = TRANSIENT.bands
 
     def __init__(self, case: Case, column: Column):
-        super().__init__(case, column)
-        self.prm[K.ETA_N_MAX] = case.numerics.normal_viscosity_max
+        super().__init__(case, column, eta_n_max=case.numerics.normal_viscosity_max)
         self.set_time(0.0)
 
     @classmethod
-    def for_case(cls, case: Case, cells: int | None = None) -> "TransientProblem":
+    def for_case(cls, case: Case, cells: int | None = None) -> TransientProblem:
         N = cells or case.numerics.cells
         return cls(case, Column.graded(case.M, N, case.numerics.grading, math.cos(case.theta)))
 
-    def set_time(self, t: float):
+    def set_time(self, t: float) -> None:
         """Slope schedules: the kernels see theta(t) of the case."""
         if self.case.control.schedule is not None:
             self.set_inclination(self.case.control.inclination_at(t))
 
-    def set_inclination(self, theta_deg: float):
-        """Change the slope (slope protocols): only sin, cos, tan enter the kernels."""
-        theta = math.radians(theta_deg)
-        self.prm[K.SIN], self.prm[K.COS], self.prm[K.TAN] = (math.sin(theta), math.cos(theta),
-                                                              math.tan(theta))
-
     def rhs(self, y):
+        """f(y); NaN for a state outside the closures' domain (the integrator cuts dt)."""
         f = np.empty_like(y)
-        try:
-            K.dynamic_rhs(y, self.dm, self.mc, self.M, self.prm, f)
-        except ZeroDivisionError:
-            f[:] = np.nan
+        kernels.dynamic_rhs(y, self.dm, self.mc, self.M, self.prm, f)
         return f
 
     def jacobian(self, y, f):
-        ab = np.empty((2 * self.bands[0] + 1, y.size))
-        K.banded_jacobian(1, y, self.dm, self.mc, self.M, self.prm, f, ab, NDYN)
+        l, u = self.bands
+        ab = np.empty((l + u + 1, y.size))
+        kernels.dynamic_jacobian_fd(y, self.dm, self.mc, self.M, self.prm, f, ab)
         return ab
 
     def error_weights(self, y, rtol):
         """ln nu, ln T: absolute (i.e. relative in nu, T); u, v: relative to the flow speed."""
         w = np.empty_like(y)
-        w[0::4] = 1.0 / rtol
-        w[1::4] = 1.0 / (10.0 * rtol)
-        speed = max(1.0, float(np.max(np.abs(y[2::4]))))
-        w[2::4] = 1.0 / (rtol * (np.abs(y[2::4]) + 1e-3 * speed))
-        w[3::4] = 1.0 / (rtol * (np.abs(y[3::4]) + 1e-3 * speed))
+        L = TRANSIENT
+        L.view(w, "ln_nu")[:] = 1.0 / rtol
+        L.view(w, "ln_T")[:] = 1.0 / (10.0 * rtol)
+        u, v = L.view(y, "u"), L.view(y, "v")
+        speed = max(1.0, float(np.max(np.abs(u))))
+        L.view(w, "u")[:] = 1.0 / (rtol * (np.abs(u) + 1e-3 * speed))
+        L.view(w, "v")[:] = 1.0 / (rtol * (np.abs(v) + 1e-3 * speed))
         return w
 
     def admissible(self, y):
-        nu = np.exp(y[0::4])
-        T = np.exp(y[1::4])
+        nu = np.exp(TRANSIENT.view(y, "ln_nu"))
+        T = np.exp(TRANSIENT.view(y, "ln_T"))
         return bool(np.all(nu < 0.75) and np.all(T < 1e6) and np.all(T > 1e-40))
 
     def describe(self, row):
-        return DYN_EQUATIONS[row % NDYN], row // NDYN
+        return TRANSIENT.describe(row)
 
     # ---------------------------------------------------------------- states
+    def cell_states(self, y):
+        """(nu, T, u, v) per cell of a state vector."""
+        L = TRANSIENT
+        return (np.exp(L.view(y, "ln_nu")), np.exp(L.view(y, "ln_T")), L.view(y, "u").copy(),
+                L.view(y, "v").copy())
+
     def loose_packing(self):
         """Uniform nu0 and T0, at rest: the packing released at t = 0."""
         ini = self.case.initial
-        y = np.zeros(NDYN * self.N)
-        y[0::4] = math.log(ini.volume_fraction)
-        y[1::4] = math.log(ini.temperature)
-        return y
+        return TRANSIENT.pack(self.N, ln_nu=math.log(ini.volume_fraction),
+                              ln_T=math.log(ini.temperature), u=0.0, v=0.0)
 
-    def from_profile(self, result: SteadyResult):
+    def from_profile(self, result: Profile):
         """Start from a steady profile (any N): nu, T, u interpolated in the mass
         coordinate, at rest vertically."""
-        y = np.zeros(NDYN * self.N)
-        y[0::4] = np.log(np.interp(self.mc, result.m, result.nu))
-        y[1::4] = np.interp(self.mc, result.m, np.log(result.T))
-        y[2::4] = np.interp(self.mc, result.m, result.u)
-        return y
+        return TRANSIENT.pack(
+            self.N, ln_nu=np.log(np.interp(self.mc, result.m, result.nu)),
+            ln_T=np.interp(self.mc, result.m, np.log(result.T)),
+            u=np.interp(self.mc, result.m, result.u), v=0.0)
 
     def steady_residual(self, y):
         """Max local relative residual of the steady equations at this state (the same
         measure as ``ekt steady`` converges on)."""
-        x = self.steady_state_vector(y)
-        R, scale = self._steady.residual(x)
-        return float(np.max(np.abs(R) / np.maximum(scale, 1e-300)))
+        nu, T, u, _ = self.cell_states(y)
+        p = np.array([kernels.cell_pressure(a, b, self.prm) for a, b in zip(nu, T)])
+        return self.steady_residual_norm(p, T, u)
 
-    def steady_state_vector(self, y):
-        if not hasattr(self, "_steady"):
-            self._steady = SteadyProblem(self.case, self.column)
-            self._steady.prm = self.prm  # share the (possibly scheduled) slope
-        nu, T = np.exp(y[0::4]), np.exp(y[1::4])
-        p = np.array([K.cell_pressure(a, b, self.prm) for a, b in zip(nu, T)])
-        x = np.empty(3 * self.N)
-        x[0::3], x[1::3], x[2::3] = np.log(p), y[1::4], y[2::4]
-        return x
-
-    def to_result(self, y, t, stats, label=""):
-        nu, T, u = np.exp(y[0::4]), np.exp(y[1::4]), y[2::4]
-        cell = np.empty((self.N, K.NDIAG_CELL))
-        face = np.empty((self.N + 1, K.NDIAG_FACE))
-        top = np.empty(4)
-        K.column_terms(nu, T, u, self.dm, self.prm, cell, face, top)
+    def to_result(self, y, t, stats, label="") -> Profile:
+        nu, T, u, _ = self.cell_states(y)
+        cell, face, top = self.column_terms(nu, T, u)
         # base: pressure from the z-momentum of the lowest half cell
-        p_base = cell[0, K.PCELL] + self.prm[K.COS] * 0.5 * self.dm[0]
+        p_base = cell[0, kernels.PCELL] + self.prm[kernels.COS] * 0.5 * self.dm[0]
         prof, h, delta = self.profiles(nu, T, u, cell, face, top, (nu[0], T[0], p_base))
-        p_h = top[K.TOP_PH]
         st = dict(cells=self.N, t=float(t), steps=stats.steps, rejected_steps=stats.rejected,
                   newton_iterations=stats.newton_iterations, wall_time=stats.wall_time,
-                  mass=float(np.sum(nu * cell[:, K.DZ])), steady_residual=self.steady_residual(y))
-        theta_deg = math.degrees(math.atan2(self.prm[K.SIN], self.prm[K.COS]))
-        return SteadyResult(**prof, delta=delta, h=h, p_h=float(p_h), M=self.M,
-                            theta_deg=theta_deg, W=self.case.W,
-                            converged=bool(st["steady_residual"] < self.case.numerics.tolerance),
-                            stats=st, label=label)
+                  mass=float(np.sum(nu * cell[:, kernels.DZ])),
+                  steady_residual=self.steady_residual(y))
+        st["residual"] = st["steady_residual"]
+        return self.make_profile(prof, h, delta, top[kernels.TOP_PH],
+                                 st["steady_residual"] < self.case.numerics.tolerance, st,
+                                 solver="physical", route="bdf2", label=label)
 
 
 def run_physical(case: Case, t_end: float, cells: int | None = None, start=None,
                  options: TimeOptions | None = None, progress=None, observer=None):
-    """March the unsteady balances from ``start`` (a SteadyResult, or None for the loose
-    packing) to t_end.  Returns (final result, problem, final state)."""
+    """March the unsteady balances from ``start`` to ``t_end``.
+
+    Parameters
+    ----------
+    case : Case
+        The case (a slope schedule in it is followed).
+    t_end : float
+        End time, units (d/g)^1/2.
+    cells : int, optional
+        Number of mass cells (default: the case's).
+    start : Profile, optional
+        A steady profile to start from; default the loose packing released at rest.
+    options : stepper.TimeOptions, optional
+    progress, observer : callable, optional
+        Passed to :func:`stepper.bdf2`.
+
+    Returns
+    -------
+    (Profile, TransientProblem, numpy.ndarray)
+        The final state as a profile, the problem and the final state vector.
+        :func:`controller.run_history` returns the snapshots as well.
+    """
     problem = TransientProblem.for_case(case, cells)
     y0 = problem.loose_packing() if start is None else problem.from_profile(start)
     opts = options or TimeOptions()

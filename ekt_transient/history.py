@@ -1,7 +1,7 @@
 """Histories of physical-time runs: snapshots at a requested cadence and per-snapshot
 diagnostics, written as one ``.npz``.
 
-History contract: ``t`` (K,); (K, N) arrays ``z, nu, u, T, p, s`` at cell centres; (K,)
+History contract: ``t`` (n_t,); (n_t, N) arrays ``z, nu, u, T, p, s`` at cell centres; (n_t,)
 diagnostics ``delta`` (NaN while there is no bed), ``h``, ``flux`` = int nu u dz,
 ``mass`` = int nu dz, ``kinetic`` = int nu (u^2 + v^2)/2 dz, ``fluctuation`` =
 int (3/2) nu T dz, the energy-budget terms ``production``, ``dissipation``, ``wall_work``,
@@ -10,12 +10,13 @@ int (3/2) nu T dz, the energy-budget terms ``production``, ``dissipation``, ``wa
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from . import kernels as K
-from .io import atomic_write_bytes, npz_bytes
+from . import kernels
+from ._version import __version__
+from .case import dump_toml
+from .io import ResultFileError, atomic_write_bytes, load_npz, npz_bytes, write_netcdf
+from .problem import interface_height
 
 SNAPSHOT_FIELDS = ("z", "nu", "u", "T", "p", "s")
 DIAGNOSTICS = ("delta", "h", "flux", "mass", "kinetic", "fluctuation", "production",
@@ -25,30 +26,27 @@ DIAGNOSTICS = ("delta", "h", "flux", "mass", "kinetic", "fluctuation", "producti
 
 def snapshot(problem, y):
     """Profiles and diagnostics of one state of a TransientProblem."""
-    from .steady import interface_height
-
     N = problem.N
-    nu, T, u, v = np.exp(y[0::4]), np.exp(y[1::4]), y[2::4], y[3::4]
-    cell = np.empty((N, K.NDIAG_CELL))
-    face = np.empty((N + 1, K.NDIAG_FACE))
-    top = np.empty(4)
-    K.column_terms(nu, T, u, problem.dm, problem.prm, cell, face, top)
-    dz = cell[:, K.DZ]
+    nu, T, u, v = problem.cell_states(y)
+    cell, face, top = problem.column_terms(nu, T, u)
+    dz = cell[:, kernels.DZ]
     z = np.cumsum(dz) - 0.5 * dz
     v_centre = 0.5 * (v + np.concatenate([[0.0], v[:-1]]))
-    s_cell = 0.5 * (face[1:, K.SFACE] + face[:-1, K.SFACE])
+    s_cell = 0.5 * (face[1:, kernels.SFACE] + face[:-1, kernels.SFACE])
     T_h, nu_h, p_h, u_h = top
-    prof = dict(z=z, nu=nu, u=u, T=T, p=cell[:, K.PCELL], s=s_cell)
-    delta = interface_height(z, nu, problem.prm[K.NUC])
+    prof = dict(z=z, nu=nu, u=u, T=T, p=cell[:, kernels.PCELL], s=s_cell)
+    delta = interface_height(z, nu, problem.prm[kernels.NUC])
     diag = dict(
         delta=delta, h=float(np.sum(dz)), flux=float(np.sum(nu * u * dz)),
         mass=float(np.sum(nu * dz)),
         kinetic=float(np.sum(problem.dm * 0.5 * (u ** 2 + v_centre ** 2))),
         fluctuation=float(np.sum(1.5 * problem.dm * T)),
-        production=float(np.sum(cell[:, K.PROD])), dissipation=float(np.sum(cell[:, K.GAMMA])),
-        wall_work=float(np.sum(cell[:, K.WALLF] * u)),
-        top_energy_flux=float(-face[N, K.QFACE]), top_work=float(face[N, K.SFACE] * u_h),
-        theta_deg=math.degrees(math.atan2(problem.prm[K.SIN], problem.prm[K.COS])),
+        production=float(np.sum(cell[:, kernels.PROD])),
+        dissipation=float(np.sum(cell[:, kernels.GAMMA])),
+        wall_work=float(np.sum(cell[:, kernels.WALLF] * u)),
+        top_energy_flux=float(-face[N, kernels.QFACE]),
+        top_work=float(face[N, kernels.SFACE] * u_h),
+        theta_deg=problem.theta_deg,
         steady_residual=problem.steady_residual(y),
     )
     return prof, diag
@@ -64,6 +62,7 @@ class History:
         self.profiles = {k: [] for k in SNAPSHOT_FIELDS}
         self.diagnostics = {k: [] for k in DIAGNOSTICS}
         self._next = 0
+        self.final = None    # the last state as a Profile (controller.run_history sets it)
 
     def observe(self, t, y, *rest):
         """bdf2 observer: record when an output time is reached; return the next one."""
@@ -81,7 +80,8 @@ class History:
             self.diagnostics[k].append(diag[k])
 
     def arrays(self) -> dict:
-        out = {"t": np.asarray(self.t)}
+        """The history contract as arrays (what :meth:`write` stores)."""
+        out = {"kind": np.asarray("history"), "t": np.asarray(self.t)}
         for k in SNAPSHOT_FIELDS:
             out[k] = np.asarray(self.profiles[k])
         for k in DIAGNOSTICS:
@@ -89,10 +89,44 @@ class History:
         out["M"] = np.asarray(self.problem.M)
         out["W"] = np.asarray(self.problem.case.W)
         out["cells"] = np.asarray(self.problem.N)
+        out["case_toml"] = np.asarray(dump_toml(self.problem.case))
+        out["label"] = np.asarray(self.problem.case.name)
+        out["version"] = np.asarray(__version__)
         return out
 
     def write(self, path) -> None:
-        atomic_write_bytes(path, npz_bytes(self.arrays()))
+        """Write the history: ``.npz`` (the contract) or ``.nc`` (NetCDF)."""
+        if str(path).lower().endswith(".nc"):
+            write_history_netcdf(path, self.arrays())
+        else:
+            atomic_write_bytes(path, npz_bytes(self.arrays()))
+
+    def to_xarray(self):
+        """The history as an ``xarray.Dataset`` with dimensions (time, cell)."""
+        return history_to_xarray(self.arrays())
+
+
+def read_history(path) -> dict:
+    """Read a history written by ``ekt run`` (checks the contract).
+
+    Raises
+    ------
+    ResultFileError
+        Missing, unreadable, or not a history (e.g. a steady result: the message says so).
+    """
+    data = load_npz(path, "history")
+    kind = str(data.get("kind", ""))
+    if kind and kind != "history":
+        raise ResultFileError(f"{path} is a {kind} file, not a history (ekt run -o h.npz"
+                              " writes one)")
+    if not kind and "t" not in data and "z" in data:
+        raise ResultFileError(f"{path} is a steady result, not a history (use ekt plot)")
+    missing = [k for k in ("t",) + SNAPSHOT_FIELDS + DIAGNOSTICS if k not in data]
+    if missing:
+        raise ResultFileError(f"history {path} lacks {', '.join(missing)}")
+    if data["t"].size == 0:
+        raise ResultFileError(f"history {path} has no snapshots")
+    return data
 
 
 def output_times(t_end: float, snapshots: int | None = None, every: float | None = None):
@@ -113,40 +147,41 @@ UNITS = dict(t="(d/g)^1/2", z="d", nu="1", u="(g d)^1/2", T="g d", p="rho_p g d"
              steady_residual="1")
 
 
-def write_netcdf(path, arrays: dict) -> None:
-    """The history as NetCDF (classic format via scipy.io): dimensions (time, cell),
-    units as attributes; written to a temporary file and renamed."""
-    import os
-    import tempfile
-    from pathlib import Path
+def _history_attributes(arrays: dict) -> dict:
+    attrs = {"title": "ekt_transient history", "mass_holdup": float(arrays["M"]),
+             "wall_spacing": float(arrays["W"]), "cells": int(arrays["cells"])}
+    theta = np.asarray(arrays["theta_deg"], dtype=float)
+    attrs["inclination_deg_final"] = float(theta[-1])
+    for key in ("case_toml", "label", "version"):
+        if key in arrays:
+            attrs[key] = str(arrays[key])
+    if "case_toml" in arrays:
+        import tomllib
 
-    from scipy.io import netcdf_file
+        material = tomllib.loads(str(arrays["case_toml"])).get("material", {})
+        for key, value in material.items():
+            attrs[f"material_{key}"] = float(value)
+    return attrs
 
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(suffix=".nc", dir=path.parent if str(path.parent) else ".")
-    os.close(fd)
+
+def write_history_netcdf(path, arrays: dict) -> None:
+    """The history as NetCDF 3 (scipy.io): dimensions (time, cell), units per variable,
+    theta(t) as the variable ``theta_deg``, the case (``case_toml``), the material and the
+    control parameters as float64 attributes; written atomically."""
+    snapshots, cells = arrays["z"].shape
+    variables = {"t": (("time",), arrays["t"], UNITS["t"])}
+    variables.update({k: (("time", "cell"), arrays[k], UNITS[k]) for k in SNAPSHOT_FIELDS})
+    variables.update({k: (("time",), arrays[k], UNITS[k]) for k in DIAGNOSTICS})
+    write_netcdf(path, {"time": snapshots, "cell": cells}, variables, _history_attributes(arrays))
+
+
+def history_to_xarray(arrays: dict):
+    """A history's arrays as an ``xarray.Dataset`` (needs xarray)."""
     try:
-        with netcdf_file(tmp, "w") as nc:
-            nc.title = "ekt_transient history"
-            nc.mass_holdup = float(arrays["M"])
-            nc.wall_spacing = float(arrays["W"])
-            K, N = arrays["z"].shape
-            nc.createDimension("time", K)
-            nc.createDimension("cell", N)
-            var = nc.createVariable("t", "d", ("time",))
-            var[:] = arrays["t"]
-            var.units = UNITS["t"]
-            for key in SNAPSHOT_FIELDS:
-                var = nc.createVariable(key, "d", ("time", "cell"))
-                var[:] = arrays[key]
-                var.units = UNITS[key]
-            for key in DIAGNOSTICS:
-                var = nc.createVariable(key, "d", ("time",))
-                var[:] = arrays[key]
-                var.units = UNITS[key]
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        import xarray as xr
+    except ImportError:
+        raise ImportError("to_xarray needs xarray: pip install xarray") from None
+    data = {k: (("time", "cell"), arrays[k], {"units": UNITS[k]}) for k in SNAPSHOT_FIELDS}
+    data.update({k: ("time", arrays[k], {"units": UNITS[k]}) for k in DIAGNOSTICS})
+    return xr.Dataset(data, coords={"t": ("time", arrays["t"], {"units": UNITS["t"]})},
+                      attrs=_history_attributes(arrays))

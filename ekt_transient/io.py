@@ -1,16 +1,21 @@
-"""Files: the steady-result contract (.npz / .csv), written atomically.
+"""Files: the result contract (.npz / .csv / .nc) and the one atomic writer.
 
-A steady result is an ``.npz`` holding 1-D arrays from base to top::
+A result (:class:`Profile`) holds 1-D profiles from base to top::
 
     z, nu, u, T, p, s, Q, m
 
-and scalars ``delta`` (bed-flow interface; NaN when there is no bed), ``h`` (top),
-``p_h`` (top load), ``M``, ``theta_deg``, ``W``, ``converged``, plus solver statistics
-(any further scalar, e.g. ``steps``, ``newton_iterations``, ``wall_time``, ``residual``).
+its scalars ``delta`` (bed-flow interface; NaN when there is no bed), ``h`` (top), ``p_h``
+(top load), ``M``, ``theta_deg``, ``W``, ``converged``; the headline numbers ``flux``
+(int nu u dz, trapezoid rule on the profile), ``u_top``, ``s0``, ``p0``, ``nu_h``,
+``T_base``; its provenance (``case_toml``: the fully resolved case, loadable again;
+``version``; ``solver``; ``route``) and solver statistics (``cells``, ``steps``,
+``residual``, ``wall_time`` ...).  Every file is written through :func:`atomic_output`.
 """
 from __future__ import annotations
 
+import contextlib
 import io as _io
+import math
 import os
 import tempfile
 from dataclasses import dataclass, field
@@ -18,8 +23,17 @@ from pathlib import Path
 
 import numpy as np
 
+from ._version import __version__
+
 PROFILE_FIELDS = ("z", "nu", "u", "T", "p", "s", "Q", "m")
 SCALAR_FIELDS = ("delta", "h", "p_h", "M", "theta_deg", "W", "converged")
+HEADLINE_FIELDS = ("flux", "u_top", "s0", "p0", "nu_h", "T_base")
+PROVENANCE_FIELDS = ("case_toml", "version", "solver", "route")
+UNITS = dict(z="d", nu="1", u="(g d)^1/2", T="g d", p="rho_p g d", s="rho_p g d",
+             Q="rho_p (g d)^3/2", m="rho_p d", delta="d", h="d", p_h="rho_p g d",
+             M="rho_p d", theta_deg="degree", W="d", flux="rho_p d (g d)^1/2",
+             u_top="(g d)^1/2", s0="rho_p g d", p0="rho_p g d", nu_h="1", T_base="g d")
+DENSE_TOP = 0.3   # nu_h above this: outside the dilute-top assumption of (3.12)-(3.14)
 
 
 class ResultFileError(ValueError):
@@ -27,8 +41,31 @@ class ResultFileError(ValueError):
 
 
 @dataclass
-class SteadyResult:
-    """Profiles of a steady state from base (index 0) to top, and its scalars."""
+class Profile:
+    """A column state as profiles from base (index 0) to top, its scalars, headline
+    numbers and provenance: what ``ekt steady``, ``ekt bvp`` and the end of ``ekt run``
+    return.
+
+    Attributes
+    ----------
+    z, nu, u, T, p, s, Q, m : numpy.ndarray
+        Height, volume fraction, velocity, temperature, pressure, shear stress, energy
+        flux and partial hold-up from the base (z = 0) to the top (z = h); units in
+        :data:`UNITS`.
+    delta, h, p_h : float
+        Bed surface (NaN without a bed), top of the flow and top load.
+    M, theta_deg, W : float
+        The control parameters.
+    converged : bool
+        Whether the solver met its tolerance.
+    stats : dict
+        Solver statistics (``cells``, ``steps``, ``residual``, ``wall_time`` ...).
+    label : str
+        Name used in figures.
+    case_toml, solver, route, version : str
+        Provenance: the resolved case, the solver (``steady``, ``bvp``, ``physical``), the
+        route it took, the package version.
+    """
     z: np.ndarray
     nu: np.ndarray
     u: np.ndarray
@@ -46,37 +83,120 @@ class SteadyResult:
     converged: bool
     stats: dict = field(default_factory=dict)
     label: str = ""
+    case_toml: str = ""
+    solver: str = ""
+    route: str = ""
+    version: str = __version__
 
+    # ---------------------------------------------------------- headline numbers
+    @property
+    def flux(self) -> float:
+        """Mass flux int nu u dz (trapezoid rule on the profile), units rho_p d (g d)^1/2."""
+        nu, u, z = (np.asarray(a, dtype=float) for a in (self.nu, self.u, self.z))
+        return float(np.sum(0.5 * (nu[1:] * u[1:] + nu[:-1] * u[:-1]) * np.diff(z)))
+
+    @property
+    def u_top(self) -> float:
+        return float(self.u[-1])
+
+    @property
+    def s0(self) -> float:
+        """Shear stress at the base."""
+        return float(self.s[0])
+
+    @property
+    def p0(self) -> float:
+        """Pressure at the base."""
+        return float(self.p[0])
+
+    @property
+    def nu_h(self) -> float:
+        """Volume fraction at the top of the collisional flow."""
+        return float(self.nu[-1])
+
+    @property
+    def T_base(self) -> float:
+        return float(self.T[0])
+
+    @property
+    def dense_top(self) -> bool:
+        """nu_h > 0.3: outside the dilute ballistic top that (3.12)-(3.14) assume."""
+        return self.nu_h > DENSE_TOP
+
+    @property
+    def has_bed(self) -> bool:
+        return bool(math.isfinite(self.delta))
+
+    # ------------------------------------------------------------------- views
     def profiles(self) -> dict:
         return {k: np.asarray(getattr(self, k), dtype=float) for k in PROFILE_FIELDS}
 
+    def headline(self) -> dict:
+        return {k: getattr(self, k) for k in HEADLINE_FIELDS}
+
     def scalars(self) -> dict:
+        """Every scalar the files carry: contract, headline, provenance, statistics."""
         out = {k: getattr(self, k) for k in SCALAR_FIELDS}
+        out.update(self.headline())
+        out.update({k: getattr(self, k) for k in PROVENANCE_FIELDS})
         out.update(self.stats)
         return out
 
+    def summary(self) -> str:
+        """One line with the headline numbers (the CLI's summary)."""
+        bed = f"delta = {self.delta:.3f}" if self.has_bed else "no bed"
+        dense = f", dense top (nu_h = {self.nu_h:.2f})" if self.dense_top else ""
+        return (f"{bed}, h = {self.h:.3f}, flux = {self.flux:.4f}, u_top = {self.u_top:.4f}, "
+                f"s(0) = {self.s0:.4f}, p(0) = {self.p0:.4f}{dense}")
 
-def atomic_write_bytes(path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename,
-    so that a reader (or a killed run) never sees a truncated file."""
+    def __repr__(self) -> str:
+        return (f"Profile({self.label or 'result'}: M={self.M:g}, theta={self.theta_deg:g} deg, "
+                f"W={self.W:g}, {self.solver or 'solver?'}, {len(self.z)} points, "
+                f"{self.summary()}, converged={self.converged})")
+
+    def to_xarray(self):
+        """The profile as an ``xarray.Dataset`` (dimension ``point`` from base to top; the
+        scalars as attributes).  Needs xarray (``pip install xarray``)."""
+        try:
+            import xarray as xr
+        except ImportError:
+            raise ImportError("to_xarray needs xarray: pip install xarray") from None
+        data = {k: ("point", v, {"units": UNITS[k]}) for k, v in self.profiles().items()}
+        return xr.Dataset(data, attrs=_attributes(self))
+
+
+#: the former name of :class:`Profile` (it is also what physical time and the BVP return)
+SteadyResult = Profile
+
+
+# ------------------------------------------------------------------ writing
+@contextlib.contextmanager
+def atomic_output(path):
+    """Yield a temporary path in the folder of ``path``; on success it is synced and renamed
+    to ``path``, so that a reader (or a killed run) never sees a truncated file; on error
+    it is removed.  The one place in the package where files are committed."""
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix, dir=folder)
+    os.close(fd)
     try:
+        yield Path(tmp)
         umask = os.umask(0)
         os.umask(umask)
-        os.fchmod(fd, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual mode
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual mode
+        with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
-        try:
+        with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
-        except FileNotFoundError:
-            pass
         raise
+
+
+def atomic_write_bytes(path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (:func:`atomic_output`)."""
+    with atomic_output(path) as tmp, open(tmp, "wb") as fh:
+        fh.write(data)
 
 
 def npz_bytes(arrays: dict) -> bytes:
@@ -85,11 +205,32 @@ def npz_bytes(arrays: dict) -> bytes:
     return buffer.getvalue()
 
 
-def write_result(path, result: SteadyResult) -> Path:
-    """Write a steady result: ``.npz`` (the contract) or ``.csv`` (profiles with a header,
-    scalars as ``# key = value`` comment lines)."""
+def check_output_folder(path) -> None:
+    """ResultFileError unless the folder of ``path`` exists (checked before any work)."""
+    parent = Path(path).parent
+    if str(parent) and not parent.is_dir():
+        raise ResultFileError(f"output folder {parent} does not exist")
+
+
+def write_result(path, result: Profile) -> Path:
+    """Write a result: ``.npz`` (the contract), ``.csv`` (profiles with a header, scalars
+    as ``# key = value`` lines, the case as ``# case_toml | ...`` lines) or ``.nc``
+    (NetCDF 3 via scipy, readable without xarray).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        Output file; its suffix chooses the format.
+    result : Profile
+        What to write.
+
+    Returns
+    -------
+    pathlib.Path
+    """
     path = Path(path)
     suffix = path.suffix.lower()
+    check_output_folder(path)
     if suffix == ".npz":
         arrays = result.profiles()
         for key, value in result.scalars().items():
@@ -98,15 +239,22 @@ def write_result(path, result: SteadyResult) -> Path:
         atomic_write_bytes(path, npz_bytes(arrays))
     elif suffix == ".csv":
         atomic_write_bytes(path, csv_text(result).encode())
+    elif suffix == ".nc":
+        write_netcdf_result(path, result)
     else:
-        raise ResultFileError(f"output {path}: unknown format {suffix!r}; use .npz or .csv")
+        raise ResultFileError(f"output {path}: unknown format {suffix!r}; use .npz, .csv or .nc")
     return path
 
 
-def csv_text(result: SteadyResult) -> str:
-    lines = [f"# {key} = {value}" for key, value in result.scalars().items()]
+def csv_text(result: Profile) -> str:
+    lines = []
+    for key, value in result.scalars().items():
+        if key == "case_toml":
+            continue
+        lines.append(f"# {key} = {value}")
     if result.label:
         lines.append(f"# label = {result.label}")
+    lines += [f"# case_toml | {line}" for line in result.case_toml.splitlines()]
     lines.append(",".join(PROFILE_FIELDS))
     table = np.column_stack([result.profiles()[k] for k in PROFILE_FIELDS])
     buffer = _io.StringIO()
@@ -114,6 +262,55 @@ def csv_text(result: SteadyResult) -> str:
     return "\n".join(lines) + "\n" + buffer.getvalue()
 
 
+def _attributes(result: Profile) -> dict:
+    """Scalars as NetCDF/xarray attributes: numbers as float64 or int, booleans as 0/1."""
+    attrs = {"title": "ekt_transient result", "label": result.label}
+    for key, value in result.scalars().items():
+        if isinstance(value, (bool, np.bool_)):
+            attrs[key] = np.int32(bool(value))
+        elif isinstance(value, (int, np.integer)):
+            attrs[key] = np.int32(value)
+        elif isinstance(value, (float, np.floating)):
+            attrs[key] = np.float64(value)
+        else:
+            attrs[key] = str(value)
+    return attrs
+
+
+def netcdf_attribute(value):
+    """A value as scipy's NetCDF writer keeps it (float64 stays float64)."""
+    if isinstance(value, (float, np.floating)):
+        return np.array([value], dtype=np.float64)
+    if isinstance(value, (bool, np.bool_, int, np.integer)):
+        return np.array([int(value)], dtype=np.int32)
+    return str(value)
+
+
+def write_netcdf(path, dimensions: dict, variables: dict, attributes: dict) -> None:
+    """Write NetCDF 3 (scipy.io) atomically: ``dimensions`` name -> size, ``variables``
+    name -> (dims, array, units), ``attributes`` name -> value."""
+    from scipy.io import netcdf_file
+
+    with atomic_output(path) as tmp:
+        with netcdf_file(tmp, "w") as nc:
+            for key, value in attributes.items():
+                setattr(nc, key, netcdf_attribute(value))
+            for name, size in dimensions.items():
+                nc.createDimension(name, size)
+            for name, (dims, values, units) in variables.items():
+                var = nc.createVariable(name, "d", dims)
+                var[:] = np.asarray(values, dtype=float)
+                var.units = units
+
+
+def write_netcdf_result(path, result: Profile) -> None:
+    profiles = result.profiles()
+    write_netcdf(path, {"point": len(result.z)},
+                 {k: (("point",), v, UNITS[k]) for k, v in profiles.items()},
+                 _attributes(result))
+
+
+# ------------------------------------------------------------------ reading
 def load_npz(path, what: str) -> dict:
     """All arrays of an .npz, or ResultFileError naming ``what`` if missing or unreadable."""
     path = Path(path)
@@ -128,54 +325,107 @@ def load_npz(path, what: str) -> dict:
 
 def _scalar(value):
     value = np.asarray(value)
+    if value.size == 1 and value.ndim == 1:
+        value = value.reshape(())
     if value.dtype.kind == "b":
         return bool(value)
     if value.dtype.kind in "iu":
         return int(value)
     if value.dtype.kind == "f":
         return float(value)
+    if value.dtype.kind == "S":
+        return value.tobytes().decode()
     return str(value)
 
 
-def read_result(path) -> SteadyResult:
-    """Read a steady result written by :func:`write_result` (npz or csv)."""
+def _profile_from(path, profiles: dict, scalars: dict, label: str) -> Profile:
+    missing = [k for k in SCALAR_FIELDS if k not in scalars]
+    if missing:
+        raise ResultFileError(f"result file {path} lacks {', '.join(missing)}")
+    if len({np.shape(v) for v in profiles.values()}) != 1 or np.ndim(profiles["z"]) != 1:
+        raise ResultFileError(f"result file {path}: profiles must be 1-D arrays of one length")
+    core = {k: scalars.pop(k) for k in SCALAR_FIELDS}
+    core["converged"] = bool(core["converged"])
+    provenance = {k: str(scalars.pop(k)) for k in PROVENANCE_FIELDS if k in scalars}
+    for k in HEADLINE_FIELDS + ("label", "title"):
+        scalars.pop(k, None)   # derived from the profiles on reading
+    return Profile(**profiles, **core, **provenance, stats=scalars, label=label)
+
+
+def _kind_of(contents: dict) -> str:
+    if "kind" in contents:
+        return str(contents["kind"])
+    if "t" in contents and np.ndim(contents.get("z", 0)) == 2:
+        return "history"
+    return "result"
+
+
+def read_result(path) -> Profile:
+    """Read a result written by :func:`write_result` (.npz, .csv or .nc).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+
+    Returns
+    -------
+    Profile
+
+    Raises
+    ------
+    ResultFileError
+        Missing, unreadable, or not a result (e.g. a history: the message says so).
+    """
     path = Path(path)
-    if path.suffix.lower() == ".csv":
+    suffix = path.suffix.lower()
+    if suffix in (".csv", ".nc"):
         if not path.exists():
             raise ResultFileError(f"result file {path} does not exist")
         try:
-            return _read_csv(path)
+            return _read_csv(path) if suffix == ".csv" else _read_netcdf(path)
         except ResultFileError:
             raise
         except Exception as exc:
             raise ResultFileError(f"result file {path} cannot be read: {exc}") from None
     contents = load_npz(path, "result file")
-    missing = [k for k in PROFILE_FIELDS + SCALAR_FIELDS if k not in contents]
+    kind = _kind_of(contents)
+    if kind != "result":
+        raise ResultFileError(f"{path} is a {kind} file, not a steady result"
+                              + (" (use ekt animate or ekt spacetime)" if kind == "history" else ""))
+    missing = [k for k in PROFILE_FIELDS if k not in contents]
     if missing:
         raise ResultFileError(f"result file {path} lacks {', '.join(missing)}")
     profiles = {k: np.asarray(contents.pop(k), dtype=float) for k in PROFILE_FIELDS}
-    if len({v.shape for v in profiles.values()}) != 1 or profiles["z"].ndim != 1:
-        raise ResultFileError(f"result file {path}: profiles must be 1-D arrays of one length")
-    scalars = {k: _scalar(contents.pop(k)) for k in SCALAR_FIELDS}
     label = str(contents.pop("label", path.stem)) or path.stem
-    stats = {k: _scalar(v) for k, v in contents.items() if np.asarray(v).ndim == 0}
-    scalars["converged"] = bool(scalars["converged"])
-    return SteadyResult(**profiles, **scalars, stats=stats, label=label)
+    scalars = {k: _scalar(v) for k, v in contents.items() if np.asarray(v).ndim == 0}
+    return _profile_from(path, profiles, scalars, label)
 
 
-def _read_csv(path: Path) -> SteadyResult:
+def _parse(value: str):
+    if value in ("True", "False"):
+        return value == "True"
+    try:
+        number = float(value)
+    except ValueError:
+        return value
+    return int(number) if value.lstrip("-").isdigit() else number
+
+
+def _read_csv(path: Path) -> Profile:
     text = path.read_text()
-    scalars, label = {}, path.stem
+    scalars, label, toml_lines = {}, path.stem, []
     header_line = None
     body = []
     for line in text.splitlines():
-        if line.startswith("#"):
+        if line.startswith("# case_toml |"):
+            toml_lines.append(line[len("# case_toml | "):])
+        elif line.startswith("#"):
             key, _, value = line[1:].partition("=")
             key, value = key.strip(), value.strip()
             if key == "label":
                 label = value
             else:
-                scalars[key] = value
+                scalars[key] = _parse(value)
         elif header_line is None:
             header_line = line
         elif line.strip():
@@ -184,20 +434,21 @@ def _read_csv(path: Path) -> SteadyResult:
         raise ResultFileError(f"result file {path}: header must be {','.join(PROFILE_FIELDS)}")
     table = np.loadtxt(_io.StringIO("\n".join(body)), delimiter=",", ndmin=2)
     profiles = {k: table[:, i] for i, k in enumerate(PROFILE_FIELDS)}
+    if toml_lines:
+        scalars["case_toml"] = "\n".join(toml_lines) + "\n"
+    for key in ("solver", "route", "version"):
+        if key in scalars:
+            scalars[key] = str(scalars[key])
+    return _profile_from(path, profiles, scalars, label)
 
-    def parse(value: str):
-        if value in ("True", "False"):
-            return value == "True"
-        try:
-            number = float(value)
-        except ValueError:
-            return value
-        return int(number) if value.lstrip("-").isdigit() else number
 
-    parsed = {k: parse(v) for k, v in scalars.items()}
-    missing = [k for k in SCALAR_FIELDS if k not in parsed]
-    if missing:
-        raise ResultFileError(f"result file {path} lacks {', '.join(missing)}")
-    core = {k: parsed.pop(k) for k in SCALAR_FIELDS}
-    core["converged"] = bool(core["converged"])
-    return SteadyResult(**profiles, **core, stats=parsed, label=label)
+def _read_netcdf(path: Path) -> Profile:
+    from scipy.io import netcdf_file
+
+    with netcdf_file(path, "r", mmap=False) as nc:
+        if "z" not in nc.variables or "point" not in nc.dimensions:
+            raise ResultFileError(f"{path} is not a steady result (no profiles along 'point')")
+        profiles = {k: np.array(nc.variables[k][:], dtype=float) for k in PROFILE_FIELDS}
+        scalars = {k: _scalar(v) for k, v in nc._attributes.items()}
+    label = str(scalars.pop("label", path.stem)) or path.stem
+    return _profile_from(path, profiles, scalars, label)

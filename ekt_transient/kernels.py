@@ -24,20 +24,35 @@ import numpy as np
 from numba import njit
 
 from . import closures as cl
+from .column import STEADY, TRANSIENT
 
-# indices into the parameter vector
-E, EPS, KN, NUC, AEL, MU, CW, WALL, SIN, COS, CS, TAN, ETA_N_MAX = range(13)
-NPARAM = 13
-# diagnostics per cell (DIAG_CELL) and per face (DIAG_FACE)
-DZ, PCELL, GAMMA, PROD, PHI, WALLF, NUCELL, ETA = range(8)
-NDIAG_CELL = 8
-SFACE, QFACE, WORK = range(3)
-NDIAG_FACE = 3
-TOP_TH, TOP_NUH, TOP_PH, TOP_UH = range(4)
+# the kernel parameter vector: one record of names; the index constants below follow it
+PARAM_NAMES = ("e", "eps", "kn", "nu_c", "a_el", "mu", "C", "W", "sin", "cos", "c_s", "tan",
+               "eta_n_max")
+(E, EPS, KN, NUC, AEL, MU, CW, WALL, SIN, COS, CS, TAN, ETA_N_MAX) = range(len(PARAM_NAMES))
+NPARAM = len(PARAM_NAMES)
+# diagnostics per cell, per face and of the top, filled by column_terms
+CELL_DIAGNOSTICS = ("dz", "p", "gamma", "production", "phi", "wall_force", "nu", "eta")
+DZ, PCELL, GAMMA, PROD, PHI, WALLF, NUCELL, ETA = range(len(CELL_DIAGNOSTICS))
+NDIAG_CELL = len(CELL_DIAGNOSTICS)
+FACE_DIAGNOSTICS = ("s", "Q", "work")
+SFACE, QFACE, WORK = range(len(FACE_DIAGNOSTICS))
+NDIAG_FACE = len(FACE_DIAGNOSTICS)
+TOP_DIAGNOSTICS = ("T_h", "nu_h", "p_h", "u_h")
+TOP_TH, TOP_NUH, TOP_PH, TOP_UH = range(len(TOP_DIAGNOSTICS))
+NTOP = len(TOP_DIAGNOSTICS)
+# state layouts (column.STEADY, column.TRANSIENT) as compile-time constants
+NS = STEADY.n
+S_LNP, S_LNT, S_U = (STEADY.index(f) for f in ("ln_p", "ln_T", "u"))
+NT = TRANSIENT.n
+T_LNNU, T_LNT, T_U, T_V = (TRANSIENT.index(f) for f in ("ln_nu", "ln_T", "u", "v"))
+# a state outside this range of ln T (or ln p, ln nu) is outside the closures' domain
+LN_LIMIT = 690.0
 
 
-def make_params(material, theta: float, W: float) -> np.ndarray:
-    """Parameter vector for the kernels from a :class:`case.Material` and theta, W."""
+def make_params(material, theta: float, W: float, eta_n_max: float = 1e300) -> np.ndarray:
+    """Parameter vector for the kernels from a :class:`case.Material`, theta (radians), W
+    and the bound on the normal viscosity (physical time; 1e300 = unbounded)."""
     prm = np.empty(NPARAM)
     prm[E] = material.restitution_normal
     prm[EPS] = material.effective_restitution
@@ -48,28 +63,19 @@ def make_params(material, theta: float, W: float) -> np.ndarray:
     prm[CW] = material.wall_friction_constant
     prm[WALL] = W
     prm[SIN], prm[COS], prm[TAN] = math.sin(theta), math.cos(theta), math.tan(theta)
-    prm[CS] = singular_constant(prm[E], prm[KN], prm[NUC])
-    prm[ETA_N_MAX] = 1e300
+    prm[CS] = cl.singular_constant(prm[E], prm[KN], prm[NUC])
+    prm[ETA_N_MAX] = eta_n_max
     return prm
 
 
-def singular_constant(e, kn, nu_c, T_ref=1e-3):
-    """(12/5) G w / kn^1/2 where the (3.4) denominator changes sign (about 61 for the
-    paper's material; nearly independent of T, as in MODEL.md)."""
-    lo, hi = 1e-14, 1e-2
-    if not (cl.nu_slope_denominator(nu_c - lo, T_ref, e, kn, nu_c) < 0.0
-            < cl.nu_slope_denominator(nu_c - hi, T_ref, e, kn, nu_c)):
-        return 1e300  # no singular layer for this material: no cap
-    for _ in range(200):
-        mid = math.sqrt(lo * hi)
-        if cl.nu_slope_denominator(nu_c - mid, T_ref, e, kn, nu_c) > 0.0:
-            hi = mid
-        else:
-            lo = mid
-    G = cl.G_of(nu_c - math.sqrt(lo * hi), nu_c)
-    return 2.4 * G * math.sqrt(T_ref) / math.sqrt(kn)
+def set_inclination(prm: np.ndarray, theta_deg: float) -> None:
+    """Change the slope in place (slope protocols, continuation): only sin, cos and tan of
+    theta enter the kernels."""
+    theta = math.radians(theta_deg)
+    prm[SIN], prm[COS], prm[TAN] = math.sin(theta), math.cos(theta), math.tan(theta)
 
 
+# ---------------------------------------------- closures with the parameter vector
 @njit(cache=True)
 def cell_pressure(nu, T, prm):
     return cl.pressure(nu, T, prm[E], prm[KN], prm[NUC], prm[AEL])
@@ -77,86 +83,33 @@ def cell_pressure(nu, T, prm):
 
 @njit(cache=True)
 def nu_of_pressure(p, T, prm):
-    """Invert the equation of state p = P(nu, T) for nu.
-
-    P increases with nu in both regimes and is continuous at nu_c.  In the bed P is linear
-    in nu (exact inversion); below, a safeguarded Newton iteration on y = ln(nu/(nu_c-nu)),
-    which maps (0, nu_c) onto the real line and tames the steep rise of P near nu_c."""
-    e, kn, nu_c, a_el = prm[E], prm[KN], prm[NUC], prm[AEL]
-    w = math.sqrt(T)
-    A = (5.0 / 6.0) * (1.0 + e) * math.sqrt(kn) * w
-    if p >= A * nu_c:                       # at or above the saturated pressure: bed
-        return (p + a_el * nu_c * kn) / (A + a_el * kn)
-    # collisional: bracket in y and start from the dilute (p = nu T) or dense estimate
-    # y <= 30 keeps nu_c - nu >= 5e-14, distinct from nu_c in double precision; closer
-    # than that P is within 1e-12 of the saturated pressure anyway
-    lo, hi = -40.0, 30.0
-    nu = min(p / T, 0.5 * nu_c)
-    y = math.log(nu / (nu_c - nu))
-    for _ in range(200):
-        nu = nu_c / (1.0 + math.exp(-y))
-        f = cl.p_coll(nu, T, e, kn, nu_c) - p
-        if f > 0.0:
-            hi = y
-        else:
-            lo = y
-        dnu_dy = nu * (nu_c - nu) / nu_c
-        df = cl.dp_dnu_coll(nu, T, e, kn, nu_c) * dnu_dy
-        step = f / df if df > 0.0 else 0.0
-        y_new = y - step
-        if not (lo < y_new < hi) or df <= 0.0:
-            y_new = 0.5 * (lo + hi)
-        y_new = min(hi, max(lo, y_new))
-        if abs(y_new - y) < 1e-13 * (1.0 + abs(y)):
-            y = y_new
-            break
-        y = y_new
-    return nu_c / (1.0 + math.exp(-y))
+    return cl.volume_fraction_of_pressure(p, T, prm[E], prm[KN], prm[NUC], prm[AEL])
 
 
 @njit(cache=True)
 def capped_nu(nu, T, prm):
-    """min(nu, nu_s(T)): nu_s is where G reaches the singular-point value G_s(T)."""
-    nu_c = prm[NUC]
-    G_s = prm[CS] * math.sqrt(prm[KN]) / (2.4 * math.sqrt(T))
-    # near nu_c, G ~ 2 nu_c / (nu_c - nu): invert once, then one Newton correction
-    nu_s = nu_c - 2.0 * nu_c / G_s
-    for _ in range(3):
-        g = cl.G_of(nu_s, nu_c)
-        nu_s = nu_s - (g - G_s) / cl.G_nu(nu_s, nu_c)
-        if nu_s >= nu_c:
-            nu_s = 0.5 * (nu_s - (g - G_s) / cl.G_nu(nu_s, nu_c) + nu_c)
-    return min(nu, nu_s)
+    return cl.capped_volume_fraction(nu, T, prm[KN], prm[NUC], prm[CS])
 
 
 @njit(cache=True)
 def viscosity(nu, T, prm):
-    if nu < prm[NUC]:
-        return cl.shear_viscosity_coll(nu, T, prm[E], prm[KN], prm[NUC])
-    return cl.shear_viscosity_bed(nu, T, prm[E], prm[KN], prm[NUC], prm[AEL])
+    return cl.shear_viscosity(nu, T, prm[E], prm[KN], prm[NUC], prm[AEL])
 
 
 @njit(cache=True)
 def conductivity(nu, T, prm):
-    if nu < prm[NUC]:
-        return cl.conductivity_coll(nu, T, prm[E], prm[KN], prm[NUC])
-    return cl.conductivity_bed(nu, prm[E], prm[KN])
+    return cl.conductivity(nu, T, prm[E], prm[KN], prm[NUC])
 
 
 @njit(cache=True)
-def nu_flux_K(nu, T, prm):
-    """K = f5 w^3 G / (D G_nu): coefficient of -(ln G)' in the collisional flux."""
-    nu_c = prm[NUC]
-    G = cl.G_of(nu, nu_c)
-    Gn = cl.G_nu(nu, nu_c)
-    w = math.sqrt(T)
-    return cl.f5_of(nu, G, Gn, prm[E]) * w * T * G / (cl.D_of(G, w, prm[KN]) * Gn)
+def nu_flux_coefficient(nu, T, prm):
+    return cl.nu_flux_coefficient(nu, T, prm[E], prm[KN], prm[NUC])
 
 
 @njit(cache=True)
 def top_state(T_h, prm):
-    """Top of the collisional layer: 3 T_h = 2^1/2 / (12 nu_h) and p_h from (2.1)."""
-    nu_h = math.sqrt(2.0) / (36.0 * T_h)
+    """Top of the collisional layer: nu_h from (3.12) and p_h from (2.1)."""
+    nu_h = cl.top_volume_fraction(T_h)
     return nu_h, cell_pressure(nu_h, T_h, prm)
 
 
@@ -176,8 +129,8 @@ def top_flux_mismatch(lnTh, T1, T2, lnG1, lnG2, d1, d2, prm):
     lnGh = math.log(cl.G_of(nu_h, prm[NUC]))
     dT = one_sided_slope(T_h, T1, T2, d1, d2)
     dlnG = one_sided_slope(lnGh, lnG1, lnG2, d1, d2)
-    Q = -conductivity(nu_h, T_h, prm) * dT - nu_flux_K(nu_h, T_h, prm) * dlnG
-    return Q + p_h * math.sqrt(T_h) * prm[TAN] * prm[TAN]
+    Q = -conductivity(nu_h, T_h, prm) * dT - nu_flux_coefficient(nu_h, T_h, prm) * dlnG
+    return Q - cl.top_energy_flux(p_h, T_h, prm[TAN])
 
 
 @njit(cache=True)
@@ -260,7 +213,7 @@ def column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top):
     T_h = top_temperature(T1, T2, lnG1, lnG2, d1, d2, prm)
     nu_h, p_h = top_state(T_h, prm)
     s_h = p_h * prm[TAN]
-    Q_h = -p_h * math.sqrt(T_h) * prm[TAN] * prm[TAN]
+    Q_h = cl.top_energy_flux(p_h, T_h, prm[TAN])
     top[TOP_TH] = T_h
     top[TOP_NUH] = nu_h
     top[TOP_PH] = p_h
@@ -286,8 +239,8 @@ def column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top):
         nua = capped_nu(nu[a], T_face, prm)
         nub = capped_nu(nu[b], T_face, prm)
         if nua != nub:
-            K = nu_flux_K(0.5 * (nua + nub), T_face, prm)
-            q -= K * (math.log(cl.G_of(nub, nu_c)) - math.log(cl.G_of(nua, nu_c))) / dzc
+            coeff = nu_flux_coefficient(0.5 * (nua + nub), T_face, prm)
+            q -= coeff * (math.log(cl.G_of(nub, nu_c)) - math.log(cl.G_of(nua, nu_c))) / dzc
         face_diag[f, QFACE] = q
     face_diag[N, SFACE] = s_h
     face_diag[N, QFACE] = Q_h
@@ -335,47 +288,94 @@ def column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top):
 
 
 @njit(cache=True)
+def steady_state_in_domain(x):
+    """Explicit domain check of a steady state vector: ln p and ln T finite and within
+    +-LN_LIMIT (so p, T are positive normal numbers and no closure divides by zero), u
+    finite.  Trial states outside it are refused before any closure is evaluated."""
+    for k in range(x.shape[0]):
+        v = x[k]
+        if not math.isfinite(v):
+            return False
+        if k % NS != S_U and abs(v) > LN_LIMIT:
+            return False
+    return True
+
+
+@njit(cache=True)
+def transient_state_in_domain(y):
+    """Explicit domain check of a physical-time state vector: every entry finite, ln nu
+    and ln T within +-LN_LIMIT."""
+    for k in range(y.shape[0]):
+        v = y[k]
+        if not math.isfinite(v):
+            return False
+        var = k % NT
+        if (var == T_LNNU or var == T_LNT) and abs(v) > LN_LIMIT:
+            return False
+    return True
+
+
+@njit(cache=True)
 def evaluate(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, top):
-    """Steady residual R (3N) for x = (ln p, ln T, u) per cell, a magnitude ``scale`` per
-    row for the convergence test, and the diagnostics of :func:`column_terms`."""
+    """Steady residual R for x = (ln p, ln T, u) per cell (layout column.STEADY), a
+    magnitude ``scale`` per row for the convergence test, and the diagnostics of
+    :func:`column_terms`.  Returns False (R = NaN) for a state outside the domain."""
     N = dm.shape[0]
+    if not steady_state_in_domain(x):
+        R[:] = np.nan
+        scale[:] = 1.0
+        return False
     nu = np.empty(N)
     T = np.empty(N)
     u = np.empty(N)
     P = np.empty(N)
     for i in range(N):
-        P[i] = math.exp(x[3 * i])
-        T[i] = math.exp(x[3 * i + 1])
-        u[i] = x[3 * i + 2]
+        P[i] = math.exp(x[NS * i + S_LNP])
+        T[i] = math.exp(x[NS * i + S_LNT])
+        u[i] = x[NS * i + S_U]
         nu[i] = nu_of_pressure(P[i], T[i], prm)
     column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top)
     p_h = top[TOP_PH]
     for i in range(N):
+        r_z, r_e, r_x = NS * i + S_LNP, NS * i + S_LNT, NS * i + S_U
         # z-momentum (quasi-static)
         if i < N - 1:
-            R[3 * i] = P[i + 1] - P[i] + prm[COS] * (mc[i + 1] - mc[i])
+            R[r_z] = P[i + 1] - P[i] + prm[COS] * (mc[i + 1] - mc[i])
         else:
-            R[3 * i] = P[i] - p_h - prm[COS] * (M - mc[i])
-        scale[3 * i] = P[i]
+            R[r_z] = P[i] - p_h - prm[COS] * (M - mc[i])
+        scale[r_z] = P[i]
         # fluctuation energy
         q_up, q_dn = face_diag[i + 1, QFACE], face_diag[i, QFACE]
         prod, gam = cell_diag[i, PROD], cell_diag[i, GAMMA]
-        R[3 * i + 1] = -(q_up - q_dn) + prod - gam
-        scale[3 * i + 1] = abs(q_up) + abs(q_dn) + abs(prod) + abs(gam)
+        R[r_e] = -(q_up - q_dn) + prod - gam
+        scale[r_e] = abs(q_up) + abs(q_dn) + abs(prod) + abs(gam)
         # x-momentum
         s_up, s_dn = face_diag[i + 1, SFACE], face_diag[i, SFACE]
         wallf = cell_diag[i, WALLF]
-        R[3 * i + 2] = s_up - s_dn + dm[i] * prm[SIN] - wallf
-        scale[3 * i + 2] = abs(s_up) + abs(s_dn) + dm[i] * prm[SIN] + abs(wallf)
+        R[r_x] = s_up - s_dn + dm[i] * prm[SIN] - wallf
+        scale[r_x] = abs(s_up) + abs(s_dn) + dm[i] * prm[SIN] + abs(wallf)
+    return True
+
+
+@njit(cache=True)
+def steady_residual(x, dm, mc, M, prm, R):
+    """The steady residual alone (what the finite-difference Jacobian differentiates)."""
+    N = dm.shape[0]
+    scale = np.empty(NS * N)
+    cell_diag = np.empty((N, NDIAG_CELL))
+    face_diag = np.empty((N + 1, NDIAG_FACE))
+    top = np.empty(NTOP)
+    evaluate(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, top)
 
 
 @njit(cache=True)
 def dynamic_rhs(y, dm, mc, M, prm, f):
     """Right-hand side f of dy/dt = f(y) for the full unsteady balances in the mass
-    coordinate, y = (ln nu_i, ln T_i, u_i, v_{i+1/2}) per cell (v at the upper face):
+    coordinate, y = (ln nu_i, ln T_i, u_i, v_{i+1/2}) per cell (layout column.TRANSIENT,
+    v at the upper face):
 
         d ln nu / dt = -nu dv/dm
-        (3/2) dm dT/dt = -dQ + P_s - (p - sigma) dv - Gamma dz
+        (3/2) dm dT/dt = -dQ + P_s - (p - p_elastic - sigma) dv - Gamma dz
         dm du/dt = ds + dm sin(theta) - 2 mu_w p dz / W
         dm_f dv/dt = -d(p - sigma) - dm_f cos(theta)
 
@@ -385,8 +385,14 @@ def dynamic_rhs(y, dm, mc, M, prm, f):
     bed eta ~ p / T^1/2 reaches 1e8 and more, and the elastic bed (modulus
     nu a_el k_n ~ 1e3) would take eta / (nu a_el k_n) ~ 1e5 time units to consolidate under
     the unbounded stress; with the bound it settles in ~eta_max / 1e3, while the
-    collisional flow (eta of order 1) is untouched."""
+    collisional flow (eta of order 1) is untouched.  The compression work on the
+    fluctuation energy uses the rate-dependent part of the pressure only: the elastic part
+    stores its work reversibly in the contacts (docs/model.md, departures).
+    Returns False (f = NaN) for a state outside the domain."""
     N = dm.shape[0]
+    if not transient_state_in_domain(y):
+        f[:] = np.nan
+        return False
     nu = np.empty(N)
     T = np.empty(N)
     u = np.empty(N)
@@ -394,13 +400,13 @@ def dynamic_rhs(y, dm, mc, M, prm, f):
     sig = np.empty(N)
     cell_diag = np.empty((N, NDIAG_CELL))
     face_diag = np.empty((N + 1, NDIAG_FACE))
-    top = np.empty(4)
+    top = np.empty(NTOP)
     for i in range(N):
-        nu[i] = math.exp(y[4 * i])
-        T[i] = math.exp(y[4 * i + 1])
-        u[i] = y[4 * i + 2]
-        v_dn = y[4 * (i - 1) + 3] if i > 0 else 0.0           # impermeable base
-        dv[i] = y[4 * i + 3] - v_dn
+        nu[i] = math.exp(y[NT * i + T_LNNU])
+        T[i] = math.exp(y[NT * i + T_LNT])
+        u[i] = y[NT * i + T_U]
+        v_dn = y[NT * (i - 1) + T_V] if i > 0 else 0.0           # impermeable base
+        dv[i] = y[NT * i + T_V] - v_dn
     column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top)
     for i in range(N):
         eta = cell_diag[i, ETA]
@@ -408,72 +414,84 @@ def dynamic_rhs(y, dm, mc, M, prm, f):
         sig[i] = (4.0 / 3.0) * eta_n * nu[i] * dv[i] / dm[i]
     for i in range(N):
         normal = cell_diag[i, PCELL] - sig[i]
-        # compression work on the fluctuation energy: the rate-dependent (collisional) part
-        # of the pressure only; the elastic part a_el (nu - nu_c) k_n of the bed stores its
-        # work reversibly in the contacts
-        elastic = prm[AEL] * (nu[i] - prm[NUC]) * prm[KN] if nu[i] >= prm[NUC] else 0.0
-        f[4 * i] = -nu[i] * dv[i] / dm[i]
+        elastic = cl.p_elastic(nu[i], prm[KN], prm[NUC], prm[AEL])
+        f[NT * i + T_LNNU] = -nu[i] * dv[i] / dm[i]
         energy = (-(face_diag[i + 1, QFACE] - face_diag[i, QFACE]) + cell_diag[i, PROD]
                   - cell_diag[i, GAMMA] - (normal - elastic) * dv[i])
-        f[4 * i + 1] = energy / (1.5 * dm[i] * T[i])
-        f[4 * i + 2] = (face_diag[i + 1, SFACE] - face_diag[i, SFACE] + dm[i] * prm[SIN]
-                        - cell_diag[i, WALLF]) / dm[i]
+        f[NT * i + T_LNT] = energy / (1.5 * dm[i] * T[i])
+        f[NT * i + T_U] = (face_diag[i + 1, SFACE] - face_diag[i, SFACE] + dm[i] * prm[SIN]
+                           - cell_diag[i, WALLF]) / dm[i]
         if i < N - 1:
             dmf = 0.5 * (dm[i] + dm[i + 1])
             above = cell_diag[i + 1, PCELL] - sig[i + 1]
         else:
             dmf = 0.5 * dm[i]
             above = top[TOP_PH]
-        f[4 * i + 3] = -(above - normal) / dmf - prm[COS]
+        f[NT * i + T_V] = -(above - normal) / dmf - prm[COS]
+    return True
 
 
-@njit(cache=True)
-def rows(mode, x, dm, mc, M, prm, out):
-    """Mode 0: steady residual (3 unknowns per cell); mode 1: unsteady right-hand side (4)."""
-    if mode == 0:
-        N = dm.shape[0]
-        scale = np.empty(3 * N)
-        cell_diag = np.empty((N, NDIAG_CELL))
-        face_diag = np.empty((N + 1, NDIAG_FACE))
-        top = np.empty(4)
-        evaluate(x, dm, mc, M, prm, out, scale, cell_diag, face_diag, top)
-    else:
-        dynamic_rhs(x, dm, mc, M, prm, out)
-
+# ---------------------------------------- coloured finite-difference Jacobians
+# Cells j, j+3, j+6, ... never share a row of a three-cell stencil, so 3 n colours give
+# the whole band with 3 n residual evaluations: O(N) work, no Python loop.
 
 @njit(cache=True)
-def fd_step(xj, var, nvar):
-    """Finite-difference increment: absolute for ln variables, relative for velocities."""
-    if var >= 2:
+def fd_step(xj, var, is_log, fine_log):
+    """Finite-difference increment: absolute for ln variables (``fine_log`` for ln nu of
+    the transient: the near-singular zone below nu_c is ~2e-7 wide in nu), relative for
+    velocities."""
+    if not is_log:
         return 1e-7 * (abs(xj) + 1e-6)
-    if var == 0 and nvar == 4:
-        # ln nu of the transient: the near-singular zone below nu_c is ~2e-7 wide in nu
-        return 1e-9
-    return 1e-7
+    return 1e-9 if fine_log else 1e-7
 
 
 @njit(cache=True)
-def banded_jacobian(mode, x, dm, mc, M, prm, R0, ab, nvar):
-    """Coloured forward-difference Jacobian of ``rows(mode, ...)`` in LAPACK band storage
-    (l = u = 2 nvar - 1).  Cells j, j+3, j+6, ... never share a row, so 3 nvar colours
-    give the whole band with 3 nvar residual evaluations: O(N) work, no Python loop."""
+def fd_perturb(x, xp, colour, nvar, log_vars, fine_var):
+    """Perturb every unknown of one colour; returns the variable index of the colour."""
+    cell0, var = colour // nvar, colour % nvar
+    ncell = x.shape[0] // nvar
+    for c in range(cell0, ncell, 3):
+        j = nvar * c + var
+        xp[j] = x[j] + fd_step(x[j], var, var < log_vars, var == fine_var)
+    return var
+
+
+@njit(cache=True)
+def fd_scatter(x, xp, colour, nvar, R0, R1, ab):
+    """Difference quotients of one colour into band storage; restores ``xp``."""
     n = x.shape[0]
     ncell = n // nvar
     ku = 2 * nvar - 1
+    cell0, var = colour // nvar, colour % nvar
+    for c in range(cell0, ncell, 3):
+        j = nvar * c + var
+        h = xp[j] - x[j]
+        lo = max(0, nvar * (c - 1))
+        hi = min(n, nvar * (c + 2))
+        for i in range(lo, hi):
+            ab[ku + i - j, j] = (R1[i] - R0[i]) / h
+        xp[j] = x[j]
+
+
+@njit(cache=True)
+def steady_jacobian_fd(x, dm, mc, M, prm, R0, ab):
+    """dR/dx of :func:`steady_residual` in LAPACK band storage (l = u = 2 NS - 1)."""
     ab[:, :] = 0.0
-    R1 = np.empty(n)
+    R1 = np.empty(x.shape[0])
     xp = x.copy()
-    for colour in range(3 * nvar):
-        cell0, var = colour // nvar, colour % nvar
-        for c in range(cell0, ncell, 3):
-            j = nvar * c + var
-            xp[j] = x[j] + fd_step(x[j], var, nvar)
-        rows(mode, xp, dm, mc, M, prm, R1)
-        for c in range(cell0, ncell, 3):
-            j = nvar * c + var
-            h = xp[j] - x[j]
-            lo = max(0, nvar * (c - 1))
-            hi = min(n, nvar * (c + 2))
-            for i in range(lo, hi):
-                ab[ku + i - j, j] = (R1[i] - R0[i]) / h
-            xp[j] = x[j]
+    for colour in range(3 * NS):
+        fd_perturb(x, xp, colour, NS, 2, -1)          # ln p, ln T are logarithms
+        steady_residual(xp, dm, mc, M, prm, R1)
+        fd_scatter(x, xp, colour, NS, R0, R1, ab)
+
+
+@njit(cache=True)
+def dynamic_jacobian_fd(y, dm, mc, M, prm, f0, ab):
+    """df/dy of :func:`dynamic_rhs` in LAPACK band storage (l = u = 2 NT - 1)."""
+    ab[:, :] = 0.0
+    f1 = np.empty(y.shape[0])
+    yp = y.copy()
+    for colour in range(3 * NT):
+        fd_perturb(y, yp, colour, NT, 2, T_LNNU)      # ln nu, ln T are logarithms
+        dynamic_rhs(yp, dm, mc, M, prm, f1)
+        fd_scatter(y, yp, colour, NT, f0, f1, ab)

@@ -1,7 +1,7 @@
 """Steady states by pseudo-time relaxation of the column from a loose packing.
 
 case -> column (graded mass cells) -> SteadyProblem (kernels) -> pseudo_transient (stepper)
--> SteadyResult (io contract).
+-> Profile (io contract).
 """
 from __future__ import annotations
 
@@ -11,54 +11,19 @@ from dataclasses import replace
 
 import numpy as np
 
-from . import kernels as K
+from . import kernels
 from .case import Case
-from .column import EQUATION_NAMES, NVAR, Column, pack, unpack
-from .io import SteadyResult
+from .column import STEADY, Column, pack, unpack
+from .io import Profile
+from .problem import ColumnProblem
 from .stepper import ContinuationOptions, ConvergenceError, pseudo_transient
-
-
-class ColumnProblem:
-    """What every problem on the column holds: the case, the mass grid and the kernels'
-    parameter vector."""
-
-    def __init__(self, case: Case, column: Column):
-        self.case = case
-        self.column = column
-        self.prm = K.make_params(case.material, case.theta, case.W)
-        self.dm = column.dm
-        self.mc = column.centres
-        self.M = column.M
-        self.N = column.cells
-
-    def profiles(self, nu, T, u, cell, face, top, base):
-        """The result contract's profiles (base, cell centres, top) from the cell states and
-        the diagnostics of ``kernels.column_terms``; ``base`` = (nu, T, p) at z = 0.
-        Returns (profiles, h, delta)."""
-        dz = cell[:, K.DZ]
-        z_faces = np.concatenate([[0.0], np.cumsum(dz)])
-        h = float(z_faces[-1])
-        T_h, nu_h, p_h, u_h = top
-        nu_base, T_base, p_base = base
-        s_face, Q_face = face[:, K.SFACE], face[:, K.QFACE]
-        centre = lambda f: np.concatenate([[f[0]], 0.5 * (f[1:] + f[:-1]), [f[-1]]])
-        prof = dict(
-            z=np.concatenate([[0.0], z_faces[:-1] + 0.5 * dz, [h]]),
-            nu=np.concatenate([[nu_base], nu, [nu_h]]),
-            u=np.concatenate([[0.0], u, [u_h]]),
-            T=np.concatenate([[T_base], T, [T_h]]),
-            p=np.concatenate([[p_base], cell[:, K.PCELL], [p_h]]),
-            s=centre(s_face),
-            Q=centre(Q_face),
-            m=np.concatenate([[0.0], self.mc, [self.M]]),
-        )
-        return prof, h, interface_height(prof["z"], prof["nu"], self.prm[K.NUC])
 
 
 class SteadyProblem(ColumnProblem):
     """The steady column residual with the quasi-static z-momentum."""
 
-    bands = (5, 5)
+    layout = STEADY
+    bands = STEADY.bands
 
     def __init__(self, case: Case, column: Column, temperature_lag: float = 1.0):
         super().__init__(case, column)
@@ -70,95 +35,72 @@ class SteadyProblem(ColumnProblem):
         return R, scale
 
     def diagnostics(self, x):
-        R = np.empty(NVAR * self.N)
-        scale = np.empty(NVAR * self.N)
-        cell_diag = np.empty((self.N, K.NDIAG_CELL))
-        face_diag = np.empty((self.N + 1, K.NDIAG_FACE))
-        top = np.empty(4)
-        try:
-            K.evaluate(x, self.dm, self.mc, self.M, self.prm, R, scale, cell_diag, face_diag, top)
-        except ZeroDivisionError:
-            # a trial state outside the closures' domain (e.g. T underflowing to 0): the
-            # stepper sees a non-finite residual and cuts the step
-            R[:] = np.nan
-            scale[:] = 1.0
+        """(R, scale, cell, face, top).  A trial state outside the closures' domain
+        (kernels.steady_state_in_domain, e.g. T underflowing to 0) gives R = NaN: the
+        stepper sees a non-finite residual and cuts the step."""
+        n = STEADY.n * self.N
+        R = np.empty(n)
+        scale = np.empty(n)
+        cell_diag = np.empty((self.N, kernels.NDIAG_CELL))
+        face_diag = np.empty((self.N + 1, kernels.NDIAG_FACE))
+        top = np.empty(kernels.NTOP)
+        kernels.evaluate(x, self.dm, self.mc, self.M, self.prm, R, scale, cell_diag, face_diag,
+                         top)
         return R, scale, cell_diag, face_diag, top
 
     def jacobian(self, x, R):
-        ab = np.empty((11, NVAR * self.N))
-        K.banded_jacobian(0, x, self.dm, self.mc, self.M, self.prm, R, ab, NVAR)
+        l, u = self.bands
+        ab = np.empty((l + u + 1, x.size))
+        kernels.steady_jacobian_fd(x, self.dm, self.mc, self.M, self.prm, R, ab)
         return ab
 
     def mass(self, x):
-        d = np.zeros(NVAR * self.N)
-        T = np.exp(x[1::3])
-        d[1::3] = 1.5 * self.dm * T * self.temperature_lag
-        d[2::3] = self.dm
+        d = np.zeros(x.size)
+        T = np.exp(STEADY.view(x, "ln_T"))
+        STEADY.view(d, "ln_T")[:] = 1.5 * self.dm * T * self.temperature_lag
+        STEADY.view(d, "u")[:] = self.dm
         return d
 
     def limit(self, x, dx, cap):
         """Keep ln p and ln T steps bounded (positivity is by construction)."""
-        logs = np.abs(np.concatenate([dx[0::3], dx[1::3]]))
+        logs = np.abs(np.concatenate([STEADY.view(dx, "ln_p"), STEADY.view(dx, "ln_T")]))
         biggest = logs.max() if logs.size else 0.0
         if biggest > cap:
             dx = dx * (cap / biggest)
         return dx
 
     def admissible(self, x):
-        T = np.exp(x[1::3])
+        T = np.exp(STEADY.view(x, "ln_T"))
         return bool(np.all(T < 1e6) and np.all(T > 1e-30))
 
     def describe(self, row):
-        return EQUATION_NAMES[row % NVAR], row // NVAR
+        return STEADY.describe(row)
 
     def per_equation(self, scaled):
-        return {name: float(np.max(scaled[k::NVAR])) for k, name in enumerate(EQUATION_NAMES)}
+        return {name: float(np.max(scaled[k::STEADY.n])) for k, name in enumerate(STEADY.equations)}
 
     # ------------------------------------------------------------------ states
     def loose_packing(self):
         """Released at rest: u = 0, T = T0 and, since the z-momentum is quasi-static here,
         nu already in hydrostatic balance with T0 (nu0 sets the start of `ekt run`)."""
         T0 = self.case.initial.temperature
-        prm = self.prm
-        nu_h, p_h = K.top_state(T0, prm)
+        nu_h, p_h = kernels.top_state(T0, self.prm)
         p = p_h + math.cos(self.case.theta) * (self.M - self.mc)
         return pack(p, np.full(self.N, T0), np.zeros(self.N))
 
-    def to_result(self, x, converged, stats, label=""):
+    def to_result(self, x, converged, stats, label="", route="relaxation") -> Profile:
         R, scale, cell, face, top = self.diagnostics(x)
         _, T, u = unpack(x)
-        p_h = top[K.TOP_PH]
-        p_base = p_h + math.cos(self.case.theta) * self.M
+        p_h = top[kernels.TOP_PH]
+        p_base = p_h + self.prm[kernels.COS] * self.M
         # base values: zero flux => T' = 0 to second order; nu from the equation of state
-        base = (K.nu_of_pressure(p_base, T[0], self.prm), T[0], p_base)
-        prof, h, delta = self.profiles(cell[:, K.NUCELL], T, u, cell, face, top, base)
+        base = (kernels.nu_of_pressure(p_base, T[0], self.prm), T[0], p_base)
+        prof, h, delta = self.profiles(cell[:, kernels.NUCELL], T, u, cell, face, top, base)
         st = dict(cells=self.N, steps=stats.steps, newton_iterations=stats.newton_iterations,
                   rejected_steps=stats.rejected, wall_time=stats.wall_time,
                   residual=stats.residual)
-        return SteadyResult(**prof, delta=delta, h=h, p_h=float(p_h), M=self.M,
-                            theta_deg=self.case.theta_deg, W=self.case.W,
-                            converged=bool(converged), stats=st, label=label)
-
-
-def interface_height(z, nu, nu_c):
-    """Height of the bed surface, where nu falls through nu_c (topmost crossing); NaN when
-    there is no bed.
-
-    Just above the bed the collisional cells sit within ~1e-6 of nu_c (the near-singular
-    layer of MODEL.md), so interpolating nu across the crossing would put the interface on
-    a cell centre.  Instead the smooth bed profile is extrapolated linearly from its two
-    top cells up to nu_c, clipped to the crossing interval."""
-    above = nu >= nu_c
-    if not above.any():
-        return math.nan
-    k = int(np.nonzero(above)[0][-1])
-    if k == len(z) - 1:
-        return float(z[-1])
-    crossing = z[k] + (nu[k] - nu_c) / (nu[k] - nu[k + 1]) * (z[k + 1] - z[k])
-    if k >= 1 and above[k - 1] and nu[k - 1] > nu[k]:
-        extrapolated = z[k] + (nu[k] - nu_c) * (z[k] - z[k - 1]) / (nu[k - 1] - nu[k])
-        return float(min(max(extrapolated, z[k]), z[k + 1]))
-    return float(crossing)
+        return self.make_profile(prof, h, delta, p_h, converged, st, solver="steady",
+                                 route=route, label=label)
 
 
 def coarse_levels(N: int, coarsest: int = 100) -> list[int]:
@@ -170,15 +112,15 @@ def coarse_levels(N: int, coarsest: int = 100) -> list[int]:
     return levels[::-1]
 
 
-def prolong(problem_coarse: "SteadyProblem", x_coarse, problem_fine: "SteadyProblem"):
+def prolong(problem_coarse: SteadyProblem, x_coarse, problem_fine: SteadyProblem):
     """Interpolate a coarse steady state onto a finer column of the same case, in the
     mass coordinate (ln T and u linearly; p hydrostatic from the coarse top load)."""
     _, T_c, u_c = unpack(x_coarse)
     *_, top = problem_coarse.diagnostics(x_coarse)
     m_c = np.concatenate([[0.0], problem_coarse.mc, [problem_coarse.M]])
-    lnT = np.interp(problem_fine.mc, m_c, np.log(np.concatenate([[T_c[0]], T_c, [top[K.TOP_TH]]])))
-    u = np.interp(problem_fine.mc, m_c, np.concatenate([[0.0], u_c, [top[K.TOP_UH]]]))
-    p = top[K.TOP_PH] + math.cos(problem_fine.case.theta) * (problem_fine.M - problem_fine.mc)
+    lnT = np.interp(problem_fine.mc, m_c, np.log(np.concatenate([[T_c[0]], T_c, [top[kernels.TOP_TH]]])))
+    u = np.interp(problem_fine.mc, m_c, np.concatenate([[0.0], u_c, [top[kernels.TOP_UH]]]))
+    p = top[kernels.TOP_PH] + math.cos(problem_fine.case.theta) * (problem_fine.M - problem_fine.mc)
     return pack(p, np.exp(lnT), u)
 
 
@@ -191,19 +133,19 @@ def accumulate(total, stats):
     total.history.extend(stats.history)
 
 
-def top_bed_cell(problem: "SteadyProblem", x) -> int | None:
+def top_bed_cell(problem: SteadyProblem, x) -> int | None:
     """Index of the highest cell on the bed side (nu >= nu_c), None without a bed."""
-    nu = problem.diagnostics(x)[2][:, K.NUCELL]
-    bed = np.nonzero(nu >= problem.prm[K.NUC])[0]
+    nu = problem.diagnostics(x)[2][:, kernels.NUCELL]
+    bed = np.nonzero(nu >= problem.prm[kernels.NUC])[0]
     return int(bed[-1]) if bed.size else None
 
 
-def deposition_branch(problem: "SteadyProblem", x, options, stats, max_moves: int = 3):
+def deposition_branch(problem: SteadyProblem, x, options, stats, max_moves: int = 3):
     """Of the discrete steady states that differ by the regime of the top bed cell, the
     lower one.
 
     Where the bed surface falls in the upper part of a cell, the discrete equations have
-    two steady states one cell apart (MODEL.md, near-singular layer): that cell in the bed,
+    two steady states one cell apart (docs/model.md, near-singular layer): that cell in the bed,
     or on the collisional side just above it.  A bed built by deposition (the DEM
     preparation, `ekt run --protocol dem`) settles into the lower one, erosion into the
     upper.  So the top bed cell is tried on the collisional side (its T raised until
@@ -211,7 +153,7 @@ def deposition_branch(problem: "SteadyProblem", x, options, stats, max_moves: in
     returns to the same state and nothing changes."""
     prm = problem.prm
     # saturated pressure p_sat(T) = P(nu_c, T), proportional to T^1/2
-    p_sat_1 = K.cell_pressure(prm[K.NUC], 1.0, prm)
+    p_sat_1 = kernels.cell_pressure(prm[kernels.NUC], 1.0, prm)
     for _ in range(max_moves):
         k = top_bed_cell(problem, x)
         if k is None or k == problem.N - 1:
@@ -235,14 +177,41 @@ def deposition_branch(problem: "SteadyProblem", x, options, stats, max_moves: in
 
 def solve_steady(case: Case, cells: int | None = None, progress=None, options=None,
                  temperature_lag: float = 100.0, sequencing: bool = True,
-                 deposition: bool = True) -> SteadyResult:
+                 deposition: bool = True) -> Profile:
     """Relax the loose packing of ``case`` to its flowing steady state.
 
-    With ``sequencing`` the loose packing is relaxed on a coarse column (<= 100 cells) and
-    the steady state is carried up through columns of doubling N, each relaxed again:
-    the same steady equations, a start close to their solution.  With ``deposition``,
-    where the discrete equations have two steady states one cell apart, the lower one
-    (:func:`deposition_branch`) -- the one the DEM protocol of `ekt run` ends at."""
+    Parameters
+    ----------
+    case : Case
+        The case (a slope schedule: its final angle).
+    cells : int, optional
+        Number of mass cells N (default ``case.numerics.cells``).
+    progress : callable, optional
+        Called after every pseudo-step, e.g. ``progress.Progress(...).pseudo``.
+    options : stepper.ContinuationOptions, optional
+        Step control (default: the case's tolerance and max_steps).
+    temperature_lag : float
+        Pseudo-time mass of the energy equation relative to the momentum equations: T is
+        relaxed this much more slowly, so shear builds up before the column cools (the
+        steady state does not depend on it).
+    sequencing : bool
+        Relax on a coarse column (<= 100 cells) first and carry the state up through
+        columns of doubling N, each relaxed again: the same equations, a close start.
+    deposition : bool
+        Where the discrete equations have two steady states one cell apart, return the
+        lower one (:func:`deposition_branch`): the one the DEM protocol of ``ekt run``
+        ends at.
+
+    Returns
+    -------
+    Profile
+        Converged profiles, headline numbers and statistics (``solver = "steady"``).
+
+    Raises
+    ------
+    stepper.ConvergenceError
+        The relaxation did not converge; the message says where and why.
+    """
     N = cells or case.numerics.cells
     opts = options or ContinuationOptions(tolerance=case.numerics.tolerance,
                                           max_steps=case.numerics.max_steps)
@@ -250,7 +219,7 @@ def solve_steady(case: Case, cells: int | None = None, progress=None, options=No
     total = None
     problem = x = None
     start = time.perf_counter()
-    for level, n in enumerate(levels):
+    for n in levels:
         column = Column.graded(case.M, n, case.numerics.grading, math.cos(case.theta))
         fine = SteadyProblem(case, column, temperature_lag=temperature_lag)
         if problem is None:

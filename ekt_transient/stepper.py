@@ -1,13 +1,6 @@
-"""Implicit pseudo-time continuation (Psi-tc) with banded Newton solves, generic over the
-residual.
-
-A *problem* supplies::
-
-    residual(x)        -> (R, scale)   steady residual and a magnitude per row
-    jacobian(x, R)     -> ab           dR/dx in LAPACK band storage, bands (l, u)
-    bands              -> (l, u)
-    mass(x)            -> d            pseudo-time mass per row (0 for constraints)
-    describe(row)      -> (equation name, cell index)
+"""Implicit pseudo-time continuation (Psi-tc) and variable-step BDF2 with banded Newton
+solves, generic over a problem: :class:`PseudoTimeProblem` and :class:`TimeProblem` are the
+contracts (``typing.Protocol``) the two steppers rely on.
 
 The pseudo-time system  d * dx/dtau = R(x)  has the steady state R = 0 whatever positive
 masses d are chosen, so the masses are the per-equation pseudo-time scaling.  Each step is
@@ -19,9 +12,62 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 from scipy.linalg import solve_banded
+
+
+class PseudoTimeProblem(Protocol):
+    """What :func:`pseudo_transient` needs of a steady problem."""
+
+    bands: tuple[int, int]
+
+    def residual(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(R, scale): the steady residual and a magnitude per row; R is NaN for a state
+        outside the problem's domain."""
+
+    def jacobian(self, x: np.ndarray, R: np.ndarray) -> np.ndarray:
+        """dR/dx in LAPACK band storage with ``bands`` (l, u)."""
+
+    def mass(self, x: np.ndarray) -> np.ndarray:
+        """Pseudo-time mass per row (0 for constraints)."""
+
+    def limit(self, x: np.ndarray, dx: np.ndarray, cap: float) -> np.ndarray:
+        """The update, scaled down where it exceeds ``cap`` in its bounded components."""
+
+    def admissible(self, x: np.ndarray) -> bool:
+        """Whether a trial state may be accepted."""
+
+    def describe(self, row: int) -> tuple[str, int]:
+        """(equation name, cell index) of a row."""
+
+    def per_equation(self, scaled: np.ndarray) -> dict:
+        """Largest scaled residual of each equation."""
+
+
+class TimeProblem(Protocol):
+    """What :func:`bdf2` needs of a physical-time problem dy/dt = f(y)."""
+
+    bands: tuple[int, int]
+
+    def set_time(self, t: float) -> None:
+        """Make time-dependent data (a slope schedule) current for time t."""
+
+    def rhs(self, y: np.ndarray) -> np.ndarray:
+        """f(y); NaN for a state outside the problem's domain."""
+
+    def jacobian(self, y: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """df/dy in LAPACK band storage with ``bands`` (l, u)."""
+
+    def error_weights(self, y: np.ndarray, rtol: float) -> np.ndarray:
+        """Inverse error tolerance per unknown."""
+
+    def admissible(self, y: np.ndarray) -> bool:
+        """Whether a converged step may be accepted."""
+
+    def describe(self, row: int) -> tuple[str, int]:
+        """(equation name, cell index) of a row."""
 
 
 class ConvergenceError(RuntimeError):
@@ -57,7 +103,7 @@ class ContinuationStats:
     history: list = field(default_factory=list)
 
 
-def scaled_norms(R, scale, nvar=3, floor=1e-3):
+def scaled_norms(R, scale, nvar, floor=1e-3):
     """(max local relative residual, step-control norm).
 
     The local one, |R_i| / (sum of the magnitudes of the terms of row i), is the
@@ -81,13 +127,14 @@ def worst_report(problem, R, scale, x):
                 per_equation=per_equation, state=x.copy())
 
 
-def pseudo_transient(problem, x0, options: ContinuationOptions, progress=None):
+def pseudo_transient(problem: PseudoTimeProblem, x0, options: ContinuationOptions, progress=None):
     """March  d dx/dtau = R(x)  to R = 0.  Returns (x, stats); raises ConvergenceError."""
     start = time.perf_counter()
     stats = ContinuationStats()
     x = x0.copy()
+    nvar = problem.bands[0] // 2 + 1      # unknowns per cell of a three-cell stencil
     R, scale = problem.residual(x)
-    rmax, rnorm = scaled_norms(R, scale)
+    rmax, rnorm = scaled_norms(R, scale, nvar)
     if not np.isfinite(rnorm):
         raise ConvergenceError("initial state has a non-finite residual", worst_report(problem, R, scale, x))
     dtau = options.dtau0
@@ -119,7 +166,7 @@ def pseudo_transient(problem, x0, options: ContinuationOptions, progress=None):
             for _ in range(options.line_search + 1):
                 x_new = x + alpha * dx
                 R_new, scale_new = problem.residual(x_new)
-                rmax_new, rnorm_new = scaled_norms(R_new, scale_new)
+                rmax_new, rnorm_new = scaled_norms(R_new, scale_new, nvar)
                 ok = bool(np.isfinite(rnorm_new)) and problem.admissible(x_new)
                 if full is None:
                     full = (ok, x_new, R_new, scale_new, rmax_new, rnorm_new)
@@ -180,20 +227,13 @@ class TimeStats:
     wall_time: float = 0.0
 
 
-def _weights(problem, y, options):
-    if hasattr(problem, "error_weights"):
-        return problem.error_weights(y, options.rtol)
-    return 1.0 / (options.atol + options.rtol * np.abs(y))
-
-
-def bdf2(problem, y0, t0, t_end, options: TimeOptions, observer=None, progress=None,
+def bdf2(problem: TimeProblem, y0, t0, t_end, options: TimeOptions, observer=None, progress=None,
          state=None):
     """Integrate dy/dt = f(y) from t0 to t_end with variable-step BDF2 (first step
     backward Euler), Newton on a banded Jacobian, and local-error control from the
     difference between the corrector and a quadratic extrapolation (Milne's device).
 
-    ``problem`` supplies ``rhs(y)``, ``jacobian(y, f)`` (band storage), ``bands`` and
-    ``describe(row)``.  ``observer(t, y)`` is called after every accepted step and may
+    ``problem`` follows :class:`TimeProblem`.  ``observer(t, y)`` is called after every accepted step and may
     return a time the next step must not pass (output cadence).  ``state`` resumes from a
     checkpoint (``(t, dt, y, y_prev, dt_prev)``).  Raises ConvergenceError with time,
     residual and the worst row when steps keep failing."""
@@ -226,8 +266,7 @@ def bdf2(problem, y0, t0, t_end, options: TimeOptions, observer=None, progress=N
             a1 = -(1.0 + omega) ** 2 / (1.0 + 2.0 * omega)
             a2 = omega ** 2 / (1.0 + 2.0 * omega)
             beta = (1.0 + omega) / (1.0 + 2.0 * omega)
-        if hasattr(problem, "set_time"):
-            problem.set_time(t)  # f_n below is at t_n; the corrector at t_n + dt
+        problem.set_time(t)  # f_n below is at t_n; the corrector at t_n + dt
         history = -a1 * y - (a2 * y_prev if y_prev is not None else 0.0)
         # predictor: the quadratic through y_{n-1}, y_n with slope f_n at t_n (third order),
         # or the explicit Euler step on the first step
@@ -238,9 +277,8 @@ def bdf2(problem, y0, t0, t_end, options: TimeOptions, observer=None, progress=N
             c2 = (y_prev - y + f_n * dt_prev) / dt_prev ** 2
             y_pred = y + f_n * dt + c2 * dt ** 2
         z = y_pred.copy()
-        if hasattr(problem, "set_time"):
-            problem.set_time(t + dt)
-        w = _weights(problem, y, options)
+        problem.set_time(t + dt)
+        w = problem.error_weights(y, options.rtol)
         ok = False
         f = None
         previous = math.inf
@@ -304,6 +342,7 @@ def bdf2(problem, y0, t0, t_end, options: TimeOptions, observer=None, progress=N
             nxt = observer(t, y, dt, y_prev, dt_prev)
             stop_at = t_end if nxt is None else min(t_end, nxt)
         if progress is not None:
-            progress(stats.steps, t, dt, t_end, float(np.sqrt(np.mean((f * w) ** 2))) if f is not None else 0.0)
+            norm = float(np.sqrt(np.mean((f * w) ** 2))) if f is not None else 0.0
+            progress(stats.steps, t, dt, t_end, norm)
     stats.wall_time = time.perf_counter() - start
     return y, t, (dt, y_prev, dt_prev), stats

@@ -1,0 +1,124 @@
+"""What every problem on the column shares: the case, the mass grid, the kernels'
+parameter vector, the profile assembly of the result contract and the steady residual
+measure.  The steady problem (``steady.py``) and the physical-time problem
+(``dynamics.py``) derive from :class:`ColumnProblem` as equals.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import kernels
+from .case import Case, dump_toml
+from .column import STEADY, Column
+from .io import Profile
+
+
+class ColumnProblem:
+    """The case, the mass grid and the kernels' parameter vector (own to this problem).
+
+    Parameters
+    ----------
+    case : Case
+        The validated case.
+    column : Column
+        The Lagrangian mass grid.
+    eta_n_max : float
+        Bound on the viscosity of the viscous normal stress (physical time only).
+    """
+
+    def __init__(self, case: Case, column: Column, eta_n_max: float = 1e300):
+        self.case = case
+        self.column = column
+        self.prm = kernels.make_params(case.material, case.theta, case.W, eta_n_max)
+        self.dm = column.dm
+        self.mc = column.centres
+        self.M = column.M
+        self.N = column.cells
+        self._theta_deg = case.theta_deg
+
+    @property
+    def theta_deg(self) -> float:
+        """The slope the kernels currently see (a schedule may have changed it)."""
+        return self._theta_deg
+
+    def set_inclination(self, theta_deg: float) -> None:
+        """Change the slope (slope protocols, continuation): sin, cos, tan in the kernels."""
+        self._theta_deg = float(theta_deg)
+        kernels.set_inclination(self.prm, theta_deg)
+
+    def column_terms(self, nu, T, u):
+        """Diagnostics of ``kernels.column_terms`` for cell states: (cell, face, top)."""
+        cell = np.empty((self.N, kernels.NDIAG_CELL))
+        face = np.empty((self.N + 1, kernels.NDIAG_FACE))
+        top = np.empty(kernels.NTOP)
+        kernels.column_terms(nu, T, u, self.dm, self.prm, cell, face, top)
+        return cell, face, top
+
+    def steady_residual_norm(self, p, T, u) -> float:
+        """Max local relative residual of the steady equations at cell states (p, T, u):
+        the measure ``ekt steady`` converges on, for any problem on this column."""
+        x = STEADY.pack(self.N, ln_p=np.log(p), ln_T=np.log(T), u=u)
+        R = np.empty(x.size)
+        scale = np.empty(x.size)
+        cell = np.empty((self.N, kernels.NDIAG_CELL))
+        face = np.empty((self.N + 1, kernels.NDIAG_FACE))
+        top = np.empty(kernels.NTOP)
+        kernels.evaluate(x, self.dm, self.mc, self.M, self.prm, R, scale, cell, face, top)
+        return float(np.max(np.abs(R) / np.maximum(scale, 1e-300)))
+
+    def profiles(self, nu, T, u, cell, face, top, base):
+        """The result contract's profiles (base, cell centres, top) from the cell states and
+        the diagnostics of ``kernels.column_terms``; ``base`` = (nu, T, p) at z = 0.
+        Returns (profiles, h, delta)."""
+        dz = cell[:, kernels.DZ]
+        z_faces = np.concatenate([[0.0], np.cumsum(dz)])
+        h = float(z_faces[-1])
+        T_h, nu_h, p_h, u_h = top
+        nu_base, T_base, p_base = base
+        s_face, Q_face = face[:, kernels.SFACE], face[:, kernels.QFACE]
+
+        def at_centres(f):
+            return np.concatenate([[f[0]], 0.5 * (f[1:] + f[:-1]), [f[-1]]])
+
+        prof = dict(
+            z=np.concatenate([[0.0], z_faces[:-1] + 0.5 * dz, [h]]),
+            nu=np.concatenate([[nu_base], nu, [nu_h]]),
+            u=np.concatenate([[0.0], u, [u_h]]),
+            T=np.concatenate([[T_base], T, [T_h]]),
+            p=np.concatenate([[p_base], cell[:, kernels.PCELL], [p_h]]),
+            s=at_centres(s_face),
+            Q=at_centres(Q_face),
+            m=np.concatenate([[0.0], self.mc, [self.M]]),
+        )
+        return prof, h, interface_height(prof["z"], prof["nu"], self.prm[kernels.NUC])
+
+    def make_profile(self, prof, h, delta, p_h, converged, stats, solver, route="",
+                     label="") -> Profile:
+        """A :class:`io.Profile` with this problem's case and provenance."""
+        return Profile(**prof, delta=delta, h=h, p_h=float(p_h), M=self.M,
+                       theta_deg=self.theta_deg, W=self.case.W, converged=bool(converged),
+                       stats=stats, label=label, case_toml=dump_toml(self.case),
+                       solver=solver, route=route)
+
+
+def interface_height(z, nu, nu_c):
+    """Height of the bed surface, where nu falls through nu_c (topmost crossing); NaN when
+    there is no bed.
+
+    Just above the bed the collisional cells sit within ~1e-6 of nu_c (the near-singular
+    layer, docs/model.md), so interpolating nu across the crossing would put the interface
+    on a cell centre.  Instead the smooth bed profile is extrapolated linearly from its two
+    top cells up to nu_c, clipped to the crossing interval."""
+    above = nu >= nu_c
+    if not above.any():
+        return math.nan
+    k = int(np.nonzero(above)[0][-1])
+    if k == len(z) - 1:
+        return float(z[-1])
+    crossing = z[k] + (nu[k] - nu_c) / (nu[k] - nu[k + 1]) * (z[k + 1] - z[k])
+    if k >= 1 and above[k - 1] and nu[k - 1] > nu[k]:
+        extrapolated = z[k] + (nu[k] - nu_c) * (z[k] - z[k - 1]) / (nu[k - 1] - nu[k])
+        return float(min(max(extrapolated, z[k]), z[k + 1]))
+    return float(crossing)
