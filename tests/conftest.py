@@ -6,14 +6,52 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = ROOT / "runs"
+sys.path.insert(0, str(Path(__file__).resolve().parent))   # tests/limits.py
 
 
-def run_ekt(*args, cwd=None):
+def run_ekt(*args, cwd=None, env=None):
     """Run the CLI as a user would (python -m keeps it independent of PATH)."""
     return subprocess.run([sys.executable, "-m", "ekt_transient", *map(str, args)],
-                          capture_output=True, text=True, cwd=cwd)
+                          capture_output=True, text=True, cwd=cwd, env=env)
 
 
 @pytest.fixture
 def ekt():
     return run_ekt
+
+
+@pytest.fixture(scope="session")
+def steady_solution():
+    """Steady states shared by the whole session: ``steady_solution(M, theta, W, N,
+    deposition=True)`` solves each case once."""
+    from ekt_transient import paper_case
+    from ekt_transient.steady import solve_steady
+
+    cache = {}
+
+    def get(M, theta, W, N, deposition=True):
+        key = (M, theta, W, N, deposition)
+        if key not in cache:
+            cache[key] = solve_steady(paper_case(M, theta, W), cells=N, deposition=deposition)
+        return cache[key]
+
+    return get
+
+
+@pytest.fixture(scope="session")
+def bvp_solution(steady_solution):
+    """BVP solutions shared by the session, seeded by the transient at N = 400:
+    ``bvp_solution((M, theta, W), **options)``."""
+    from ekt_transient import paper_case
+    from ekt_transient.bvp import solve_bvp_case
+
+    cache = {}
+
+    def get(case3, **kw):
+        key = (case3, tuple(sorted(kw.items())))
+        if key not in cache:
+            cache[key] = solve_bvp_case(paper_case(*case3), guess=steady_solution(*case3, 400),
+                                        **kw)
+        return cache[key]
+
+    return get

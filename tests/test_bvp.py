@@ -4,29 +4,14 @@ import math
 
 import numpy as np
 import pytest
+from limits import LIMITS, differences
 
 from ekt_transient import paper_case
-from ekt_transient.bvp import solve_bvp_case
 from ekt_transient.steady import solve_steady
 
 PAPER = [(25.0, 30.0, 30.0), (25.0, 25.0, 30.0), (37.0, 35.0, 20.0)]
 EXTRA = [(30.0, 32.0, 40.0), (20.0, 28.0, 25.0)]
 NU_C = 0.587
-_steady, _bvp = {}, {}
-
-
-def steady(case3, N=400):
-    key = (case3, N)
-    if key not in _steady:
-        _steady[key] = solve_steady(paper_case(*case3), cells=N)
-    return _steady[key]
-
-
-def bvp(case3, **kw):
-    key = (case3, tuple(sorted(kw.items())))
-    if key not in _bvp:
-        _bvp[key] = solve_bvp_case(paper_case(*case3), guess=steady(case3), **kw)
-    return _bvp[key]
 
 
 def sides(r):
@@ -36,10 +21,10 @@ def sides(r):
 
 
 @pytest.mark.parametrize("case3", PAPER)
-def test_bvp_satisfies_its_own_conditions(case3):
+def test_bvp_satisfies_its_own_conditions(case3, bvp_solution):
     M, theta, W = case3
     th = math.radians(theta)
-    r = bvp(case3)
+    r = bvp_solution(case3)
     assert r.converged
     # hydrostatics and mass
     assert r.p[0] == pytest.approx(r.p_h + M * math.cos(th), rel=1e-6)
@@ -66,67 +51,43 @@ def test_bvp_satisfies_its_own_conditions(case3):
 
 
 @pytest.mark.parametrize("case3", PAPER[:1] + PAPER[2:])
-def test_bvp_mesh_refinement_changes_nothing_beyond_its_tolerance(case3):
-    coarse, fine = bvp(case3), bvp(case3, tol=5e-7)
+def test_bvp_mesh_refinement_changes_nothing_beyond_its_tolerance(case3, bvp_solution):
+    coarse, fine = bvp_solution(case3), bvp_solution(case3, tol=5e-7)
     assert fine.stats["nodes"] > coarse.stats["nodes"]
     for f in (lambda r: r.delta, lambda r: r.h, lambda r: r.s[0], lambda r: r.u[-1],
-              lambda r: np.trapezoid(r.nu * r.u, r.z)):
+              lambda r: r.flux):
         assert f(coarse) == pytest.approx(f(fine), rel=2e-5)
 
 
-def test_literal_volume_fraction_continuity_leaves_a_pressure_jump():
+def test_literal_volume_fraction_continuity_leaves_a_pressure_jump(bvp_solution):
     case3 = PAPER[0]
     M, theta, _ = case3
-    lit = bvp(case3, interface="volume_fraction", eps_i=1e-6)
+    lit = bvp_solution(case3, interface="volume_fraction", eps_i=1e-6)
     below, above = sides(lit)
     assert lit.nu[below] == pytest.approx(lit.nu[above], abs=1e-12)
     jump = lit.stats["pressure_jump"] / lit.p[above]
-    assert jump > 0.016                      # MODEL.md: >= 1.6 %
+    assert jump > 0.016                      # docs/model.md: >= 1.6 %
     hydro = lit.p_h + M * math.cos(math.radians(theta))
     assert lit.p[0] / hydro - 1 > 0.016      # p(0) misses hydrostatics by about that
-    assert abs(bvp(case3).stats["pressure_jump"]) < 1e-6 * bvp(case3).p[0]
-
-
-def differences(g, b):
-    z = np.linspace(0.0, min(g.h, b.h), 4000)
-    at = lambda r, key: np.interp(z, r.z, getattr(r, key))
-    logT = lambda r: np.exp(np.interp(z, r.z, np.log(r.T)))
-    Tg, Tb = logT(g), logT(b)
-    ug, ub = at(g, "u"), at(b, "u")
-    moving = ub > 1e-3 * b.u[-1]
-    flux = lambda r: np.trapezoid(r.nu * r.u, r.z)
-    return dict(
-        p=np.max(np.abs(at(g, "p") - at(b, "p"))) / b.p[0],
-        s=np.max(np.abs(at(g, "s") - at(b, "s"))) / b.s[0],
-        nu=np.max(np.abs(at(g, "nu") - at(b, "nu"))),
-        T_flow=np.max(np.abs(Tg / Tb - 1)[z > b.delta + 2]),
-        T_bed=np.max(np.abs(Tg / Tb - 1)[z < b.delta]),
-        u=np.max(np.abs(ug[moving] / ub[moving] - 1)),
-        delta=abs(g.delta - b.delta),
-        h=abs(g.h / b.h - 1), s0=abs(g.s[0] / b.s[0] - 1), u_top=abs(g.u[-1] / b.u[-1] - 1),
-        flux=abs(flux(g) / flux(b) - 1),
-    )
-
-
-LIMITS = dict(p=5e-3, s=5e-3, nu=5e-3, T_flow=0.05, T_bed=0.15, u=0.02, delta=1.0,
-              h=0.01, s0=0.01, u_top=0.01, flux=0.01)
+    consistent = bvp_solution(case3)
+    assert abs(consistent.stats["pressure_jump"]) < 1e-6 * consistent.p[0]
 
 
 @pytest.mark.parametrize("case3", PAPER + EXTRA)
-def test_transient_steady_limit_matches_the_bvp(case3):
-    d = differences(steady(case3, 400), bvp(case3))
+def test_transient_steady_limit_matches_the_bvp(case3, steady_solution, bvp_solution):
+    d = differences(steady_solution(*case3, 400), bvp_solution(case3))
     for key, limit in LIMITS.items():
         assert d[key] <= limit, (key, d[key], limit)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("case3", PAPER)
-def test_refinement_brings_the_transient_to_the_bvp(case3):
+def test_refinement_brings_the_transient_to_the_bvp(case3, steady_solution, bvp_solution):
     # against the BVP started nearest the singular point (1.2 g_s): the transient caps its
     # nu'-flux at the singular point itself, so this is the limit it approaches
-    b = bvp(case3, eps_factor=1.2)
+    b = bvp_solution(case3, eps_factor=1.2)
     Ns = [100, 200, 400, 800]
-    rows = [differences(steady(case3, N), b) for N in Ns]
+    rows = [differences(steady_solution(*case3, N), b) for N in Ns]
     orders = {}
     for key in ("s", "u", "h", "u_top", "flux", "s0"):
         d = np.array([r[key] for r in rows])

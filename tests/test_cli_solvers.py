@@ -1,7 +1,7 @@
 """The solver commands end to end: outputs, failures, refusals."""
 import numpy as np
-
 from conftest import RUNS
+
 from ekt_transient.io import read_result
 
 CASE = RUNS / "paper_M37_theta35_W20.toml"

@@ -52,7 +52,7 @@ def test_analytic_derivatives_match_central_differences(nu):
                central(lambda x: c.f1_of(x, c.G_of(x, NUC), E), nu, h)) < 1e-7
     for T in (1e-4, 0.5):
         assert rel(c.dp_dnu_coll(nu, T, E, KN, NUC),
-                   central(lambda x: c.p_coll(x, T, E, KN, NUC), nu, h)) < 1e-6
+                   central(lambda x, T=T: c.p_coll(x, T, E, KN, NUC), nu, h)) < 1e-6
         assert rel(c.dp_dT_coll(nu, T, E, KN, NUC),
                    central(lambda x: c.p_coll(nu, x, E, KN, NUC), T, 1e-6 * T)) < 1e-6
         assert rel(c.dp_dT_bed(NUC + 0.01, T, E, KN),
@@ -105,7 +105,7 @@ def singular_gap(T):
 @pytest.mark.parametrize("T", [1e-6, 1e-4, 1e-2, 1.0])
 def test_denominator_of_nu_slope_changes_sign_just_below_nu_c(T):
     gap = singular_gap(T)
-    # where MODEL.md says: within ~1e-6 of nu_c at bed-surface temperatures (T ~ 1e-3);
+    # where docs/model.md says: within ~1e-6 of nu_c at bed-surface temperatures (T ~ 1e-3);
     # the gap grows like T^1/2 (next test), so hot states reach ~3e-5
     assert 1e-9 < gap < 5e-5
     if T <= 1e-2:

@@ -4,16 +4,16 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
-
 from conftest import RUNS
+from limits import LIMITS, differences
+
 from ekt_transient import paper_case
 from ekt_transient.case import load_case
-from ekt_transient.controller import Run, RunSettings, dem_protocol, read_history
-from ekt_transient.history import DIAGNOSTICS, output_times
+from ekt_transient.controller import Run, RunSettings, dem_protocol
+from ekt_transient.history import DIAGNOSTICS, output_times, read_history
 from ekt_transient.steady import solve_steady
 
 CASE30 = RUNS / "paper_M25_theta30_W30.toml"
@@ -48,7 +48,6 @@ def test_dem_protocol_ends_at_the_flowing_steady_state(path):
     """The acceptance run of the histories issue, for each paper case file at its own N:
     the DEM protocol ends at `ekt steady` within the steady-vs-BVP tolerances (all of
     them, the temperatures included)."""
-    from test_bvp import LIMITS, differences
     case = load_case(path)
     target = solve_steady(case)
     t_end = 3000.0
@@ -69,14 +68,14 @@ def test_bounded_normal_viscosity_removes_the_slow_consolidation_of_cold_beds():
     viscosity unbounded in the viscous normal stress a 36-diameter cold bed consolidates
     over ~1e5 time units; bounded (the default) the slowest mode is the flow's own, the
     same for bounds 1e2 and 1e3."""
-    from ekt_transient import kernels as K
+    from ekt_transient import kernels
     from ekt_transient.dynamics import TransientProblem
     case = paper_case(37.0, 35.0, 20.0)
     start = solve_steady(case, cells=60)
 
     def slowest_rate(bound):
         problem = TransientProblem.for_case(case, 60)
-        problem.prm[K.ETA_N_MAX] = bound
+        problem.prm[kernels.ETA_N_MAX] = bound
         y = problem.from_profile(start)
         ab = problem.jacobian(y, problem.rhs(y))
         l, u = problem.bands
@@ -94,6 +93,7 @@ def test_bounded_normal_viscosity_removes_the_slow_consolidation_of_cold_beds():
     assert default == pytest.approx(lower, rel=0.05)
 
 
+@pytest.mark.slow
 def test_history_contract_animation_and_spacetime(tmp_path, ekt):
     out = tmp_path / "h.npz"
     proc = ekt("run", CASE30, "--cells", 50, "--protocol", "dem", "--t-end", 30,
@@ -137,31 +137,32 @@ def test_mp4_without_ffmpeg_is_a_clear_message(tmp_path, ekt, monkeypatch):
         assert not (tmp_path / "a.mp4").exists()
 
 
-def run_cli(args, **kw):
-    return subprocess.Popen([sys.executable, "-m", "ekt_transient", *map(str, args)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, **kw)
+def run_cli(args, env=None):
+    return subprocess.run([sys.executable, "-m", "ekt_transient", *map(str, args)],
+                          capture_output=True, text=True, env=env)
 
 
 def test_restart_after_sigkill_reproduces_the_uninterrupted_run(tmp_path):
+    """The run kills itself (SIGKILL, no clean-up) right after its 5th checkpoint: a known
+    point of the run whatever the machine's speed; the restart must reproduce the
+    uninterrupted history."""
+    from ekt_transient.controller import KILL_AFTER_CHECKPOINTS
     common = ["--cells", 40, "--t-end", 6, "--snapshots", 13, "--checkpoint-every", 0.5, "--quiet"]
     full = tmp_path / "full.npz"
-    p = run_cli(["run", CASE30, *common, "-o", full])
-    assert p.wait() == 0, p.stderr.read()
+    proc = run_cli(["run", CASE30, *common, "-o", full])
+    assert proc.returncode == 0, proc.stderr
     killed = tmp_path / "killed.npz"
     ckpt = tmp_path / "killed.ckpt.npz"
-    p = run_cli(["run", CASE30, *common, "-o", killed])
-    deadline = time.time() + 120
-    while not ckpt.exists() and time.time() < deadline and p.poll() is None:
-        time.sleep(0.05)
-    time.sleep(0.3)
-    assert p.poll() is None, "run finished before it could be killed"
-    os.kill(p.pid, signal.SIGKILL)
-    p.wait()
+    proc = run_cli(["run", CASE30, *common, "-o", killed],
+                   env=dict(os.environ, **{KILL_AFTER_CHECKPOINTS: "5"}))
+    assert proc.returncode == -signal.SIGKILL, (proc.returncode, proc.stderr)
     assert not killed.exists()                      # no half-written history
-    np.load(ckpt)                                   # the checkpoint is whole
+    with np.load(ckpt) as data:                     # the checkpoint is whole
+        assert float(data["t"]) == pytest.approx(2.5)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["full.ckpt.npz", "full.npz", "killed.ckpt.npz"]
     restarted = tmp_path / "restarted.npz"
-    p = run_cli(["run", "--restart", ckpt, "-o", restarted, "--quiet"])
-    assert p.wait() == 0, p.stderr.read()
+    proc = run_cli(["run", "--restart", ckpt, "-o", restarted, "--quiet"])
+    assert proc.returncode == 0, proc.stderr
     a, b = read_history(full), read_history(restarted)
     assert a["t"].shape == b["t"].shape
     for key in ("t", "z", "nu", "u", "T", "p", "s", "delta", "h", "flux"):

@@ -31,6 +31,12 @@ class StiffLinear:
         ab[2, 0] = self.lam * math.sin(t) - math.cos(t)  # d x'/dt (lower band)
         return ab
 
+    def set_time(self, t):
+        pass
+
+    def error_weights(self, y, rtol):
+        return 1.0 / (1e-12 + rtol * np.abs(y))
+
     def admissible(self, y):
         return True
 
@@ -74,7 +80,7 @@ def test_flowing_start_relaxes_to_the_steady_state():
     assert result.s[0] == pytest.approx(target.s[0], rel=1e-2)
     flux = lambda r: np.trapezoid(r.nu * r.u, r.z)
     assert flux(result) == pytest.approx(flux(target), rel=2e-3)
-    # the interface may settle one cell away (MODEL.md): within about 1 diameter
+    # the interface may settle one cell away (docs/model.md): within about 1 diameter
     assert abs(result.delta - target.delta) < 1.0
     z = np.linspace(0, min(result.h, target.h), 500)
     for key in ("p", "s"):
