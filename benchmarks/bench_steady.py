@@ -4,8 +4,8 @@ Reports, per N, the median wall time of 5 warm runs (Numba cache warm), pseudo-s
 Newton iterations (all grid levels), the average time per Newton iteration over the run
 (grid sequencing puts most iterations on the coarse levels), the median cost of one Newton
 iteration at N itself (residual + coloured Jacobian + banded solve) and that per cell, and
-once the cold-start time of the CLI with an empty Numba cache.  Timings are not tests: this machine is shared; ratios from
-one run are what to compare.
+once the cold-start time of the CLI with an empty Numba cache.  Timings are not tests: this
+machine is shared; ratios from one run are what to compare.
 
     python benchmarks/bench_steady.py [--repeat 5] [--cells 100 200 400 800 1600] [--cold]
 """

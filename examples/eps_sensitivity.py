@@ -34,7 +34,9 @@ def main():
         case = load_case(ROOT / "runs" / f"{name}.toml")
         fine = solve_steady(case, cells=1600)
         guess = solve_steady(case, cells=400)
-        hydro = lambda r: r.p_h + case.M * math.cos(case.theta)
+        def hydro(r, case=case):
+            return r.p_h + case.M * math.cos(case.theta)
+
         print(f"\n{name}")
         print(row("transient N=1600", fine, hydro(fine)))
         runs = [("p-continuous, 1.2 x gap", dict(eps_factor=1.2)),
