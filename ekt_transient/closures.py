@@ -388,6 +388,9 @@ def volume_fraction_of_pressure(p, T, e, kn, nu_c, a_el):
 
 
 # ------------------------------------------------------- the near-singular layer
+SINGULAR_GAP_MIN = 1e-15   # ~9 ulps of nu near nu_c
+
+
 def singular_constant(e, kn, nu_c, T_ref=1e-3):
     """c_s = (12/5) G w / kn^1/2 at the point just below nu_c where the (3.4) denominator
     changes sign (about 61.96 for the paper's material; nearly independent of T, since G w
@@ -410,13 +413,15 @@ def singular_constant(e, kn, nu_c, T_ref=1e-3):
 def singular_volume_fraction(T, kn, nu_c, c_s):
     """nu_s(T) < nu_c where G reaches the singular-point value G_s(T) = c_s kn^1/2 / (2.4 w)."""
     G_s = c_s * math.sqrt(kn) / (2.4 * math.sqrt(T))
-    # near nu_c, G ~ 2 nu_c / (nu_c - nu): invert once, then Newton corrections
-    nu_s = nu_c - 2.0 * nu_c / G_s
+    # near nu_c, G ~ 2 nu_c / (nu_c - nu): invert once, then Newton corrections.  In a cold
+    # bed (T < ~1e-21) the gap 2 nu_c / G_s falls below the resolution of nu near nu_c;
+    # the cap then stays SINGULAR_GAP_MIN below nu_c, where G is finite in double precision
+    nu_s = min(nu_c - 2.0 * nu_c / G_s, nu_c - SINGULAR_GAP_MIN)
     for _ in range(3):
-        g = G_of(nu_s, nu_c)
-        nu_s = nu_s - (g - G_s) / G_nu(nu_s, nu_c)
-        if nu_s >= nu_c:
-            nu_s = 0.5 * (nu_s - (g - G_s) / G_nu(nu_s, nu_c) + nu_c)
+        new = nu_s - (G_of(nu_s, nu_c) - G_s) / G_nu(nu_s, nu_c)
+        if new >= nu_c:          # overshoot: halve the gap instead
+            new = 0.5 * (nu_s + nu_c)
+        nu_s = min(new, nu_c - SINGULAR_GAP_MIN)
     return nu_s
 
 
@@ -438,3 +443,130 @@ def top_volume_fraction(T_h):
 def top_energy_flux(p_h, T_h, tan_theta):
     """(3.14): Q_h = -p_h w_h tan^2(theta), the energy fed from the ballistic layer."""
     return -p_h * math.sqrt(T_h) * tan_theta * tan_theta
+
+
+# ------------------------------------------- derivatives for the exact Jacobian
+# Used by ``jacobian.py``.  Each returns a value together with its partial derivatives
+# (``_nu`` = d/dnu at fixed T, ``_T`` = d/dT at fixed nu).  The values agree with the
+# functions above to rounding; the residual itself never calls these.
+@njit(cache=True)
+def G_derivatives(nu, nu_c):
+    """(G, dG/dnu, d2G/dnu2)."""
+    c0, c1 = chi0(nu, nu_c), chi0_nu(nu, nu_c)
+    c2 = (9.0 - 3.0 * nu) / (1.0 - nu) ** 5             # Carnahan-Starling chi0''
+    if nu >= NU_BLEND:
+        span = nu_c - NU_BLEND
+        x = (nu - NU_BLEND) / span
+        gap = nu_c - nu
+        c2 = (-2.0 * chi0_cs(nu) / (span * span) - 4.0 * x / span * chi0_cs_nu(nu)
+              + (1.0 - x * x) * c2 + 4.0 / (span * span * gap) + 8.0 * x / (span * gap * gap)
+              + 4.0 * x * x / gap ** 3)
+    return nu * c0, c0 + nu * c1, 2.0 * c1 + nu * c2
+
+
+@njit(cache=True)
+def J_G(G, e):
+    """dJ/dG (Table 1)."""
+    den = 24.0 - 6.0 * (1.0 - e) ** 2 - 5.0 * (1.0 - e * e)
+    ab = 2.0 * (1.0 + e) * (3.0 * e - 1.0) + 4.0 * (1.0 + e)
+    return (math.pi / 32.0) * (-50.0 / G ** 3 - 5.0 * ab / (G * G)) / den
+
+
+@njit(cache=True)
+def Mcond_G(G, e):
+    """dM/dG of the conductivity coefficient (Table 1)."""
+    ab = 3.0 * (2.0 * e - 1.0) * (1.0 + e) ** 2 + 6.0 * (1.0 + e)
+    return (9.0 * math.pi / (144.0 * (1.0 + e)) * (-50.0 / G ** 3 - 5.0 * ab / (G * G))
+            / (16.0 - 7.0 * (1.0 - e)))
+
+
+@njit(cache=True)
+def transport_derivatives(nu, T, e, kn, nu_c, a_el):
+    """Pressure, shear viscosity s/u' and conductivity in the regime of nu, each with its
+    partials: (P, P_nu, P_T, eta, eta_nu, eta_T, k, k_nu, k_T)."""
+    w = math.sqrt(T)
+    skn = math.sqrt(kn)
+    if nu >= nu_c:                       # bed (2.10), (2.11), (2.13)
+        P = p_bed(nu, T, e, kn, nu_c, a_el)
+        P_nu = dp_dnu_bed(T, e, kn, a_el)
+        P_T = dp_dT_bed(nu, T, e, kn)
+        c = 4.0 * J_inf(e) / (5.0 * SQRT_PI * (1.0 + e))
+        k = conductivity_bed(nu, e, kn)
+        return (P, P_nu, P_T, c * P / w, c * P_nu / w, c * (P_T - 0.5 * P / T) / w,
+                k, k / nu, 0.0)
+    G, Gn, _ = G_derivatives(nu, nu_c)
+    D = 1.0 + 2.4 * G * w / skn
+    D_nu = 2.4 * Gn * w / skn
+    D_T = 1.2 * G / (skn * w)
+    f1 = f1_of(nu, G, e)
+    f1n = f1_nu(nu, G, Gn, e)
+    J = J_of(G, e)
+    Mc = Mcond_of(G, e)
+    a2 = 8.0 / (5.0 * SQRT_PI)
+    f2, f2n = a2 * J * nu * G, a2 * (J_G(G, e) * Gn * nu * G + J * (G + nu * Gn))
+    a4 = 4.0 / SQRT_PI
+    f4, f4n = a4 * Mc * nu * G, a4 * (Mcond_G(G, e) * Gn * nu * G + Mc * (G + nu * Gn))
+    P = f1 * T / D
+    eta = f2 * w / D
+    k = f4 * w / D
+    return (P, (f1n * T - P * D_nu) / D, (f1 - P * D_T) / D,
+            eta, (f2n * w - eta * D_nu) / D, (0.5 * f2 / w - eta * D_T) / D,
+            k, (f4n * w - k * D_nu) / D, (0.5 * f4 / w - k * D_T) / D)
+
+
+@njit(cache=True)
+def nu_flux_coefficient_derivatives(nu, T, e, kn, nu_c):
+    """(K, K_nu, K_T) of :func:`nu_flux_coefficient`, K = f5 w^3 G / (D G_nu), written as
+    k0 h(nu) w T / D with h = (5 + 6(1+e) G) B and B = brace(N) / G_nu."""
+    G, Gn, Gnn = G_derivatives(nu, nu_c)
+    w = math.sqrt(T)
+    skn = math.sqrt(kn)
+    D = 1.0 + 2.4 * G * w / skn
+    k0 = (25.0 * SQRT_PI / 128.0) * 96.0 * (1.0 - e) / (25.0 * (1.0 + e) * (16.0 + 3.0 * (1.0 - e)))
+    c2 = 20.0 / (48.0 - 21.0 * (1.0 - e))
+    g3 = 3.0 * (2.0 * e - 1.0) * (1.0 + e) ** 2
+    b6 = 6.0 * (1.0 + e)
+    ee = e + e * e
+    B = c2 * (5.0 + g3 * G) * nu / G - ee * (G / Gn + nu)
+    B_nu = (c2 * (g3 * Gn * nu / G + (5.0 + g3 * G) * (1.0 / G - nu * Gn / (G * G)))
+            - ee * (2.0 - G * Gnn / (Gn * Gn)))
+    h = (5.0 + b6 * G) * B
+    h_nu = b6 * Gn * B + (5.0 + b6 * G) * B_nu
+    K = k0 * h * w * T / D
+    return (K, k0 * w * T * (h_nu - h * 2.4 * Gn * w / skn / D) / D,
+            k0 * h * (1.5 * w - w * T * 1.2 * G / (skn * w) / D) / D)
+
+
+@njit(cache=True)
+def singular_volume_fraction_T(nu_s, T, kn, nu_c, c_s):
+    """d nu_s / dT of :func:`singular_volume_fraction` (implicit function theorem on
+    G(nu_s) = G_s(T), G_s ~ T^-1/2), at its value nu_s; 0 where nu_s is clamped at
+    nu_c - SINGULAR_GAP_MIN (a cold bed)."""
+    if nu_s >= nu_c - SINGULAR_GAP_MIN:
+        return 0.0
+    G_s = c_s * math.sqrt(kn) / (2.4 * math.sqrt(T))
+    return -0.5 * G_s / (T * G_nu(nu_s, nu_c))
+
+
+@njit(cache=True)
+def gamma_coll_derivatives(nu, T, du, e, eps, kn, nu_c):
+    """Collisional dissipation (2.6) with L of (2.8) at shear rate du: (Gamma, Gamma_nu,
+    Gamma_T, Gamma_du).  On the branch L = 1 the du-derivative is 0; on the other the
+    one-sided derivative of the branch taken (also at du = 0 for |du|)."""
+    G, Gn, _ = G_derivatives(nu, nu_c)
+    w = math.sqrt(T)
+    L = L_of(nu, G, du, w, e, eps)
+    g = gamma_coll(nu, T, L, e, eps, kn, nu_c)
+    skn = math.sqrt(kn)
+    D = 1.0 + 2.4 * G * w / skn
+    g_nu = g * (1.0 / nu + Gn / G - 2.4 * Gn * w / skn / D)
+    g_T = g * (1.5 / T - 1.2 * G / (skn * w) / D)
+    g_du = 0.0
+    if L > 1.0:          # L = f0 |du| / w: d ln L = d ln f0 + d ln|du| - d ln w
+        k = 26.0 * (1.0 - eps) / 15.0
+        lnf0_nu = (0.5 * J_G(G, e) * Gn / J_of(G, e)
+                   + 1.5 * k * 0.15 / (0.64 - nu) ** 2 / (1.0 + k * (nu - 0.49) / (0.64 - nu)))
+        g_nu -= g * lnf0_nu
+        g_T += g * 0.5 / T
+        g_du = -g / du
+    return g, g_nu, g_T, g_du

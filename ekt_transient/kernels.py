@@ -141,8 +141,9 @@ def top_temperature(T1, T2, lnG1, lnG2, d1, d2, prm):
     a = math.log(T1) - 1.0
     fa = top_flux_mismatch(a, T1, T2, lnG1, lnG2, d1, d2, prm)
     step = 1.0
-    while fa < 0.0 and step < 64.0:
-        a -= step
+    while fa < 0.0 and step < 64.0 and a > -LN_LIMIT:
+        # (T_h stays a positive normal number: nu_h = 2^1/2 / (36 T_h) divides by it)
+        a = max(a - step, -LN_LIMIT)
         step *= 2.0
         fa = top_flux_mismatch(a, T1, T2, lnG1, lnG2, d1, d2, prm)
     b = math.log(T1) + 0.5
