@@ -72,13 +72,26 @@ def cmd_check(args) -> int:
 
 
 def cmd_plot(args) -> int:
-    from .io import read_result
-    from .plotting import plot_results
+    from .io import check_output_folder, read_result
+    from .plotting import plot_results, read_measured
 
     if not args.output.lower().endswith((".png", ".pdf", ".svg")):
         raise UsageError(f"plot output {args.output!r} must end in .png, .pdf or .svg")
+    check_output_folder(args.output)
+    counts = (("--style", args.style, args.results, "result file"),
+              ("--label", args.label, args.results, "result file"),
+              ("--data-label", args.data_label, args.data or [], "--data file"))
+    for flag, values, files, what in counts:
+        if values is not None and len(values) != len(files):
+            n, m = len(values), len(files)
+            raise UsageError(f"{flag} given {n} time{'s' * (n != 1)} for {m} {what}"
+                             f"{'s' * (m != 1)}: give it once per {what}, in order,"
+                             " or not at all")
     results = [read_result(path) for path in args.results]
-    plot_results(results, args.output)
+    data = [read_measured(path, label)
+            for path, label in zip(args.data or [], args.data_label or [None] * len(args.data or []))]
+    plot_results(results, args.output, styles=args.style, labels=args.label, data=data,
+                 title=args.title)
     print(f"wrote {args.output}")
     return EXIT_OK
 
@@ -193,21 +206,26 @@ def _angle(text, name):
 
 def cmd_animate(args) -> int:
     from .history import read_history
+    from .io import check_output_folder
     from .plotting import animate_history
 
     out = output_path(args, allowed=(".gif", ".mp4"))
+    check_output_folder(out)
+    fps = int(_positive(args.fps, "--fps", int))
     history = read_history(args.history)
-    frames = animate_history(history, out, fps=int(_positive(args.fps, "--fps", int)))
+    frames = animate_history(history, out, fps=fps, title=args.title)
     print(f"wrote {out}: {frames} frames")
     return EXIT_OK
 
 
 def cmd_spacetime(args) -> int:
     from .history import read_history
+    from .io import check_output_folder
     from .plotting import spacetime_figure
 
     out = output_path(args, allowed=(".png", ".pdf", ".svg"))
-    spacetime_figure(read_history(args.history), out)
+    check_output_folder(out)
+    spacetime_figure(read_history(args.history), out, title=args.title)
     print(f"wrote {out}")
     return EXIT_OK
 
@@ -272,9 +290,21 @@ def build_parser() -> argparse.ArgumentParser:
     check = sub.add_parser("check", help="validate a case and print it fully resolved")
     add_case_arguments(check)
     check.set_defaults(func=cmd_check)
-    plot = sub.add_parser("plot", help="draw steady profiles (paper figs 2-5 layout)")
-    plot.add_argument("results", nargs="+", help="result files (.npz or .csv)")
+    plot = sub.add_parser("plot", help="draw steady profiles (paper figs 2-5 layout): p, s, T,"
+                          " u, nu and nu in the bed against z")
+    plot.add_argument("results", nargs="+", help="result files (.npz, .csv or .nc)")
     plot.add_argument("-o", "--output", required=True, help="figure file (.png/.pdf/.svg)")
+    plot.add_argument("--style", action="append", choices=("line", "markers"),
+                      help="line or markers, once per result file in order (default: markers"
+                      " for a BVP result, lines otherwise)")
+    plot.add_argument("--label", action="append", metavar="TEXT", help="legend entry, once per"
+                      " result file in order (default: M, theta, W and the solver)")
+    plot.add_argument("--data", action="append", metavar="FILE.csv", help="measured profile"
+                      " (DEM, experiment) to overlay as symbols: a CSV whose header names z and"
+                      " any of nu,u,T,p,s; '#' comments, '# label = TEXT' names it; repeatable")
+    plot.add_argument("--data-label", action="append", metavar="TEXT", help="legend entry,"
+                      " once per --data file (default: its '# label =' line or file name)")
+    plot.add_argument("--title", metavar="TEXT", help="figure title (default: the case(s))")
     plot.set_defaults(func=cmd_plot)
     run = sub.add_parser("run", help="physical-time run of the full unsteady balances")
     add_case_arguments(run)
@@ -302,11 +332,15 @@ def build_parser() -> argparse.ArgumentParser:
     anim = sub.add_parser("animate", help="animate a history: nu, u, T against z, interface")
     anim.add_argument("history")
     anim.add_argument("-o", "--output", required=True, help="bed.gif or bed.mp4")
-    anim.add_argument("--fps", default="12")
+    anim.add_argument("--fps", default="12", help="frames per second (default 12)")
+    anim.add_argument("--title", metavar="TEXT", help="replaces the case name in each frame's"
+                      " title (M, theta, W, t and delta are always shown)")
     anim.set_defaults(func=cmd_animate)
-    st = sub.add_parser("spacetime", help="nu(z, t) with delta(t), h(t), flux(t), theta(t)")
+    st = sub.add_parser("spacetime", help="nu(z, t) (flow and bed in two colour scales) with"
+                        " delta(t), h(t), flux(t), theta(t)")
     st.add_argument("history")
     st.add_argument("-o", "--output", required=True, help="figure (.png/.pdf/.svg)")
+    st.add_argument("--title", metavar="TEXT", help="figure title (default: the case)")
     st.set_defaults(func=cmd_spacetime)
     bvp = sub.add_parser("bvp", help="the paper's two-region steady BVP (solve_bvp), seeded by"
                          " the transient")

@@ -1,8 +1,18 @@
-"""Figures in the layout of the paper's figures 2-5: p, s, T (log), u (log) and nu
-against height z, several results overlaid, the bed-flow interface of each marked."""
+"""Figures: steady profiles in the layout of the paper's figures 2-5 (several results and
+measured profiles overlaid), space-time diagrams and animations of histories.
+
+Everything is dimensionless with rho_p, d and g, and the axes say so.  The volume fraction
+is drawn twice, in full and zoomed on the bed (nu_c <= nu <~ 0.6), with nu_c dotted; the
+bed-flow interface delta of each result is dashed.  On the log axes the base is honest:
+T(0) is part of every profile and is drawn; u(0) = 0 (no slip) cannot be, so the u axis
+starts at a grid-independent velocity (the power of ten below u at z = d/2) and the
+base is marked by a symbol on the left edge at z = 0.
+"""
 from __future__ import annotations
 
 import math
+import textwrap
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import matplotlib
@@ -10,53 +20,399 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib import patheffects, transforms  # noqa: E402
+from matplotlib.colors import ListedColormap, TwoSlopeNorm  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
 
-from .io import SteadyResult, atomic_write_bytes  # noqa: E402
+from .io import Profile, ResultFileError, atomic_write_bytes  # noqa: E402
 
-PANELS = (("p", "pressure $p$", False), ("s", "shear stress $s$", False),
-          ("T", "temperature $T$", True), ("u", "velocity $u$", True),
-          ("nu", r"volume fraction $\nu$", False))
+NU_C = 0.587   # the default critical volume fraction (Chialvo et al. 2012)
+
+#: (key, axis label, log axis) of the profile panels, in drawing order; ``nu_bed`` is the
+#: volume fraction zoomed on the bed
+PANELS = (("p", r"$p/(\rho_p g d)$", False), ("s", r"$s/(\rho_p g d)$", False),
+          ("T", r"$T/(g d)$", True), ("u", r"$u/(g d)^{1/2}$", True),
+          ("nu", r"$\nu$", False), ("nu_bed", r"$\nu$ (bed, zoomed)", False))
+PANEL_TITLES = dict(p="pressure", s="shear stress", T="granular temperature",
+                    u="velocity", nu="volume fraction", nu_bed="volume fraction in the bed")
+DATA_COLUMNS = ("z", "nu", "u", "T", "p", "s")
+STYLES = ("line", "markers")
+SOLVER_NAMES = {"steady": "transient", "physical": "physical time", "bvp": "BVP"}
+LINESTYLES = ("-", (0, (6, 1.5, 1.5, 1.5)), (0, (1, 1)), (0, (4, 1.5, 1, 1.5, 1, 1.5)))
+MARKERS = ("o", "^", "s", "D", "v")
+DATA_MARKERS = ("s", "D", "^", "v", "P", "X")
+DATA_COLOURS = ("k", "0.45", "#7f2704", "#3f007d")
+INTERFACE_LS = (0, (5, 3))
+NU_C_LS = ":"
+#: about this many markers per result drawn as markers
+MARKER_COUNT = 60
+#: the u axis starts at the power of ten below the smallest u at this height (diameters)
+U_REFERENCE_HEIGHT = 0.5
 
 
-def result_label(result: SteadyResult) -> str:
-    base = result.label or "result"
-    return (f"{base}: M={result.M:g}, θ={result.theta_deg:g}°, W={result.W:g}")
+class PlotError(ValueError):
+    """A figure that cannot be made (e.g. MP4 without ffmpeg)."""
 
 
-def profile_figure(results: list[SteadyResult], markers: list[bool] | None = None):
-    """Draw the five panels; ``markers[i]`` draws result i as (about 60) markers instead
-    of a line, in the colour of the line drawn before it (e.g. transient, then BVP)."""
-    markers = markers or [False] * len(results)
-    fig, axes = plt.subplots(1, len(PANELS), figsize=(16, 5.2), sharey=True)
+# ------------------------------------------------------------------ provenance
+def critical_fraction(case_toml) -> float:
+    """nu_c from a resolved case's ``[material] critical_volume_fraction``; the default
+    0.587 when the case is missing or does not say."""
+    import tomllib
+
+    try:
+        material = tomllib.loads(str(case_toml or "")).get("material", {})
+        value = float(material.get("critical_volume_fraction", NU_C))
+    except (tomllib.TOMLDecodeError, TypeError, ValueError, AttributeError):
+        return NU_C
+    return value if 0.0 < value < 1.0 else NU_C
+
+
+def case_name(case_toml="", label="") -> str:
+    """The case's name: the ``# resolved case NAME`` line of ``case_toml``, else ``label``
+    without a trailing ``(BVP)``-like note."""
+    for line in str(case_toml or "").splitlines()[:3]:
+        if line.startswith("# resolved case "):
+            return line[len("# resolved case "):].strip()
+    label = str(label or "").strip()
+    if label.endswith(")") and " (" in label:
+        label = label[:label.rindex(" (")]
+    return label
+
+
+def case_text(M, theta_deg, W) -> str:
+    """``M = 25, θ = 30°, W = 30``."""
+    return f"M = {float(M):g}, θ = {float(theta_deg):g}°, W = {float(W):g}"
+
+
+def solver_of(result: Profile) -> str:
+    """``steady``, ``bvp`` or ``physical``; files without the provenance field are BVP
+    results when their statistics have ``nodes``, steady relaxations otherwise."""
+    if result.solver:
+        return str(result.solver)
+    return "bvp" if "nodes" in result.stats else "steady"
+
+
+def result_label(result: Profile) -> str:
+    """The default legend entry: the control parameters and the method, e.g.
+    ``M = 25, θ = 30°, W = 30 (transient)``."""
+    solver = solver_of(result)
+    return f"{case_text(result.M, result.theta_deg, result.W)} ({SOLVER_NAMES.get(solver, solver)})"
+
+
+def default_style(result: Profile) -> str:
+    """``markers`` for a BVP result (the paper's convention), ``line`` otherwise."""
+    return "markers" if solver_of(result) == "bvp" else "line"
+
+
+def _case_key(result) -> tuple:
+    return (round(float(result.M), 9), round(float(result.theta_deg), 9), round(float(result.W), 9))
+
+
+def figure_title(results) -> str:
+    """The case(s) of ``results``: ``name: M = .., θ = .., W = ..`` for one case, the
+    names (or parameters) joined for several."""
+    seen = {}
+    for r in results:
+        seen.setdefault(_case_key(r), case_name(r.case_toml, r.label))
+    if len(seen) == 1:
+        (key, name), = seen.items()
+        text = case_text(*key)
+        return f"{name}: {text}" if name and name not in ("case", "result") else text
+    names = [name if name and name not in ("case", "result") else case_text(*key)
+             for key, name in seen.items()]
+    return f"{len(names)} cases: " + ", ".join(names)
+
+
+# ------------------------------------------------------------- measured data
+@dataclass
+class MeasuredProfile:
+    """Measured (DEM or experimental) profiles to overlay: ``columns`` maps some of
+    z, nu, u, T, p, s to arrays (z always present)."""
+    columns: dict
+    label: str
+    path: str = ""
+    meta: dict = field(default_factory=dict)
+
+
+def read_measured(path, label=None) -> MeasuredProfile:
+    """Read a measured profile: a CSV whose first non-comment line is a header naming any
+    of ``z, nu, u, T, p, s`` (``z`` required), in the package's units (z/d, u/(g d)^1/2,
+    T/(g d), p and s /(rho_p g d)); ``#`` lines are comments, ``# label = TEXT`` names the
+    data in the legend (else the file name); empty fields are missing values.
+
+    Raises
+    ------
+    ResultFileError
+        Missing file, unknown or repeated columns, no z, or a row that is not numbers.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ResultFileError(f"data file {path} does not exist")
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ResultFileError(f"data file {path} cannot be read: {exc}") from None
+    header, rows, meta = None, [], {}
+    for number, raw in enumerate(text.splitlines(), start=1):
+        line = raw.strip()
+        if not line:
+            continue
+        if line.startswith("#"):
+            key, sep, value = line[1:].partition("=")
+            if sep:
+                meta[key.strip()] = value.strip()
+            continue
+        cells = [c.strip() for c in line.split(",")]
+        if header is None:
+            header = cells
+            unknown = [c for c in header if c not in DATA_COLUMNS]
+            if unknown:
+                raise ResultFileError(
+                    f"data file {path}: unknown column{'s' * (len(unknown) > 1)} "
+                    f"{', '.join(repr(c) for c in unknown)}; columns are any of "
+                    f"{', '.join(DATA_COLUMNS)} (z required)")
+            if len(set(header)) != len(header):
+                raise ResultFileError(f"data file {path}: a column is named twice in {line!r}")
+            if "z" not in header:
+                raise ResultFileError(f"data file {path}: no z column in the header {line!r}"
+                                      f" (columns are z and any of {', '.join(DATA_COLUMNS[1:])})")
+            continue
+        if len(cells) != len(header):
+            raise ResultFileError(f"data file {path} line {number}: {len(cells)} values for"
+                                  f" {len(header)} columns")
+        try:
+            rows.append([float(c) if c else math.nan for c in cells])
+        except ValueError:
+            raise ResultFileError(f"data file {path} line {number}: {line!r} is not numbers"
+                                  ) from None
+    if header is None:
+        raise ResultFileError(f"data file {path} has no header line (e.g. z,nu,u)")
+    if not rows:
+        raise ResultFileError(f"data file {path} has no data rows")
+    if len(header) < 2:
+        raise ResultFileError(f"data file {path}: only z; add a column of nu, u, T, p or s")
+    table = np.asarray(rows, dtype=float)
+    columns = {key: table[:, i] for i, key in enumerate(header)}
+    if not np.all(np.isfinite(columns["z"])):
+        raise ResultFileError(f"data file {path}: every row needs a finite z")
+    return MeasuredProfile(columns, label or meta.get("label") or path.stem, str(path), meta)
+
+
+# ------------------------------------------------------------ profile figure
+def _check_count(name, values, n):
+    if values is not None and len(values) != n:
+        raise ValueError(f"{name}: {len(values)} given for {n} result{'s' * (n != 1)};"
+                         " give one per result or none")
+
+
+def u_axis_floor(results, data=()) -> float | None:
+    """The power of ten at or below the smallest velocity at z = U_REFERENCE_HEIGHT
+    (interpolated, the no-slip base included): the left end of the u axis, independent of
+    the grid."""
+    refs = []
+    for r in results:
+        z, u = np.asarray(r.z, dtype=float), np.asarray(r.u, dtype=float)
+        if z.size > 1 and z[-1] > U_REFERENCE_HEIGHT:
+            refs.append(float(np.interp(U_REFERENCE_HEIGHT, z, u)))
+    for d in data:
+        if "u" in d.columns:
+            u = d.columns["u"]
+            refs.extend(u[np.isfinite(u) & (u > 0)].tolist())
+    refs = [v for v in refs if v > 0 and math.isfinite(v)]
+    if not refs:
+        return None
+    return 10.0 ** math.floor(math.log10(min(refs)))
+
+
+def _bed_range(results, data, nu_cs):
+    """x-range of the zoomed volume-fraction panel: from a little below nu_c to just
+    above the densest bed."""
+    top = max(nu_cs)
+    for r in results:
+        top = max(top, float(np.nanmax(r.nu)))
+    for d in data:
+        if "nu" in d.columns and np.any(np.isfinite(d.columns["nu"])):
+            top = max(top, float(np.nanmax(d.columns["nu"])))
+    above = max(top - max(nu_cs), 0.004) + 0.002
+    return min(nu_cs) - 0.7 * above, max(nu_cs) + above
+
+
+def profile_figure(results, styles=None, labels=None, data=None, title=None, markers=None):
+    """The profile figure: p, s, T (log), u (log), nu and nu zoomed on the bed against z.
+
+    Parameters
+    ----------
+    results : list of Profile
+    styles : list of ``"line"`` / ``"markers"``, one per result, optional
+        Default :func:`default_style` (a BVP as ~60 open markers, the rest as lines).
+        Results of one case share a colour; lines of a case cycle through line styles,
+        markers through marker shapes.
+    labels : list of str, one per result, optional
+        Legend entries (default :func:`result_label`).
+    data : list of MeasuredProfile, optional
+        Measured profiles, drawn as filled symbols.
+    title : str, optional
+        Figure title (default :func:`figure_title`).
+    markers : list of bool, optional
+        The former way of choosing styles (True = markers); ignored if ``styles`` is given.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Each panel's Axes carries its key (``p, s, T, u, nu, nu_bed``) as its label, the
+        nu_c lines the gid ``nu_c``, the base symbol the gid ``base``.
+    """
+    results = list(results)
+    data = list(data or [])
+    if not results and not data:
+        raise ValueError("nothing to plot: give at least one result")
+    if styles is None and markers is not None:
+        styles = ["markers" if m else "line" for m in markers]
+    _check_count("styles", styles, len(results))
+    _check_count("labels", labels, len(results))
+    styles = list(styles) if styles is not None else [default_style(r) for r in results]
+    bad = [s for s in styles if s not in STYLES]
+    if bad:
+        raise ValueError(f"style {bad[0]!r} is not one of {', '.join(STYLES)}")
+    labels = list(labels) if labels is not None else [result_label(r) for r in results]
+
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    index = -1
-    for result, as_markers in zip(results, markers):
-        if not as_markers or index < 0:
-            index += 1
-        colour = colours[index % len(colours)]
-        style = dict(ls="none", marker="o", ms=3, mfc="none") if as_markers else dict(lw=1.6)
-        every = max(1, len(result.z) // 60) if as_markers else 1
-        for ax, (key, title, log) in zip(axes, PANELS):
-            values = np.asarray(getattr(result, key), dtype=float)[::every]
-            z = np.asarray(result.z, dtype=float)[::every]
+    case_colour, per_case = {}, {}
+    with plt.rc_context({"font.size": 11, "axes.labelsize": 12, "legend.fontsize": 10}):
+        height = 9.4
+        fig, grid = plt.subplots(2, 3, figsize=(12.5, height), sharey=True)
+        axes = dict(zip([key for key, _, _ in PANELS], grid.ravel()))
+        for key, ax in axes.items():
+            ax.set_label(key)
+        for key, xlabel, log in PANELS:
+            ax = axes[key]
             if log:
-                keep = values > 0
-                ax.semilogx(values[keep], z[keep], color=colour, **style,
-                            label=result_label(result) if key == "p" else None)
+                ax.set_xscale("log")
+            ax.set_xlabel(xlabel)
+            ax.set_title(PANEL_TITLES[key], fontsize=11)
+            ax.grid(alpha=0.3)
+        handles = []
+        for result, style, label in zip(results, styles, labels):
+            case = _case_key(result)
+            colour = case_colour.setdefault(case, colours[len(case_colour) % len(colours)])
+            count = per_case.setdefault(case, {"line": 0, "markers": 0})
+            k = count[style]
+            count[style] += 1
+            z = np.asarray(result.z, dtype=float)
+            if style == "markers":
+                kw = dict(ls="none", marker=MARKERS[k % len(MARKERS)], ms=4.5, mfc="none",
+                          mew=1.0, color=colour)
             else:
-                ax.plot(values, z, color=colour, **style,
-                        label=result_label(result) if key == "p" else None)
-            if result.delta is not None and math.isfinite(result.delta):
-                ax.axhline(result.delta, color=colour, ls="--", lw=0.8)
-    for ax, (key, title, log) in zip(axes, PANELS):
-        ax.set_xlabel(title)
-        ax.grid(alpha=0.3)
-    axes[0].set_ylabel("height $z$ (diameters)")
-    axes[0].set_ylim(bottom=0.0)
-    fig.legend(loc="upper center", ncol=min(len(results), 3), fontsize=9, frameon=False)
-    fig.text(0.995, 0.01, "dashed: bed-flow interface δ", ha="right", fontsize=8)
-    fig.tight_layout(rect=(0, 0.02, 1, 0.9))
+                kw = dict(ls=LINESTYLES[k % len(LINESTYLES)], lw=1.7, color=colour)
+            for key, _xl, log in PANELS:
+                values = np.asarray(getattr(result, "nu" if key == "nu_bed" else key), dtype=float)
+                zz = z
+                if style == "markers" and len(z) > 1.5 * MARKER_COUNT:   # ~60, even in z
+                    pick = _thin(z, MARKER_COUNT)
+                    values, zz = values[pick], z[pick]
+                keep = np.isfinite(values) & ((values > 0) if log else True)
+                (line,) = axes[key].plot(values[keep], zz[keep], **kw)
+                line.set_gid("result")
+            handles.append(Line2D([], [], **kw, label=label))
+            if result.has_bed:
+                for ax in axes.values():
+                    ax.axhline(result.delta, color=colour, ls=INTERFACE_LS, lw=0.9, alpha=0.8,
+                               gid="interface")
+        for j, d in enumerate(data):
+            kw = dict(ls="none", marker=DATA_MARKERS[j % len(DATA_MARKERS)], ms=5.5,
+                      color=DATA_COLOURS[j % len(DATA_COLOURS)], mec="white", mew=0.5, zorder=4)
+            z = d.columns["z"]
+            drawn = False
+            for key, _xl, log in PANELS:
+                column = "nu" if key == "nu_bed" else key
+                if column not in d.columns:
+                    continue
+                values = d.columns[column]
+                keep = np.isfinite(values) & ((values > 0) if log else True)
+                (line,) = axes[key].plot(values[keep], z[keep], **kw)
+                line.set_gid("data")
+                drawn = True
+            if drawn:
+                handles.append(Line2D([], [], **kw, label=d.label))
+
+        nu_cs = sorted({critical_fraction(r.case_toml) for r in results} or {NU_C})
+        for key in ("nu", "nu_bed"):
+            for nu_c in nu_cs:
+                axes[key].axvline(nu_c, color="k", ls=NU_C_LS, lw=1.3, gid="nu_c")
+            axes[key].axvspan(max(nu_cs), 1.0, color="0.5", alpha=0.08, lw=0)
+        lo, hi = _bed_range(results, data, nu_cs)
+        axes["nu_bed"].set_xlim(lo, hi)
+        axes["nu_bed"].xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(5))
+        axes["nu"].set_xlim(0.0, max(0.65, hi))
+        axes["nu_bed"].text(0.97, 0.97, "bed: ν > ν$_c$\n(shaded)", transform=axes["nu_bed"].transAxes,
+                            ha="right", va="top", fontsize=10)
+
+        floor = u_axis_floor(results, data)
+        ax_u = axes["u"]
+        if floor is not None:
+            ax_u.set_xlim(left=floor)
+        mark_base(ax_u)
+        for key, _xl, log in PANELS:
+            if log:
+                _decade_limits(axes[key])
+        for ax in grid[:, 0]:
+            ax.set_ylabel(r"$z/d$")
+        grid[0, 0].set_ylim(bottom=0.0)
+
+        # matplotlib fills legend columns first: results given case by case (transient,
+        # BVP, ...) come out as one column per case
+        ncol = len(handles) if len(handles) <= 3 else 2 if len(handles) == 4 else 3
+        rows = -(-len(handles) // ncol)
+        title = _wrap(title if title is not None else figure_title(results) if results
+                      else ", ".join(d.label for d in data))
+        title_h = 0.12 + 0.3 * (title.count("\n") + 1)
+        top = 1.0 - (title_h + 0.1 + 0.27 * rows) / height
+        bottom = 0.5 / height
+        fig.tight_layout(rect=(0.0, bottom, 1.0, top), h_pad=1.2, w_pad=0.6)
+        fig.suptitle(title, fontsize=13, y=1.0 - 0.1 / height, va="top")
+        fig.legend(handles=handles, loc="upper center", ncol=ncol, frameon=False,
+                   bbox_to_anchor=(0.5, 1.0 - (title_h + 0.02) / height))
+        key = [Line2D([], [], color="0.3", ls=INTERFACE_LS, lw=0.9,
+                      label="bed–flow interface δ (colour of its result)"),
+               Line2D([], [], color="k", ls=NU_C_LS, lw=1.3,
+                      label="ν$_c$ = " + ", ".join(f"{v:g}" for v in nu_cs)),
+               Line2D([], [], ls="none", marker="<", ms=8, color="k",
+                      label="base z = 0, where u = 0 (off the log axis; it starts at the power"
+                            f" of ten below u at z = {U_REFERENCE_HEIGHT:g} d)")]
+        fig.legend(handles=key, loc="lower center", ncol=3, frameon=False, fontsize=9.5,
+                   bbox_to_anchor=(0.5, 0.0))
     return fig
+
+
+def mark_base(ax, ms=8):
+    """Mark the base z = 0 on the left edge of a log velocity axis, where u = 0 cannot be
+    drawn: a black triangle pointing at the axis (gid ``base``)."""
+    inside = transforms.offset_copy(ax.get_yaxis_transform(), ax.figure, x=ms / 2, units="points")
+    (marker,) = ax.plot([0.0], [0.0], ls="none", marker="<", ms=ms, color="k", clip_on=False,
+                        transform=inside, zorder=5, gid="base")
+    return marker
+
+
+def _decade_limits(ax):
+    """Widen a log x-axis to whole decades (at least two labelled ticks) and drop the minor
+    tick labels, which collide on short ranges."""
+    lo, hi = ax.get_xlim()
+    if lo > 0 and hi > lo:
+        ax.set_xlim(10.0 ** math.floor(math.log10(lo) + 1e-9),
+                    10.0 ** math.ceil(math.log10(hi) - 1e-9))
+    ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+
+
+def _thin(z, count):
+    """Indices of about ``count`` points evenly spaced in z (first and last kept)."""
+    targets = np.linspace(z[0], z[-1], count)
+    idx = np.unique(np.clip(np.searchsorted(z, targets), 0, len(z) - 1))
+    return idx
+
+
+def _wrap(text, width=110):
+    return "\n".join(textwrap.wrap(text, width)) if text else ""
 
 
 def save_figure(fig, path) -> Path:
@@ -65,67 +421,106 @@ def save_figure(fig, path) -> Path:
 
     path = Path(path)
     buffer = _io.BytesIO()
-    fig.savefig(buffer, format=path.suffix.lstrip(".").lower() or "png", dpi=130)
+    fig.savefig(buffer, format=path.suffix.lstrip(".").lower() or "png", dpi=150)
     plt.close(fig)
     atomic_write_bytes(path, buffer.getvalue())
     return path
 
 
-def plot_results(results, path, markers=None) -> Path:
-    return save_figure(profile_figure(list(results), markers), path)
+def plot_results(results, path, styles=None, labels=None, data=None, title=None,
+                 markers=None) -> Path:
+    """:func:`profile_figure` saved to ``path`` (.png, .pdf, .svg)."""
+    return save_figure(profile_figure(list(results), styles=styles, labels=labels, data=data,
+                                      title=title, markers=markers), path)
 
 
 # ------------------------------------------------------------------- histories
-class PlotError(ValueError):
-    """A figure that cannot be made (e.g. MP4 without ffmpeg)."""
+def _history_text(history):
+    """(case name, nu_c, M, W) of a history; older files may lack the case."""
+    toml = str(history["case_toml"]) if "case_toml" in history else ""
+    label = str(history["label"]) if "label" in history else ""
+    return case_name(toml, label), critical_fraction(toml), float(history["M"]), float(history["W"])
+
+
+def _theta_text(theta):
+    theta = np.asarray(theta, dtype=float)
+    lo, hi = float(np.nanmin(theta)), float(np.nanmax(theta))
+    if hi - lo < 1e-9:
+        return f"θ = {lo:g}°"
+    return f"θ(t) from {theta[0]:g}° to {theta[-1]:g}°" + (
+        f" (range {lo:g}–{hi:g}°)" if min(theta[0], theta[-1]) > lo or max(theta[0], theta[-1]) < hi
+        else "")
 
 
 def _history_limits(history):
     z_max = float(np.nanmax(history["h"])) * 1.02
     u = history["u"][history["u"] > 0]
     T = history["T"][history["T"] > 0]
-    return z_max, (max(u.min(), u.max() * 1e-9), u.max() * 2), (T.min() / 2, T.max() * 2)
+    u_lim = (max(u.min(), u.max() * 1e-9), u.max() * 2) if u.size else (1e-6, 1.0)
+    T_lim = (T.min() / 2, T.max() * 2) if T.size else (1e-6, 1.0)
+    return z_max, u_lim, T_lim
 
 
-def animate_history(history, path, fps=12):
-    """nu, u (log), T (log) against z, side by side, with the interface delta(t) as a line
-    and time and theta in the title; axes fixed across frames.  GIF via Pillow; MP4 via
-    ffmpeg (imageio-ffmpeg's binary if installed).  Returns the number of frames."""
+def animation_figure(history, title=None):
+    """The animation's figure and its ``draw(k)`` (frame k); every frame's title names
+    the case, M, theta(t), W, the time and the interface."""
+    t = history["t"]
+    name, nu_c, M, W = _history_text(history)
+    name = title if title is not None else name
+    head = f"{name}: " if name else ""
+    z_max, u_lim, T_lim = _history_limits(history)
+    with plt.rc_context({"font.size": 11, "axes.labelsize": 12}):
+        fig, axes = plt.subplots(1, 3, figsize=(12, 5.6), sharey=True)
+        fig.subplots_adjust(left=0.065, right=0.98, top=0.84, bottom=0.21, wspace=0.16)
+        lines = []
+        for ax, key, label, log, lim in (
+                (axes[0], "nu", r"volume fraction $\nu$", False, (0, 0.65)),
+                (axes[1], "u", r"velocity $u/(g d)^{1/2}$", True, u_lim),
+                (axes[2], "T", r"temperature $T/(g d)$", True, T_lim)):
+            (line,) = ax.plot([], [], lw=1.8, color="C0")
+            ax.set_xscale("log" if log else "linear")
+            ax.set_xlim(*lim)
+            if log:
+                _decade_limits(ax)
+            ax.set_xlabel(label)
+            ax.grid(alpha=0.3)
+            lines.append((line, key, ax.axhline(np.nan, color="k", ls=INTERFACE_LS, lw=1.1)))
+        axes[0].axvline(nu_c, color="0.35", lw=1.3, ls=NU_C_LS, gid="nu_c")
+        axes[0].set_ylim(0, z_max)
+        axes[0].set_ylabel(r"height $z/d$")
+        key = [Line2D([], [], color="C0", lw=1.8, label="profile at time t"),
+               Line2D([], [], color="k", ls=INTERFACE_LS, lw=1.1,
+                      label="bed–flow interface δ(t) (ν = ν$_c$ from the base)"),
+               Line2D([], [], color="0.35", ls=NU_C_LS, lw=1.3, label=f"ν$_c$ = {nu_c:g}")]
+        fig.legend(handles=key, loc="lower center", ncol=3, frameon=False, fontsize=10,
+                   bbox_to_anchor=(0.5, 0.0))
+        text = fig.suptitle("", fontsize=12)
+
+    def draw(k):
+        d = history["delta"][k]
+        for line, key, iface in lines:
+            line.set_data(history[key][k], history["z"][k])
+            iface.set_ydata([d, d] if np.isfinite(d) else [np.nan, np.nan])
+        bed = f"δ = {d:.2f}" if np.isfinite(d) else "no bed"
+        theta = float(history["theta_deg"][k])
+        text.set_text(f"{head}M = {M:g}, θ = {theta:.4g}°, W = {W:g}\n"
+                      f"t = {t[k]:.2f} (d/g)$^{{1/2}}$,   {bed},   h = {history['h'][k]:.2f}")
+        return [line for line, _, _ in lines]
+
+    return fig, draw
+
+
+def animate_history(history, path, fps=12, title=None):
+    """nu, u (log), T (log) against z, side by side, with the interface delta(t) dashed
+    and nu_c dotted (a key below), the case, M, theta(t), W, the time and delta in every
+    frame's title; axes fixed across frames.  GIF via Pillow; MP4 via ffmpeg
+    (imageio-ffmpeg's binary if installed).  Returns the number of frames."""
     import os
     import tempfile
-    from pathlib import Path
 
     from matplotlib import animation
 
     path = Path(path)
-    t = history["t"]
-    z_max, u_lim, T_lim = _history_limits(history)
-    fig, axes = plt.subplots(1, 3, figsize=(12, 5), sharey=True)
-    lines = []
-    for ax, key, label, log, lim in ((axes[0], "nu", r"volume fraction $\nu$", False, (0, 0.65)),
-                                     (axes[1], "u", "velocity $u$", True, u_lim),
-                                     (axes[2], "T", "temperature $T$", True, T_lim)):
-        (line,) = ax.plot([], [], lw=1.6)
-        ax.set_xscale("log" if log else "linear")
-        ax.set_xlim(*lim)
-        ax.set_xlabel(label)
-        ax.grid(alpha=0.3)
-        lines.append((line, key, ax.axhline(np.nan, color="k", ls="--", lw=0.9)))
-    axes[0].axvline(0.587, color="0.6", lw=0.8, ls=":")
-    axes[0].set_ylim(0, z_max)
-    axes[0].set_ylabel("height $z$")
-    title = fig.suptitle("")
-
-    def draw(k):
-        for line, key, iface in lines:
-            line.set_data(history[key][k], history["z"][k])
-            d = history["delta"][k]
-            iface.set_ydata([d, d] if np.isfinite(d) else [np.nan, np.nan])
-        d = history["delta"][k]
-        bed = f"δ = {d:.2f}" if np.isfinite(d) else "no bed"
-        title.set_text(f"t = {t[k]:.2f}   θ = {history['theta_deg'][k]:.1f}°   {bed}")
-        return [l for l, _, _ in lines]
-
     suffix = path.suffix.lower()
     if suffix == ".mp4":
         ffmpeg = None
@@ -138,48 +533,98 @@ def animate_history(history, path, fps=12):
 
             ffmpeg = shutil.which("ffmpeg")
         if ffmpeg is None:
-            plt.close(fig)
             raise PlotError("MP4 needs ffmpeg: pip install imageio-ffmpeg (or install ffmpeg),"
                             " or write a .gif")
         matplotlib.rcParams["animation.ffmpeg_path"] = ffmpeg
         writer = animation.FFMpegWriter(fps=fps)
     else:
         writer = animation.PillowWriter(fps=fps)
-    anim = animation.FuncAnimation(fig, draw, frames=len(t), blit=False)
+    fig, draw = animation_figure(history, title=title)
+    anim = animation.FuncAnimation(fig, draw, frames=len(history["t"]), blit=False)
     fd, tmp = tempfile.mkstemp(suffix=suffix, dir=path.parent if str(path.parent) else ".")
     os.close(fd)
     try:
-        anim.save(tmp, writer=writer)
+        anim.save(tmp, writer=writer, dpi=100)
         with open(tmp, "rb") as fh:
             atomic_write_bytes(path, fh.read())
     finally:
         os.unlink(tmp)
         plt.close(fig)
-    return len(t)
+    return len(history["t"])
 
 
-def spacetime_figure(history, path):
-    """nu(z, t) as a colour map with delta(t) and h(t) drawn over it, and panels of the
-    mass flux and the slope against time."""
-    t = history["t"]
-    fig = plt.figure(figsize=(10, 7.5))
-    grid = fig.add_gridspec(3, 2, height_ratios=[3, 1, 1], width_ratios=[40, 1], hspace=0.35)
-    ax = fig.add_subplot(grid[0, 0])
-    T2 = np.repeat(t[:, None], history["z"].shape[1], axis=1)
-    mesh = ax.pcolormesh(T2, history["z"], history["nu"], shading="gouraud", cmap="viridis",
-                         vmin=0.0, vmax=0.6)
-    ax.plot(t, history["delta"], "w--", lw=1.4, label="bed surface δ")
-    ax.plot(t, history["h"], "w-", lw=1.2, label="top h")
-    ax.set_ylabel("height z")
-    ax.legend(loc="upper right", fontsize=8, facecolor="0.3", labelcolor="w")
-    fig.colorbar(mesh, cax=fig.add_subplot(grid[0, 1]), label=r"$\nu$")
-    ax_f = fig.add_subplot(grid[1, 0], sharex=ax)
-    ax_f.plot(t, history["flux"], "k-")
-    ax_f.set_ylabel(r"flux $\int\nu u\,dz$")
-    ax_t = fig.add_subplot(grid[2, 0], sharex=ax)
-    ax_t.plot(t, history["theta_deg"], "k-")
-    ax_t.set_ylabel("θ (deg)")
-    ax_t.set_xlabel("time t")
-    for a in (ax, ax_f, ax_t):
-        a.grid(alpha=0.3)
-    return save_figure(fig, path)
+def spacetime_colormap(nu_c, vmax):
+    """A two-part colour map and its norm: blues for the flow (0 <= nu < nu_c, light =
+    dilute), oranges for the bed (nu_c <= nu <= vmax), breaking at nu_c."""
+    flow = plt.get_cmap("Blues")(np.linspace(0.06, 1.0, 256))
+    bed = plt.get_cmap("Oranges")(np.linspace(0.3, 0.95, 256))
+    cmap = ListedColormap(np.vstack([flow, bed]), name="flow_bed")
+    return cmap, TwoSlopeNorm(vmin=0.0, vcenter=nu_c, vmax=vmax)
+
+
+def spacetime_plot(history, title=None):
+    """nu(z, t) as a colour map in two parts (flow below nu_c, bed above it) with delta(t)
+    and h(t) drawn over it, and panels of the mass flux and the slope against time.
+    Returns the Figure (its map Axes labelled ``map``, the colourbar Axes ``colorbar``)."""
+    t = np.asarray(history["t"], dtype=float)
+    name, nu_c, M, W = _history_text(history)
+    z, nu = np.asarray(history["z"], dtype=float), np.asarray(history["nu"], dtype=float)
+    h, delta = np.asarray(history["h"], dtype=float), np.asarray(history["delta"], dtype=float)
+    # the cell centres extended to the base and the top (nu of the end cells there), so that
+    # the map fills 0 <= z <= h(t)
+    Z = np.hstack([np.zeros((len(t), 1)), z, h[:, None]])
+    NU = np.hstack([nu[:, :1], nu, nu[:, -1:]])
+    TT = np.repeat(t[:, None], Z.shape[1], axis=1)
+    vmax = max(float(np.nanmax(nu)), nu_c + 0.005)
+    vmax = math.ceil(vmax / 0.0025) * 0.0025
+    cmap, norm = spacetime_colormap(nu_c, vmax)
+    head = title if title is not None else (
+        (f"{name}: " if name else "") + f"M = {M:g}, W = {W:g}, {_theta_text(history['theta_deg'])}")
+    with plt.rc_context({"font.size": 11, "axes.labelsize": 12, "legend.fontsize": 10}):
+        fig = plt.figure(figsize=(10.5, 8.2), layout="constrained")
+        grid = fig.add_gridspec(3, 2, height_ratios=[3.2, 1, 1], width_ratios=[45, 1.2])
+        ax = fig.add_subplot(grid[0, 0])
+        ax.set_label("map")
+        ax.set_facecolor("0.82")
+        mesh = ax.pcolormesh(TT, Z, NU, shading="gouraud", cmap=cmap, norm=norm, rasterized=True)
+        halo = [patheffects.Stroke(linewidth=3.6, foreground="white"), patheffects.Normal()]
+        ax.plot(t, h, "-", color="k", lw=1.6, path_effects=halo, label="top of the flow h(t)",
+                gid="h")
+        ax.plot(t, delta, ls=INTERFACE_LS, color="k", lw=1.6, path_effects=halo,
+                label="bed surface δ(t) (ν = ν$_c$)", gid="delta")
+        ax.set_ylim(0, float(np.nanmax(h)) * 1.04)
+        ax.set_xlim(t[0], t[-1])
+        ax.set_ylabel(r"height $z/d$")
+        ax.legend(loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=3, frameon=False,
+                  borderaxespad=0.2, handlelength=3)
+        cax = fig.add_subplot(grid[0, 1])
+        cax.set_label("colorbar")
+        bar = fig.colorbar(mesh, cax=cax)
+        flow_ticks = [v for v in np.arange(0.0, nu_c - 0.03, 0.1)]
+        bed_ticks = [v for v in np.arange(0.59, vmax + 1e-9, 0.005) if v > nu_c + 0.002]
+        bar.set_ticks(flow_ticks + [nu_c] + bed_ticks)
+        bar.set_ticklabels([f"{v:.1f}" for v in flow_ticks] + [f"ν$_c$ = {nu_c:g}"]
+                           + [f"{v:.3f}" for v in bed_ticks])
+        bar.set_label(r"volume fraction $\nu$")
+        cax.text(-0.6, 0.75, "bed", rotation=90, transform=cax.transAxes, ha="center",
+                 va="center", fontsize=10)
+        cax.text(-0.6, 0.25, "flow", rotation=90, transform=cax.transAxes, ha="center",
+                 va="center", fontsize=10)
+        ax_f = fig.add_subplot(grid[1, 0], sharex=ax)
+        ax_f.plot(t, history["flux"], "k-", lw=1.4)
+        ax_f.set_ylabel("flux\n" + r"$\int\nu u\,dz\,/\,d(gd)^{1/2}$")
+        ax_t = fig.add_subplot(grid[2, 0], sharex=ax)
+        ax_t.plot(t, history["theta_deg"], "k-", lw=1.4)
+        ax_t.set_ylabel("slope θ (°)")
+        ax_t.set_xlabel(r"time $t/(d/g)^{1/2}$")
+        for a in (ax, ax_f, ax_t):
+            a.grid(alpha=0.3)
+        for a in (ax, ax_f):
+            a.tick_params(labelbottom=False)
+        fig.suptitle(_wrap(head, 90), fontsize=13)
+    return fig
+
+
+def spacetime_figure(history, path, title=None) -> Path:
+    """:func:`spacetime_plot` saved to ``path`` (.png, .pdf, .svg)."""
+    return save_figure(spacetime_plot(history, title=title), path)

@@ -4,13 +4,14 @@ two-region BVP (markers) for the three paper cases, and the effective wall frict
     python examples/paper_figures.py [--cells 400] [--out figures]
 
 Writes fig2_pressure_shear.png, fig3_temperature.png, fig4_velocity.png,
-fig5_volume_fraction.png, fig6_wall_friction.png and overview.png.
+fig5_volume_fraction.png, fig6_wall_friction.png and overview.png.  Needs the package
+installed (``pip install -e .``); the case files are read from ``runs/`` next to this
+folder.
 """
 from __future__ import annotations
 
 import argparse
 import math
-import sys
 from pathlib import Path
 
 import matplotlib
@@ -19,27 +20,31 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
 from ekt_transient import load_case  # noqa: E402
 from ekt_transient.bvp import solve_bvp_case  # noqa: E402
-from ekt_transient.plotting import plot_results, save_figure  # noqa: E402
+from ekt_transient.plotting import (  # noqa: E402
+    NU_C,
+    case_text,
+    mark_base,
+    plot_results,
+    save_figure,
+    u_axis_floor,
+)
 from ekt_transient.steady import solve_steady  # noqa: E402
 
+RUNS = Path(__file__).resolve().parents[1] / "runs"
 CASES = ["paper_M25_theta30_W30", "paper_M25_theta25_W30", "paper_M37_theta35_W20"]
+COLOURS = ["C0", "C1", "C2"]
 STYLES = ["-", "--", "-."]
-MARKERS = ["o", "^", "x"]
-
-
-def label(case):
-    return f"M = {case.M:g}, θ = {case.theta_deg:g}°, W = {case.W:g}"
+MARKERS = ["o", "^", "s"]
+UNITS = dict(p=r"$p/(\rho_p g d)$", s=r"$s/(\rho_p g d)$", T=r"$T/(g d)$",
+             u=r"$u/(g d)^{1/2}$", nu=r"$\nu$")
 
 
 def solve_all(cells):
     out = []
     for name in CASES:
-        case = load_case(ROOT / "runs" / f"{name}.toml")
+        case = load_case(RUNS / f"{name}.toml")
         transient = solve_steady(case, cells=cells)
         bvp = solve_bvp_case(case, guess=transient)
         print(f"{name}: transient delta {transient.delta:.2f} h {transient.h:.2f} | "
@@ -48,51 +53,90 @@ def solve_all(cells):
     return out
 
 
-def profile_panels(solutions, keys, xlabels, logs, path):
-    fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 5), sharey=True, squeeze=False)
+def _every(result, count=40):
+    """Indices of about ``count`` points evenly spaced in z (the BVP's nodes crowd at the
+    interface)."""
+    z = np.asarray(result.z)
+    return np.unique(np.clip(np.searchsorted(z, np.linspace(z[0], z[-1], count)), 0, len(z) - 1))
+
+
+def profile_panels(solutions, keys, logs, path, zoom_bed=False):
+    """One panel per key (plus the bed's volume fraction zoomed if ``zoom_bed``); a colour,
+    line style and marker per case; the legend below the panels, one column per case."""
+    panels = list(zip(keys, logs)) + ([("nu", False)] if zoom_bed else [])
+    wide = len(panels) > 1
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels) + (0.2 if wide else 3.2), 5.6),
+                             sharey=True, squeeze=False, layout="constrained")
     axes = axes[0]
-    for (case, tr, bv), ls, mk in zip(solutions, STYLES, MARKERS):
-        every = max(1, len(bv.z) // 60)
-        for ax, key, log in zip(axes, keys, logs):
-            x_t, x_b = getattr(tr, key), getattr(bv, key)
+    handles = []
+    for (case, tr, bv), colour, ls, mk in zip(solutions, COLOURS, STYLES, MARKERS):
+        pick = _every(bv)
+        for ax, (key, log) in zip(axes, panels):
+            x_t, x_b = np.asarray(getattr(tr, key)), np.asarray(getattr(bv, key))[pick]
             keep_t, keep_b = (x_t > 0, x_b > 0) if log else (slice(None), slice(None))
-            ax.plot(x_t[keep_t], tr.z[keep_t], "k" + ls, lw=1.3, label=label(case) + " (transient)")
-            ax.plot(x_b[keep_b][::every], bv.z[keep_b][::every], "k" + mk, ms=4, mfc="none",
-                    label="BVP")
-            if log:
-                ax.set_xscale("log")
-    for ax, xl in zip(axes, xlabels):
-        ax.set_xlabel(xl)
+            (lt,) = ax.plot(x_t[keep_t], tr.z[keep_t], color=colour, ls=ls, lw=1.5)
+            (lb,) = ax.plot(x_b[keep_b], bv.z[pick][keep_b], color=colour, ls="none", marker=mk,
+                            ms=4.5, mfc="none", mew=1.0)
+            ax.axhline(tr.delta, color=colour, ls=(0, (5, 3)), lw=0.8, alpha=0.8)
+        lt.set_label(f"{case_text(case.M, case.theta_deg, case.W)}: transient")
+        lb.set_label(f"{case_text(case.M, case.theta_deg, case.W)}: BVP")
+        handles += [lt, lb]
+    for ax, (key, log) in zip(axes, panels):
+        if log:
+            ax.set_xscale("log")
+        ax.set_xlabel(UNITS[key])
         ax.grid(alpha=0.3)
-    axes[0].set_ylabel("z (diameters)")
-    axes[0].set_ylim(0, 90)
-    axes[-1].legend(fontsize=7, loc="upper right")
-    fig.tight_layout()
+        if key == "u":
+            ax.set_xlim(left=u_axis_floor([tr for _, tr, _ in solutions]
+                                          + [bv for _, _, bv in solutions]))
+            mark_base(ax)
+        if key == "nu":
+            ax.axvline(NU_C, color="k", ls=":", lw=1.2)
+    if zoom_bed:
+        axes[-2].set_xlim(0.0, 0.65)
+        axes[-1].set_xlim(0.574, 0.604)
+        axes[-1].set_xlabel(r"$\nu$ (bed, zoomed)")
+    axes[0].set_ylabel(r"$z/d$")
+    axes[0].set_ylim(0, 82)
+    notes = [plt.Line2D([], [], color="0.3", ls=(0, (5, 3)), lw=0.8, label="interface δ")]
+    if "nu" in keys:
+        notes.append(plt.Line2D([], [], color="k", ls=":", lw=1.2, label=f"ν$_c$ = {NU_C:g}"))
+    if "u" in keys:
+        notes.append(plt.Line2D([], [], color="k", ls="none", marker="<", ms=7,
+                                label="base z = 0 (u = 0)"))
+    if wide:   # below the panels, one column per case (matplotlib fills columns first);
+        # the key to the other lines in the empty upper right of the last panel
+        fig.legend(handles=handles, loc="outside lower center", ncol=len(solutions),
+                   frameon=False, fontsize=9)
+        axes[-1].legend(handles=notes, loc="upper right", fontsize=9)
+    else:      # beside the panel
+        fig.legend(handles=handles + notes, loc="outside right upper", frameon=False, fontsize=9)
     save_figure(fig, path)
 
 
 def wall_friction_figure(solutions, path):
     """mu_w = (tan theta - ds/dp) W nu cos(theta) / (2 p), from the solutions' profiles,
     as the paper extracts it from the DEM, against u / T^1/2."""
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig, ax = plt.subplots(figsize=(8.6, 4.6))
     e_n, e_t, mu = 0.88, 1.0, 0.5
-    for (case, tr, bv), mk in zip(solutions, MARKERS):
+    for (case, tr, _bvp), colour, mk in zip(solutions, COLOURS, MARKERS):
         th = case.theta
         z, p, s, nu = tr.z[1:-1], tr.p[1:-1], tr.s[1:-1], tr.nu[1:-1]
         ds_dp = np.gradient(s, z) / np.gradient(p, z)
         mu_w = (math.tan(th) - ds_dp) * case.W * nu * math.cos(th) / (2 * p)
         x = tr.u[1:-1] / np.sqrt(tr.T[1:-1])
-        ax.plot(x[::4], mu_w[::4], mk, ms=4, mfc="none", color="0.3", label=label(case))
+        ax.plot(x[::4], mu_w[::4], mk, ms=4, mfc="none", color=colour,
+                label=f"{case_text(case.M, case.theta_deg, case.W)} (transient)")
     xs = np.linspace(0, 15, 300)
     ax.plot(xs, np.minimum(math.sqrt(3 / 7) * (1 + e_t) / (1 + e_n) * xs, mu), "k-.",
             label="Jenkins (1992)")
     ax.plot(xs, mu * (1 - np.exp(-0.46 * xs)), "k--", label="Louge (1994), C = 0.46")
     ax.plot(xs, mu * (1 - np.exp(-0.14 * xs)), "k-", label="C = 0.14 (this model)")
     ax.set_xlim(0, 15)
-    ax.set_ylim(0, 0.7)
-    ax.set_xlabel("u / T$^{1/2}$")
-    ax.set_ylabel("μ$_w$")
-    ax.legend(fontsize=8)
+    ax.set_ylim(0, 0.6)
+    ax.set_xlabel(r"$u/T^{1/2}$")
+    ax.set_ylabel(r"effective wall friction $\mu_w$")
+    ax.legend(fontsize=9, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     save_figure(fig, path)
@@ -106,14 +150,15 @@ def main(argv=None):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     sol = solve_all(args.cells)
-    profile_panels(sol, ["p", "s"], ["pressure p", "shear stress s"], [False, False],
-                   out / "fig2_pressure_shear.png")
-    profile_panels(sol, ["T"], ["granular temperature T"], [True], out / "fig3_temperature.png")
-    profile_panels(sol, ["u"], ["x-velocity u"], [True], out / "fig4_velocity.png")
-    profile_panels(sol, ["nu"], ["volume fraction ν"], [False], out / "fig5_volume_fraction.png")
+    profile_panels(sol, ["p", "s"], [False, False], out / "fig2_pressure_shear.png")
+    profile_panels(sol, ["T"], [True], out / "fig3_temperature.png")
+    profile_panels(sol, ["u"], [True], out / "fig4_velocity.png")
+    profile_panels(sol, ["nu"], [False], out / "fig5_volume_fraction.png", zoom_bed=True)
     wall_friction_figure(sol, out / "fig6_wall_friction.png")
     results = [r for _, tr, bv in sol for r in (tr, bv)]
-    plot_results(results, out / "overview.png", markers=[False, True] * len(sol))
+    plot_results(results, out / "overview.png",
+                 title="The paper's three cases: transient steady states (lines) and the"
+                       " two-region BVP (open circles)")
     print(f"wrote figures to {out}/")
 
 

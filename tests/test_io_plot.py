@@ -2,8 +2,7 @@
 import numpy as np
 import pytest
 
-from ekt_transient.io import (PROFILE_FIELDS, ResultFileError, SteadyResult, read_result,
-                              write_result)
+from ekt_transient.io import PROFILE_FIELDS, ResultFileError, SteadyResult, read_result, write_result
 
 
 def synthetic_result(theta_deg=30.0, W=30.0, n=120, height=50.0, label="synthetic"):
