@@ -330,7 +330,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=cmd_run)
     anim = sub.add_parser("animate", help="animate a history: nu, u, T against z, interface")
-    anim.add_argument("history")
+    anim.add_argument("history", help="history file written by ekt run (.npz)")
     anim.add_argument("-o", "--output", required=True, help="bed.gif or bed.mp4")
     anim.add_argument("--fps", default="12", help="frames per second (default 12)")
     anim.add_argument("--title", metavar="TEXT", help="replaces the case name in each frame's"
@@ -338,7 +338,7 @@ def build_parser() -> argparse.ArgumentParser:
     anim.set_defaults(func=cmd_animate)
     st = sub.add_parser("spacetime", help="nu(z, t) (flow and bed in two colour scales) with"
                         " delta(t), h(t), flux(t), theta(t)")
-    st.add_argument("history")
+    st.add_argument("history", help="history file written by ekt run (.npz)")
     st.add_argument("-o", "--output", required=True, help="figure (.png/.pdf/.svg)")
     st.add_argument("--title", metavar="TEXT", help="figure title (default: the case)")
     st.set_defaults(func=cmd_spacetime)

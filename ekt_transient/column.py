@@ -24,9 +24,13 @@ DILUTE_TOP_PRESSURE = math.sqrt(2.0) / 36.0
 class Layout:
     """The unknowns of one cell (their names, in storage order) and the equation each
     row of a cell is: the one record that kernels, problems, histories, the benchmarks
-    and the Jacobians read.  A state vector holds ``n`` values per cell, cell-major."""
+    and the Jacobians read.  A state vector holds ``n`` values per cell, cell-major,
+    then the ``extras`` (unknowns of the column as a whole, e.g. ln T_h), whose rows are
+    the ``extra_equations``."""
     fields: tuple[str, ...]
     equations: tuple[str, ...]
+    extras: tuple[str, ...] = ()
+    extra_equations: tuple[str, ...] = ()
 
     @property
     def n(self) -> int:
@@ -34,34 +38,50 @@ class Layout:
 
     @property
     def bands(self) -> tuple[int, int]:
-        """(lower, upper) bandwidths of a three-cell stencil."""
-        return (2 * self.n - 1, 2 * self.n - 1)
+        """(lower, upper) bandwidths of a three-cell stencil; the extras' rows reach back
+        over the two top cells."""
+        lower = 2 * self.n if self.extras else 2 * self.n - 1
+        return (lower, 2 * self.n - 1)
+
+    def size(self, cells: int) -> int:
+        return self.n * cells + len(self.extras)
+
+    def cells_of(self, x: np.ndarray) -> int:
+        return (x.shape[0] - len(self.extras)) // self.n
 
     def index(self, name: str) -> int:
         return self.fields.index(name)
 
     def view(self, x: np.ndarray, name: str) -> np.ndarray:
-        """The values of one unknown in every cell (a strided view of ``x``)."""
-        return x[self.index(name)::self.n]
+        """The values of one cell unknown in every cell (a strided view of ``x``), or of
+        an extra (a length-1 view)."""
+        cells = self.cells_of(x)
+        if name in self.extras:
+            k = self.n * cells + self.extras.index(name)
+            return x[k:k + 1]
+        return x[self.index(name):self.n * cells:self.n]
 
     def pack(self, cells: int, **values) -> np.ndarray:
         """A state vector from one array (or scalar) per unknown, every unknown given."""
-        missing = set(self.fields) - set(values)
+        missing = (set(self.fields) | set(self.extras)) - set(values)
         if missing:
             raise ValueError(f"pack: missing {', '.join(sorted(missing))}")
-        x = np.empty(self.n * cells)
+        x = np.empty(self.size(cells))
         for name, value in values.items():
-            x[self.index(name)::self.n] = value
+            self.view(x, name)[:] = value
         return x
 
-    def describe(self, row: int) -> tuple[str, int]:
+    def describe(self, row: int, cells: int) -> tuple[str, int]:
         """(equation name, cell index) of a row of the residual."""
+        if row >= self.n * cells:
+            return self.extra_equations[row - self.n * cells], cells - 1
         return self.equations[row % self.n], row // self.n
 
 
 #: steady problem: ln p, ln T, u per cell (nu from the equation of state)
 STEADY = Layout(fields=("ln_p", "ln_T", "u"),
-                equations=("z-momentum (hydrostatic)", "fluctuation energy", "x-momentum"))
+                equations=("z-momentum (hydrostatic)", "fluctuation energy", "x-momentum"),
+                extras=("ln_T_h",), extra_equations=("top flux condition (3.14)",))
 #: physical time: ln nu, ln T, u per cell and the vertical velocity v at its upper face
 TRANSIENT = Layout(fields=("ln_nu", "ln_T", "u", "v"),
                    equations=("mass", "fluctuation energy", "x-momentum", "z-momentum"))
@@ -115,12 +135,12 @@ class Column:
         faces[0], faces[-1] = 0.0, M
         return cls(faces=faces)
 
-def pack(p, T, u) -> np.ndarray:
-    """Steady state vector from p, T, u per cell."""
-    return STEADY.pack(len(p), ln_p=np.log(p), ln_T=np.log(T), u=u)
+def pack(p, T, u, T_h) -> np.ndarray:
+    """Steady state vector from p, T, u per cell and the top temperature T_h."""
+    return STEADY.pack(len(p), ln_p=np.log(p), ln_T=np.log(T), u=u, ln_T_h=math.log(T_h))
 
 
 def unpack(x: np.ndarray):
-    """(p, T, u) per cell of a steady state vector."""
+    """(p, T, u) per cell and T_h of a steady state vector."""
     return (np.exp(STEADY.view(x, "ln_p")), np.exp(STEADY.view(x, "ln_T")),
-            STEADY.view(x, "u").copy())
+            STEADY.view(x, "u").copy(), float(np.exp(STEADY.view(x, "ln_T_h")[0])))

@@ -76,7 +76,7 @@ class TransientProblem(ColumnProblem):
         return bool(np.all(nu < 0.75) and np.all(T < 1e6) and np.all(T > 1e-40))
 
     def describe(self, row):
-        return TRANSIENT.describe(row)
+        return TRANSIENT.describe(row, self.N)
 
     # ---------------------------------------------------------------- states
     def cell_states(self, y):
@@ -104,7 +104,7 @@ class TransientProblem(ColumnProblem):
         measure as ``ekt steady`` converges on)."""
         nu, T, u, _ = self.cell_states(y)
         p = np.array([kernels.cell_pressure(a, b, self.prm) for a, b in zip(nu, T)])
-        return self.steady_residual_norm(p, T, u)
+        return self.steady_residual_norm(p, T, u, self.top_temperature(nu, T, u))
 
     def to_result(self, y, t, stats, label="") -> Profile:
         nu, T, u, _ = self.cell_states(y)

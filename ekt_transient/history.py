@@ -33,7 +33,7 @@ def snapshot(problem, y):
     z = np.cumsum(dz) - 0.5 * dz
     v_centre = 0.5 * (v + np.concatenate([[0.0], v[:-1]]))
     s_cell = 0.5 * (face[1:, kernels.SFACE] + face[:-1, kernels.SFACE])
-    T_h, nu_h, p_h, u_h = top
+    u_h = top[kernels.TOP_UH]
     prof = dict(z=z, nu=nu, u=u, T=T, p=cell[:, kernels.PCELL], s=s_cell)
     delta = interface_height(z, nu, problem.prm[kernels.NUC])
     diag = dict(

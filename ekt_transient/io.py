@@ -27,8 +27,9 @@ from ._version import __version__
 
 PROFILE_FIELDS = ("z", "nu", "u", "T", "p", "s", "Q", "m")
 SCALAR_FIELDS = ("delta", "h", "p_h", "M", "theta_deg", "W", "converged")
-HEADLINE_FIELDS = ("flux", "u_top", "s0", "p0", "nu_h", "T_base")
-PROVENANCE_FIELDS = ("case_toml", "version", "solver", "route")
+HEADLINE_FIELDS = ("flux", "u_top", "s0", "p0", "nu_h", "T_base", "dense_top")
+PROVENANCE_FIELDS = ("case_toml", "version", "solver", "route", "regime")
+REGIMES = ("bed", "no bed", "rest")
 UNITS = dict(z="d", nu="1", u="(g d)^1/2", T="g d", p="rho_p g d", s="rho_p g d",
              Q="rho_p (g d)^3/2", m="rho_p d", delta="d", h="d", p_h="rho_p g d",
              M="rho_p d", theta_deg="degree", W="d", flux="rho_p d (g d)^1/2",
@@ -87,6 +88,11 @@ class Profile:
     solver: str = ""
     route: str = ""
     version: str = __version__
+    regime: str = ""
+
+    def __post_init__(self):
+        if not self.regime:
+            self.regime = "bed" if math.isfinite(self.delta) else "no bed"
 
     # ---------------------------------------------------------- headline numbers
     @property
@@ -120,8 +126,9 @@ class Profile:
 
     @property
     def dense_top(self) -> bool:
-        """nu_h > 0.3: outside the dilute ballistic top that (3.12)-(3.14) assume."""
-        return self.nu_h > DENSE_TOP
+        """nu_h > 0.3: outside the dilute ballistic top that (3.12)-(3.14) assume (never
+        for a column at rest)."""
+        return self.regime != "rest" and self.nu_h > DENSE_TOP
 
     @property
     def has_bed(self) -> bool:
@@ -143,7 +150,13 @@ class Profile:
         return out
 
     def summary(self) -> str:
-        """One line with the headline numbers (the CLI's summary)."""
+        """One line with the regime and the headline numbers (the CLI's summary)."""
+        if self.regime == "rest":
+            stop = self.stats.get("theta_stop", math.nan)
+            where = (f"ends at theta = {stop:.2f} deg" if math.isfinite(stop)
+                     else "was not found above this slope")
+            return (f"at rest: the flowing branch for M = {self.M:g}, W = {self.W:g} {where}"
+                    f" (theta = {self.theta_deg:g} deg); h = {self.h:.3f}, p(0) = {self.p0:.4f}")
         bed = f"delta = {self.delta:.3f}" if self.has_bed else "no bed"
         dense = f", dense top (nu_h = {self.nu_h:.2f})" if self.dense_top else ""
         return (f"{bed}, h = {self.h:.3f}, flux = {self.flux:.4f}, u_top = {self.u_top:.4f}, "

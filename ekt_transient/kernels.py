@@ -38,12 +38,13 @@ NDIAG_CELL = len(CELL_DIAGNOSTICS)
 FACE_DIAGNOSTICS = ("s", "Q", "work")
 SFACE, QFACE, WORK = range(len(FACE_DIAGNOSTICS))
 NDIAG_FACE = len(FACE_DIAGNOSTICS)
-TOP_DIAGNOSTICS = ("T_h", "nu_h", "p_h", "u_h")
-TOP_TH, TOP_NUH, TOP_PH, TOP_UH = range(len(TOP_DIAGNOSTICS))
+TOP_DIAGNOSTICS = ("T_h", "nu_h", "p_h", "u_h", "flux_mismatch", "flux_scale")
+TOP_TH, TOP_NUH, TOP_PH, TOP_UH, TOP_F, TOP_FSCALE = range(len(TOP_DIAGNOSTICS))
 NTOP = len(TOP_DIAGNOSTICS)
 # state layouts (column.STEADY, column.TRANSIENT) as compile-time constants
 NS = STEADY.n
 S_LNP, S_LNT, S_U = (STEADY.index(f) for f in ("ln_p", "ln_T", "u"))
+NS_EXTRA = len(STEADY.extras)         # ln T_h after the cells
 NT = TRANSIENT.n
 T_LNNU, T_LNT, T_U, T_V = (TRANSIENT.index(f) for f in ("ln_nu", "ln_T", "u", "v"))
 # a state outside this range of ln T (or ln p, ln nu) is outside the closures' domain
@@ -154,7 +155,7 @@ def top_temperature(T1, T2, lnG1, lnG2, d1, d2, prm):
         step *= 2.0
         fb = top_flux_mismatch(b, T1, T2, lnG1, lnG2, d1, d2, prm)
     if fa * fb > 0.0:
-        return math.exp(b)  # no bracket: the residual will say so
+        return math.nan     # no root: the top condition fails, and so does the residual
     side = 0
     for _ in range(300):
         c = (a * fb - b * fa) / (fb - fa) if fb != fa else 0.5 * (a + b)
@@ -182,9 +183,13 @@ def harmonic(a, b):
 
 
 @njit(cache=True)
-def column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top):
+def column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, T_h_given=math.nan):
     """Fluxes and sources of the column for cell states (nu, T, u): the part of the
     residual shared by the steady and the physical-time problems.
+
+    The top temperature T_h is ``T_h_given`` (the steady problem carries ln T_h as an
+    unknown and the top flux condition as an equation: top[TOP_F] is its mismatch) or,
+    when that is NaN, the falling root of the top flux condition (physical time).
 
     cell_diag[i]: DZ, PCELL (P(nu, T)), GAMMA (dissipation in the cell), PROD (shear
     production, collisional fraction only), PHI, WALLF (sidewall friction force), NUCELL,
@@ -211,7 +216,12 @@ def column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top):
     lnG2 = math.log(cl.G_of(capped_nu(nu[N - 2], T2, prm), nu_c))
     d1 = 0.5 * dz[N - 1]
     d2 = dz[N - 1] + 0.5 * dz[N - 2]
-    T_h = top_temperature(T1, T2, lnG1, lnG2, d1, d2, prm)
+    if math.isnan(T_h_given):
+        T_h = top_temperature(T1, T2, lnG1, lnG2, d1, d2, prm)
+        top[TOP_F] = 0.0
+    else:
+        T_h = T_h_given
+        top[TOP_F] = top_flux_mismatch(math.log(T_h), T1, T2, lnG1, lnG2, d1, d2, prm)
     nu_h, p_h = top_state(T_h, prm)
     s_h = p_h * prm[TAN]
     Q_h = cl.top_energy_flux(p_h, T_h, prm[TAN])
@@ -219,6 +229,7 @@ def column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top):
     top[TOP_NUH] = nu_h
     top[TOP_PH] = p_h
     top[TOP_UH] = u[N - 1] + s_h * 0.5 * dz[N - 1] / eta[N - 1]
+    top[TOP_FSCALE] = 2.0 * abs(Q_h) + abs(top[TOP_F])
 
     # faces: f = 0 base, f = N top; face f lies between cells f-1 and f
     grad_u = np.empty(N + 1)
@@ -318,9 +329,11 @@ def transient_state_in_domain(y):
 
 @njit(cache=True)
 def evaluate(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, top):
-    """Steady residual R for x = (ln p, ln T, u) per cell (layout column.STEADY), a
-    magnitude ``scale`` per row for the convergence test, and the diagnostics of
-    :func:`column_terms`.  Returns False (R = NaN) for a state outside the domain."""
+    """Steady residual R for x = (ln p, ln T, u) per cell and ln T_h (layout
+    column.STEADY), a magnitude ``scale`` per row for the convergence test, and the
+    diagnostics of :func:`column_terms`.  The last row is the top flux condition (3.14)
+    with the conducted flux one-sided second order.  Returns False (R = NaN) for a state
+    outside the domain."""
     N = dm.shape[0]
     if not steady_state_in_domain(x):
         R[:] = np.nan
@@ -335,8 +348,10 @@ def evaluate(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, top):
         T[i] = math.exp(x[NS * i + S_LNT])
         u[i] = x[NS * i + S_U]
         nu[i] = nu_of_pressure(P[i], T[i], prm)
-    column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top)
+    column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, math.exp(x[NS * N]))
     p_h = top[TOP_PH]
+    R[NS * N] = top[TOP_F]
+    scale[NS * N] = top[TOP_FSCALE]
     for i in range(N):
         r_z, r_e, r_x = NS * i + S_LNP, NS * i + S_LNT, NS * i + S_U
         # z-momentum (quasi-static)
@@ -362,7 +377,7 @@ def evaluate(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, top):
 def steady_residual(x, dm, mc, M, prm, R):
     """The steady residual alone (what the finite-difference Jacobian differentiates)."""
     N = dm.shape[0]
-    scale = np.empty(NS * N)
+    scale = np.empty(NS * N + NS_EXTRA)
     cell_diag = np.empty((N, NDIAG_CELL))
     face_diag = np.empty((N + 1, NDIAG_FACE))
     top = np.empty(NTOP)
@@ -459,7 +474,8 @@ def fd_perturb(x, xp, colour, nvar, log_vars, fine_var):
 
 @njit(cache=True)
 def fd_scatter(x, xp, colour, nvar, R0, R1, ab):
-    """Difference quotients of one colour into band storage; restores ``xp``."""
+    """Difference quotients of one colour into band storage; restores ``xp``.  Rows after
+    the cells (the top condition) depend on the two top cells."""
     n = x.shape[0]
     ncell = n // nvar
     ku = 2 * nvar - 1
@@ -469,6 +485,8 @@ def fd_scatter(x, xp, colour, nvar, R0, R1, ab):
         h = xp[j] - x[j]
         lo = max(0, nvar * (c - 1))
         hi = min(n, nvar * (c + 2))
+        if c >= ncell - 2:
+            hi = n
         for i in range(lo, hi):
             ab[ku + i - j, j] = (R1[i] - R0[i]) / h
         xp[j] = x[j]
@@ -476,14 +494,25 @@ def fd_scatter(x, xp, colour, nvar, R0, R1, ab):
 
 @njit(cache=True)
 def steady_jacobian_fd(x, dm, mc, M, prm, R0, ab):
-    """dR/dx of :func:`steady_residual` in LAPACK band storage (l = u = 2 NS - 1)."""
+    """dR/dx of :func:`steady_residual` in LAPACK band storage (l = 2 NS, u = 2 NS - 1:
+    the top condition after the cells reaches back two cells)."""
     ab[:, :] = 0.0
-    R1 = np.empty(x.shape[0])
+    n = x.shape[0]
+    R1 = np.empty(n)
     xp = x.copy()
     for colour in range(3 * NS):
         fd_perturb(x, xp, colour, NS, 2, -1)          # ln p, ln T are logarithms
         steady_residual(xp, dm, mc, M, prm, R1)
         fd_scatter(x, xp, colour, NS, R0, R1, ab)
+    # ln T_h: the top cell's rows and the top condition
+    ku = 2 * NS - 1
+    for j in range(NS * dm.shape[0], n):
+        h = 1e-7
+        xp[j] = x[j] + h
+        steady_residual(xp, dm, mc, M, prm, R1)
+        for i in range(NS * (dm.shape[0] - 1), n):
+            ab[ku + i - j, j] = (R1[i] - R0[i]) / h
+        xp[j] = x[j]
 
 
 @njit(cache=True)

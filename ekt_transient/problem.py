@@ -56,10 +56,15 @@ class ColumnProblem:
         kernels.column_terms(nu, T, u, self.dm, self.prm, cell, face, top)
         return cell, face, top
 
-    def steady_residual_norm(self, p, T, u) -> float:
-        """Max local relative residual of the steady equations at cell states (p, T, u):
-        the measure ``ekt steady`` converges on, for any problem on this column."""
-        x = STEADY.pack(self.N, ln_p=np.log(p), ln_T=np.log(T), u=u)
+    def top_temperature(self, nu, T, u) -> float:
+        """T_h from the top flux condition solved for given cell states (falling root)."""
+        return float(self.column_terms(nu, T, u)[2][kernels.TOP_TH])
+
+    def steady_residual_norm(self, p, T, u, T_h) -> float:
+        """Max local relative residual of the steady equations at cell states (p, T, u)
+        and top temperature T_h: the measure ``ekt steady`` converges on, for any problem
+        on this column."""
+        x = STEADY.pack(self.N, ln_p=np.log(p), ln_T=np.log(T), u=u, ln_T_h=np.log(T_h))
         R = np.empty(x.size)
         scale = np.empty(x.size)
         cell = np.empty((self.N, kernels.NDIAG_CELL))
@@ -75,7 +80,8 @@ class ColumnProblem:
         dz = cell[:, kernels.DZ]
         z_faces = np.concatenate([[0.0], np.cumsum(dz)])
         h = float(z_faces[-1])
-        T_h, nu_h, p_h, u_h = top
+        T_h, nu_h, p_h, u_h = (top[k] for k in (kernels.TOP_TH, kernels.TOP_NUH,
+                                                 kernels.TOP_PH, kernels.TOP_UH))
         nu_base, T_base, p_base = base
         s_face, Q_face = face[:, kernels.SFACE], face[:, kernels.QFACE]
 

@@ -16,7 +16,7 @@ from .case import Case
 from .column import STEADY, Column, pack, unpack
 from .io import Profile
 from .problem import ColumnProblem
-from .stepper import ContinuationOptions, ConvergenceError, pseudo_transient
+from .stepper import ContinuationOptions, ContinuationStats, ConvergenceError, StallError, pseudo_transient
 
 
 class SteadyProblem(ColumnProblem):
@@ -27,6 +27,8 @@ class SteadyProblem(ColumnProblem):
 
     def __init__(self, case: Case, column: Column, temperature_lag: float = 1.0):
         super().__init__(case, column)
+        self.row_groups = np.concatenate([np.tile(np.arange(STEADY.n), self.N),
+                                          STEADY.n + np.arange(len(STEADY.extras))])
         # per-equation pseudo-time scaling (any positive value leaves the steady state alone)
         self.temperature_lag = temperature_lag
 
@@ -38,7 +40,7 @@ class SteadyProblem(ColumnProblem):
         """(R, scale, cell, face, top).  A trial state outside the closures' domain
         (kernels.steady_state_in_domain, e.g. T underflowing to 0) gives R = NaN: the
         stepper sees a non-finite residual and cuts the step."""
-        n = STEADY.n * self.N
+        n = STEADY.size(self.N)
         R = np.empty(n)
         scale = np.empty(n)
         cell_diag = np.empty((self.N, kernels.NDIAG_CELL))
@@ -55,6 +57,7 @@ class SteadyProblem(ColumnProblem):
         return ab
 
     def mass(self, x):
+        """Pseudo-time mass per row: 0 for the constraints (z-momentum, top condition)."""
         d = np.zeros(x.size)
         T = np.exp(STEADY.view(x, "ln_T"))
         STEADY.view(d, "ln_T")[:] = 1.5 * self.dm * T * self.temperature_lag
@@ -63,21 +66,31 @@ class SteadyProblem(ColumnProblem):
 
     def limit(self, x, dx, cap):
         """Keep ln p and ln T steps bounded (positivity is by construction)."""
-        logs = np.abs(np.concatenate([STEADY.view(dx, "ln_p"), STEADY.view(dx, "ln_T")]))
+        logs = np.abs(np.concatenate([STEADY.view(dx, "ln_p"), STEADY.view(dx, "ln_T"),
+                                      STEADY.view(dx, "ln_T_h")]))
         biggest = logs.max() if logs.size else 0.0
         if biggest > cap:
             dx = dx * (cap / biggest)
         return dx
 
     def admissible(self, x):
+        """T within (1e-30, 1e6) in every cell, and a collisional top: nu_h < nu_c by the
+        top condition (3.12) (a top at nu_c is where the flowing branch ends)."""
         T = np.exp(STEADY.view(x, "ln_T"))
-        return bool(np.all(T < 1e6) and np.all(T > 1e-30))
+        T_h = float(np.exp(STEADY.view(x, "ln_T_h")[0]))
+        nu_h = kernels.top_state(T_h, self.prm)[0]
+        return bool(np.all(T < 1e6) and np.all(T > 1e-30) and nu_h < self.prm[kernels.NUC])
 
     def describe(self, row):
-        return STEADY.describe(row)
+        return STEADY.describe(row, self.N)
 
     def per_equation(self, scaled):
-        return {name: float(np.max(scaled[k::STEADY.n])) for k, name in enumerate(STEADY.equations)}
+        cells = STEADY.n * self.N
+        out = {name: float(np.max(scaled[k:cells:STEADY.n]))
+               for k, name in enumerate(STEADY.equations)}
+        out.update({name: float(scaled[cells + k])
+                    for k, name in enumerate(STEADY.extra_equations)})
+        return out
 
     # ------------------------------------------------------------------ states
     def loose_packing(self):
@@ -85,12 +98,17 @@ class SteadyProblem(ColumnProblem):
         nu already in hydrostatic balance with T0 (nu0 sets the start of `ekt run`)."""
         T0 = self.case.initial.temperature
         nu_h, p_h = kernels.top_state(T0, self.prm)
-        p = p_h + math.cos(self.case.theta) * (self.M - self.mc)
-        return pack(p, np.full(self.N, T0), np.zeros(self.N))
+        p = p_h + self.prm[kernels.COS] * (self.M - self.mc)
+        T, u = np.full(self.N, T0), np.zeros(self.N)
+        return pack(p, T, u, self.top_temperature(self.volume_fractions(p, T), T, u))
+
+    def volume_fractions(self, p, T):
+        """nu per cell from the equation of state."""
+        return np.array([kernels.nu_of_pressure(a, b, self.prm) for a, b in zip(p, T)])
 
     def to_result(self, x, converged, stats, label="", route="relaxation") -> Profile:
         R, scale, cell, face, top = self.diagnostics(x)
-        _, T, u = unpack(x)
+        _, T, u, _ = unpack(x)
         p_h = top[kernels.TOP_PH]
         p_base = p_h + self.prm[kernels.COS] * self.M
         # base values: zero flux => T' = 0 to second order; nu from the equation of state
@@ -115,13 +133,13 @@ def coarse_levels(N: int, coarsest: int = 100) -> list[int]:
 def prolong(problem_coarse: SteadyProblem, x_coarse, problem_fine: SteadyProblem):
     """Interpolate a coarse steady state onto a finer column of the same case, in the
     mass coordinate (ln T and u linearly; p hydrostatic from the coarse top load)."""
-    _, T_c, u_c = unpack(x_coarse)
+    _, T_c, u_c, T_h = unpack(x_coarse)
     *_, top = problem_coarse.diagnostics(x_coarse)
     m_c = np.concatenate([[0.0], problem_coarse.mc, [problem_coarse.M]])
     lnT = np.interp(problem_fine.mc, m_c, np.log(np.concatenate([[T_c[0]], T_c, [top[kernels.TOP_TH]]])))
     u = np.interp(problem_fine.mc, m_c, np.concatenate([[0.0], u_c, [top[kernels.TOP_UH]]]))
-    p = top[kernels.TOP_PH] + math.cos(problem_fine.case.theta) * (problem_fine.M - problem_fine.mc)
-    return pack(p, np.exp(lnT), u)
+    p = top[kernels.TOP_PH] + problem_fine.prm[kernels.COS] * (problem_fine.M - problem_fine.mc)
+    return pack(p, np.exp(lnT), u, T_h)
 
 
 def accumulate(total, stats):
@@ -131,6 +149,7 @@ def accumulate(total, stats):
     total.newton_iterations += stats.newton_iterations
     total.residual = stats.residual
     total.history.extend(stats.history)
+    total.regime_trials += stats.regime_trials
 
 
 def top_bed_cell(problem: SteadyProblem, x) -> int | None:
@@ -158,11 +177,11 @@ def deposition_branch(problem: SteadyProblem, x, options, stats, max_moves: int 
         k = top_bed_cell(problem, x)
         if k is None or k == problem.N - 1:
             return x
-        p, T, u = unpack(x)
+        p, T, u, T_h = unpack(x)
         T_trial = T.copy()
         T_trial[k] = (p[k] / (0.99 * p_sat_1)) ** 2
         try:
-            x_new, st = pseudo_transient(problem, pack(p, T_trial, u),
+            x_new, st = pseudo_transient(problem, pack(p, T_trial, u, T_h),
                                          replace(options, dtau0=options.dtau_refined))
         except ConvergenceError:
             return x
@@ -175,9 +194,126 @@ def deposition_branch(problem: SteadyProblem, x, options, stats, max_moves: int 
     return x
 
 
+STALL_STEPS = 300        # pseudo-steps without halving the residual: stalled (see relax)
+NEAR_STEADY = 0.1        # a stall below this residual is a cell caught at a regime kink
+THETA_START_STEP = 3.0   # degrees between the steeper slopes tried as starts
+THETA_START_MAX = 60.0   # steepest start tried
+THETA_STEP_MIN = 0.05    # continuation steps below this: the flowing branch has ended
+
+
+class BranchEnd(ConvergenceError):
+    """Continuation in theta from a steeper slope could not follow the flowing branch down
+    to the target: the branch ends above it (``theta_stop``, the last angle reached)."""
+
+    def __init__(self, message, theta_stop, state, report=None):
+        super().__init__(message, report)
+        self.theta_stop = theta_stop
+        self.state = state
+
+
+def stalling(options: ContinuationOptions) -> ContinuationOptions:
+    """The options with stall detection on (a stall is reported early, with its state)."""
+    return replace(options, stall_steps=options.stall_steps or STALL_STEPS)
+
+
+def saturated_pressure_per_root_T(problem: SteadyProblem) -> float:
+    """p_sat(T) / T^1/2 = P(nu_c, 1): the saturated pressure is proportional to T^1/2."""
+    return kernels.cell_pressure(problem.prm[kernels.NUC], 1.0, problem.prm)
+
+
+def with_cell_on_side(problem: SteadyProblem, x, k: int, ratio: float):
+    """The state with cell k moved across the regime switch at fixed p: its T set so that
+    p = ratio p_sat(T) (ratio < 1: collisional side, > 1: bed side)."""
+    p, T, u, T_h = unpack(x)
+    T = T.copy()
+    T[k] = (p[k] / (ratio * saturated_pressure_per_root_T(problem))) ** 2
+    return pack(p, T, u, T_h)
+
+
+def relax(problem: SteadyProblem, x0, options: ContinuationOptions, total, progress=None):
+    """Pseudo-time relaxation from ``x0`` with stall detection; returns the steady state.
+
+    A relaxation that stalls close to steady (residual < NEAR_STEADY) has a cell caught at
+    the kink of the regime switch (nu within ~1e-5 of nu_c, neither regime's steady state
+    reached): that cell, and its neighbours, are moved to the bed side and then to the
+    collisional side (T changed at fixed p) and relaxed again; the first that converges is
+    kept.  ``total`` accumulates the statistics of every relaxation.  Raises
+    ConvergenceError (a StallError far from steady) when nothing converges."""
+    options = stalling(options)
+    try:
+        x, st = pseudo_transient(problem, x0, options, progress=progress)
+        accumulate(total, st)
+        return x
+    except StallError as exc:
+        stalled = exc
+    if stalled.report.get("residual", 1.0) > NEAR_STEADY:
+        raise stalled
+    x_stalled = stalled.report["state"]
+    nu = problem.diagnostics(x_stalled)[2][:, kernels.NUCELL]
+    worst = int(stalled.report["cell"])
+    gap = np.abs(nu - problem.prm[kernels.NUC])
+    near = [k for k in np.argsort(gap)[:3]] + [worst]
+    trial_options = replace(options, dtau0=options.dtau_refined)
+    for k in dict.fromkeys(int(k) for k in near):
+        for ratio in (1.01, 0.99):
+            try:
+                x, st = pseudo_transient(problem, with_cell_on_side(problem, x_stalled, k, ratio),
+                                         trial_options, progress=progress)
+            except ConvergenceError:
+                continue
+            accumulate(total, st)
+            total.regime_trials += 1
+            return x
+    raise stalled
+
+
+def continue_in_theta(problem: SteadyProblem, target_deg: float, options, total,
+                      progress=None, start_step: float = THETA_START_STEP,
+                      steepest: float = THETA_START_MAX):
+    """The flowing state at ``target_deg`` on the branch the DEM preparation follows:
+    relax the loose packing at a steeper slope (target + 3, + 6, ... deg), then lower the
+    slope step by step, each state relaxed from the last (steps grow by 1.5 on success and
+    halve on failure).  Returns (x, start angle).  Raises BranchEnd when the steps fall
+    below THETA_STEP_MIN above the target (the branch ends there: the flow stops), or
+    ConvergenceError when no steeper start converges."""
+    start = None
+    theta = target_deg + start_step
+    last_error = None
+    while theta <= max(steepest, target_deg + start_step) + 1e-9 and start is None:
+        problem.set_inclination(min(theta, 89.0))
+        try:
+            x = relax(problem, problem.loose_packing(), options, total, progress)
+            start = problem.theta_deg
+        except ConvergenceError as exc:
+            last_error = exc
+            theta += start_step
+    if start is None:
+        problem.set_inclination(target_deg)
+        raise ConvergenceError(f"no steeper start converged up to {steepest:g} deg"
+                               f" ({last_error})", getattr(last_error, "report", {}))
+    theta_ok, step = start, min(2.0, start - target_deg)
+    near = replace(options, dtau0=options.dtau_refined)
+    while theta_ok > target_deg:
+        trial = max(target_deg, theta_ok - step)
+        problem.set_inclination(trial)
+        try:
+            x_new = relax(problem, x, near, total, progress)
+        except ConvergenceError:
+            step *= 0.5
+            if step < THETA_STEP_MIN:
+                problem.set_inclination(theta_ok)
+                raise BranchEnd(f"the flowing branch ends near theta = {theta_ok:.2f} deg"
+                                f" (continuation from {start:g} deg could not go lower)",
+                                theta_ok, x) from None
+            continue
+        x, theta_ok = x_new, trial
+        step *= 1.5
+    return x, start
+
+
 def solve_steady(case: Case, cells: int | None = None, progress=None, options=None,
                  temperature_lag: float = 100.0, sequencing: bool = True,
-                 deposition: bool = True) -> Profile:
+                 deposition: bool = True, routes: bool = True) -> Profile:
     """Relax the loose packing of ``case`` to its flowing steady state.
 
     Parameters
@@ -201,11 +337,17 @@ def solve_steady(case: Case, cells: int | None = None, progress=None, options=No
         Where the discrete equations have two steady states one cell apart, return the
         lower one (:func:`deposition_branch`): the one the DEM protocol of ``ekt run``
         ends at.
+    routes : bool
+        When the relaxation from the loose packing stalls or jams, continue in theta from a
+        steeper slope (:func:`continue_in_theta`, the steady analogue of the DEM
+        preparation); where that branch ends above theta, return the column at rest
+        (``regime = "rest"``, ``stats["theta_stop"]``).  False: the direct relaxation only.
 
     Returns
     -------
     Profile
-        Converged profiles, headline numbers and statistics (``solver = "steady"``).
+        Converged profiles, headline numbers and statistics (``solver = "steady"``;
+        ``route`` says how it was reached; ``regime`` is "bed", "no bed" or "rest").
 
     Raises
     ------
@@ -216,27 +358,76 @@ def solve_steady(case: Case, cells: int | None = None, progress=None, options=No
     opts = options or ContinuationOptions(tolerance=case.numerics.tolerance,
                                           max_steps=case.numerics.max_steps)
     levels = coarse_levels(N) if sequencing else [N]
-    total = None
-    problem = x = None
+    total = ContinuationStats()
     start = time.perf_counter()
-    for n in levels:
-        column = Column.graded(case.M, n, case.numerics.grading, math.cos(case.theta))
-        fine = SteadyProblem(case, column, temperature_lag=temperature_lag)
-        if problem is None:
-            x0, level_opts = fine.loose_packing(), opts
-        else:
-            # already close: start with a long pseudo-step
-            x0 = prolong(problem, x, fine)
-            level_opts = replace(opts, dtau0=opts.dtau_refined)
-        x, stats = pseudo_transient(fine, x0, level_opts, progress=progress)
+    problem = SteadyProblem(case, Column.graded(case.M, levels[0], case.numerics.grading,
+                                                math.cos(case.theta)),
+                            temperature_lag=temperature_lag)
+    route = "relaxation"
+    try:
+        x = relax(problem, problem.loose_packing(), opts, total, progress)
+        if jammed(problem, x):
+            raise ConvergenceError("the relaxation jammed (the column came to rest)")
+    except ConvergenceError as direct:
+        if not routes:
+            raise
+        try:
+            x, theta_start = continue_in_theta(problem, case.theta_deg, opts, total, progress)
+        except BranchEnd as end:
+            total.wall_time = time.perf_counter() - start
+            return rest_result(case, N, end.theta_stop, total,
+                               route=f"continuation in theta: branch ends at {end.theta_stop:.2f} deg")
+        except ConvergenceError as exc:
+            raise ConvergenceError(f"{direct}; continuation in theta: {exc}",
+                                   exc.report or direct.report) from None
+        route = f"continuation in theta from {theta_start:g} deg"
+    for n in levels[1:]:
+        fine = SteadyProblem(case, Column.graded(case.M, n, case.numerics.grading,
+                                                 math.cos(case.theta)),
+                             temperature_lag=temperature_lag)
+        # already close: start with a long pseudo-step
+        x = relax(fine, prolong(problem, x, fine), replace(opts, dtau0=opts.dtau_refined),
+                  total, progress)
         problem = fine
-        if total is None:
-            total = stats
-        else:
-            accumulate(total, stats)
     if deposition:
         x = deposition_branch(problem, x, opts, total)
     total.wall_time = time.perf_counter() - start
-    result = problem.to_result(x, True, total, label=case.name)
+    result = problem.to_result(x, True, total, label=case.name, route=route)
     result.stats["levels"] = len(levels)
+    result.stats["regime_trials"] = total.regime_trials
+    return result
+
+
+def jammed(problem: SteadyProblem, x) -> bool:
+    """The all-bed, nearly static pile (docs/model.md, more than one steady state): every
+    cell in the bed and the top barely moving."""
+    R, scale, cell, face, top = problem.diagnostics(x)
+    return bool(np.all(cell[:, kernels.NUCELL] >= problem.prm[kernels.NUC])
+                and top[kernels.TOP_UH] < 1e-3)
+
+
+def rest_result(case: Case, cells: int, theta_stop: float | None, stats, route: str) -> Profile:
+    """The column at rest: u = 0, T = 0, p hydrostatic with no top load, nu from the bed's
+    elastic law p = a_el (nu - nu_c) k_n, every cell in the bed; s is left NaN (a static
+    pile held by the sidewalls is statically indeterminate in this model)."""
+    column = Column.graded(case.M, cells, case.numerics.grading, math.cos(case.theta))
+    mat = case.material
+    cos_t = math.cos(case.theta)
+    m = np.concatenate([[0.0], column.centres, [case.M]])
+    p = cos_t * (case.M - m)
+    stiffness = mat.elastic_coefficient * mat.stiffness
+    nu = mat.critical_volume_fraction + p / stiffness
+    # z = int dm / nu with nu linear in m: exact
+    slope = cos_t / stiffness                       # -dnu/dm
+    z = np.log(nu[0] / nu) / slope
+    zero = np.zeros_like(z)
+    problem = ColumnProblem(case, column)
+    st = dict(cells=cells, steps=stats.steps, newton_iterations=stats.newton_iterations,
+              rejected_steps=stats.rejected, wall_time=stats.wall_time, residual=0.0,
+              theta_stop=float(theta_stop) if theta_stop is not None else math.nan)
+    result = problem.make_profile(dict(z=z, nu=nu, u=zero, T=zero.copy(), p=p,
+                                       s=np.full_like(z, math.nan), Q=zero.copy(), m=m),
+                                  h=float(z[-1]), delta=float(z[-1]), p_h=0.0, converged=True,
+                                  stats=st, solver="steady", route=route, label=case.name)
+    result.regime = "rest"
     return result

@@ -22,6 +22,7 @@ class PseudoTimeProblem(Protocol):
     """What :func:`pseudo_transient` needs of a steady problem."""
 
     bands: tuple[int, int]
+    row_groups: np.ndarray    # equation index of every row (for the step-control norm)
 
     def residual(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(R, scale): the steady residual and a magnitude per row; R is NaN for a state
@@ -78,6 +79,11 @@ class ConvergenceError(RuntimeError):
         self.report = report or {}
 
 
+class StallError(ConvergenceError):
+    """The residual stopped falling (``ContinuationOptions.stall_steps``): reported early,
+    with the state, so that the caller can try another route."""
+
+
 @dataclass
 class ContinuationOptions:
     tolerance: float = 1e-8          # max |R| / scale over all rows
@@ -90,6 +96,9 @@ class ContinuationOptions:
     dtau_trust: float = 10.0         # below this a step that raises |R| is still accepted
     max_steps: int = 5000
     max_cuts: int = 25               # consecutive failed steps before giving up
+    stall_steps: int = 0             # give up (StallError) after this many steps without a
+                                     # new best residual by stall_factor; 0: never
+    stall_factor: float = 0.5
     max_update: float = 1.0          # cap on |d ln nu|, |d ln T| per step
 
 
@@ -101,19 +110,22 @@ class ContinuationStats:
     wall_time: float = 0.0
     residual: float = math.inf
     history: list = field(default_factory=list)
+    regime_trials: int = 0           # cells moved across a regime kink (steady.relax)
 
 
-def scaled_norms(R, scale, nvar, floor=1e-3):
+def scaled_norms(R, scale, groups, floor=1e-3):
     """(max local relative residual, step-control norm).
 
     The local one, |R_i| / (sum of the magnitudes of the terms of row i), is the
     convergence test.  It saturates at ~1 while the state is far from steady (rows whose
     terms are all tiny, deep in the cold bed, are as loud as any), so the step control
-    uses the RMS of R_i / max(scale_i, floor * mean scale of that equation)."""
+    uses the RMS of R_i / max(scale_i, floor * mean scale of that equation); ``groups``
+    gives the equation of every row."""
     scaled = np.abs(R) / np.maximum(scale, 1e-300)
     total = np.empty_like(R)
-    for k in range(nvar):
-        total[k::nvar] = np.maximum(scale[k::nvar], floor * float(np.mean(scale[k::nvar])) + 1e-300)
+    for k in np.unique(groups):
+        rows = groups == k
+        total[rows] = np.maximum(scale[rows], floor * float(np.mean(scale[rows])) + 1e-300)
     return float(np.max(scaled)), float(np.sqrt(np.mean((R / total) ** 2)))
 
 
@@ -132,16 +144,23 @@ def pseudo_transient(problem: PseudoTimeProblem, x0, options: ContinuationOption
     start = time.perf_counter()
     stats = ContinuationStats()
     x = x0.copy()
-    nvar = problem.bands[0] // 2 + 1      # unknowns per cell of a three-cell stencil
+    groups = problem.row_groups
     R, scale = problem.residual(x)
-    rmax, rnorm = scaled_norms(R, scale, nvar)
+    rmax, rnorm = scaled_norms(R, scale, groups)
     if not np.isfinite(rnorm):
         raise ConvergenceError("initial state has a non-finite residual", worst_report(problem, R, scale, x))
     dtau = options.dtau0
     tau = 0.0
     cuts = 0
     l, u = problem.bands
+    best, best_step = rmax, 0
     while rmax > options.tolerance:
+        if options.stall_steps and stats.steps - best_step > options.stall_steps:
+            rep = worst_report(problem, R, scale, x)
+            raise StallError(
+                f"stalled: residual {rmax:.3g} not below {best:.3g} x {options.stall_factor:g} in"
+                f" {options.stall_steps} pseudo-steps (tau = {tau:.3g}), worst in"
+                f" {rep['equation']} at cell {rep['cell']}", dict(rep, residual=rmax))
         if stats.steps >= options.max_steps:
             rep = worst_report(problem, R, scale, x)
             raise ConvergenceError(
@@ -166,7 +185,7 @@ def pseudo_transient(problem: PseudoTimeProblem, x0, options: ContinuationOption
             for _ in range(options.line_search + 1):
                 x_new = x + alpha * dx
                 R_new, scale_new = problem.residual(x_new)
-                rmax_new, rnorm_new = scaled_norms(R_new, scale_new, nvar)
+                rmax_new, rnorm_new = scaled_norms(R_new, scale_new, groups)
                 ok = bool(np.isfinite(rnorm_new)) and problem.admissible(x_new)
                 if full is None:
                     full = (ok, x_new, R_new, scale_new, rmax_new, rnorm_new)
@@ -199,6 +218,8 @@ def pseudo_transient(problem: PseudoTimeProblem, x0, options: ContinuationOption
         x, R, scale, rmax, rnorm = x_new, R_new, scale_new, rmax_new, rnorm_new
         stats.steps += 1
         stats.history.append((tau, dtau, rmax))
+        if rmax < options.stall_factor * best:
+            best, best_step = rmax, stats.steps
         if progress is not None:
             progress(stats.steps, tau, dtau, rmax, rnorm)
     stats.residual = rmax
