@@ -258,6 +258,59 @@ def cmd_bvp(args) -> int:
     return EXIT_OK
 
 
+BRANCH_RANGES = {"theta": ("theta_from", "theta_to"), "M": ("M_from", "M_to"),
+                 "W": ("W_from", "W_to")}
+
+
+def cmd_branch(args) -> int:
+    from .branch import PARAMETERS, trace
+    from .stepper import ConvergenceError
+
+    given = [name for name, (a, b) in BRANCH_RANGES.items()
+             if getattr(args, a) is not None or getattr(args, b) is not None]
+    if len(given) != 1:
+        raise UsageError("ekt branch needs one range: --theta-from/--theta-to, --M-from/--M-to"
+                         " or --W-from/--W-to")
+    parameter = given[0]
+    a, b = BRANCH_RANGES[parameter]
+    if getattr(args, a) is None or getattr(args, b) is None:
+        raise UsageError(f"ekt branch needs both --{a.replace('_', '-')} and"
+                         f" --{b.replace('_', '-')}")
+    lo_name = f"--{a.replace('_', '-')}"
+    start = _number(getattr(args, a), float, lo_name)
+    end = _number(getattr(args, b), float, f"--{b.replace('_', '-')}")
+    # the start value stands in for the swept parameter of the case
+    flag = {"theta": "theta", "M": "M", "W": "W"}[parameter]
+    if getattr(args, flag) is None:
+        setattr(args, flag, str(start))
+    case = case_from_args(args)
+    case.with_overrides(**{PARAMETERS[parameter][0]: end})   # validates the end value
+    path = checked_output(args.output, (".csv", ".nc"))
+    figure = checked_output(args.figure, (".png", ".pdf", ".svg"), "--figure") if args.figure else None
+    quiet = args.quiet
+
+    def progress(rec):
+        if not quiet:
+            print(f"  theta = {rec['theta_deg']:.4f}  M = {rec['M']:g}  W = {rec['W']:g}  "
+                  f"delta = {rec['delta']:.3f}  flux = {rec['flux']:.4f}  nu_h = {rec['nu_h']:.3f}"
+                  f"  {'stable' if rec['stable'] == 1.0 else 'unstable' if rec['stable'] == 0.0 else ''}",
+                  file=sys.stderr, flush=True)
+
+    try:
+        result = trace(case, parameter, start, end, cells=args.cells and int(args.cells),
+                       stability=not args.no_stability, progress=progress)
+    except (ConvergenceError, ValueError) as exc:
+        print(f"error: branch not traced: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    result.write(path)
+    if figure is not None:
+        from .plotting import branch_figure
+
+        branch_figure(result, figure)
+    print(f"wrote {path}: {result.summary()}; {result.wall_time:.1f} s")
+    return EXIT_OK
+
+
 def cmd_steady(args) -> int:
     from .io import write_result
     from .progress import Progress
@@ -363,6 +416,23 @@ def build_parser() -> argparse.ArgumentParser:
                         " .nc; default steady.npz)")
     steady.add_argument("--quiet", action="store_true", help="no progress bar")
     steady.set_defaults(func=cmd_steady)
+    branch = sub.add_parser("branch", help="pseudo-arclength continuation of the steady branch"
+                            " in theta, M or W: folds, stability, bed appearance")
+    add_case_arguments(branch)
+    for name, (a, b) in BRANCH_RANGES.items():
+        unit = "degrees" if name == "theta" else "value"
+        branch.add_argument(f"--{a.replace('_', '-')}", metavar="X",
+                            help=f"start of the {name} range ({unit}); solved by ekt steady")
+        branch.add_argument(f"--{b.replace('_', '-')}", metavar="X",
+                            help=f"end of the {name} range ({unit})")
+    branch.add_argument("--no-stability", action="store_true", help="skip the eigenvalues of"
+                        " the physical-time Jacobian (faster)")
+    branch.add_argument("--figure", metavar="FILE", help="also draw the bifurcation diagram"
+                        " (.png/.pdf/.svg)")
+    branch.add_argument("-o", "--output", default="branch.csv", help="points (.csv or .nc;"
+                        " default branch.csv)")
+    branch.add_argument("--quiet", action="store_true", help="no line per point")
+    branch.set_defaults(func=cmd_branch)
     return parser
 
 

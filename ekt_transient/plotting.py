@@ -628,3 +628,47 @@ def spacetime_plot(history, title=None):
 def spacetime_figure(history, path, title=None) -> Path:
     """:func:`spacetime_plot` saved to ``path`` (.png, .pdf, .svg)."""
     return save_figure(spacetime_plot(history, title=title), path)
+
+
+# ------------------------------------------------------------------- branches
+def branch_figure(result, path, title=None):
+    """Bifurcation diagram of a :class:`branch.BranchResult`: the mass flux and the bed
+    thickness delta against the parameter, unstable parts dashed, folds marked."""
+    from .branch import PARAMETERS
+
+    key = PARAMETERS[result.parameter][1]
+    x = result.column(key)
+    stable = result.column("stable")
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2), sharex=True)
+    labels = {"theta_deg": "inclination θ (°)", "M": "hold-up M/(ρ_p d)", "W": "wall spacing W/d"}
+    for ax, name, ylabel in ((axes[0], "flux", r"mass flux $\int\nu u\,dz\,/\,\rho_p d(gd)^{1/2}$"),
+                             (axes[1], "delta", "bed thickness δ/d")):
+        y = result.column(name)
+        # draw segment by segment: solid where stable, dashed where not (or unknown: dotted)
+        for i in range(len(x) - 1):
+            s = stable[i] if stable[i] == stable[i + 1] else 0.0
+            ls = "-" if s == 1.0 else "--" if s == 0.0 else ":"
+            ax.plot(x[i:i + 2], y[i:i + 2], color="C0", ls=ls, lw=1.6)
+        ax.plot(x, y, "o", color="C0", ms=2.5)
+        for fold in result.folds:
+            ax.axvline(fold, color="C3", lw=0.9, ls="-.")
+        ax.plot(x[-1:], y[-1:], "s", color="C3", ms=6, mfc="none")
+        ax.set_xlabel(labels[key])
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+    handles = [plt.Line2D([], [], color="C0", ls="-", label="stable"),
+               plt.Line2D([], [], color="C0", ls="--", label="unstable (rightmost eigenvalue > 0)"),
+               plt.Line2D([], [], color="C3", ls="none", marker="s", mfc="none",
+                          label="end of the trace")]
+    if result.folds:
+        handles.append(plt.Line2D([], [], color="C3", ls="-.", label="fold"))
+    first = result.points[0]
+    fixed = {"theta_deg": f"M = {first['M']:g}, W = {first['W']:g}",
+             "M": f"θ = {first['theta_deg']:g}°, W = {first['W']:g}",
+             "W": f"M = {first['M']:g}, θ = {first['theta_deg']:g}°"}[key]
+    fig.suptitle(title or f"Steady branch in {result.parameter} ({fixed})", y=0.985)
+    fig.legend(handles=handles, loc="upper center", ncol=len(handles), frameon=False,
+               bbox_to_anchor=(0.5, 0.93), fontsize=9)
+    fig.text(0.5, 0.01, f"end of the trace: {result.stopped}", ha="center", fontsize=8)
+    fig.tight_layout(rect=(0, 0.04, 1, 0.86))
+    return save_figure(fig, path)

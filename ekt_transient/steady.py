@@ -199,6 +199,11 @@ NEAR_STEADY = 0.1        # a stall below this residual is a cell caught at a reg
 THETA_START_STEP = 3.0   # degrees between the steeper slopes tried as starts
 THETA_START_MAX = 60.0   # steepest start tried
 THETA_STEP_MIN = 0.05    # continuation steps below this: the flowing branch has ended
+NEAR_STEPS = 80          # pseudo-steps allowed to a continuation step (from a close state)
+TRIAL_STEPS = 200        # ... and to a regime trial (steady.relax)
+TRIAL_STALL = 50
+FINE_STALL = 100         # stall window on the finer grid levels (they start close)
+NEAR_STALL = 40
 
 
 class BranchEnd(ConvergenceError):
@@ -253,7 +258,9 @@ def relax(problem: SteadyProblem, x0, options: ContinuationOptions, total, progr
     worst = int(stalled.report["cell"])
     gap = np.abs(nu - problem.prm[kernels.NUC])
     near = [k for k in np.argsort(gap)[:3]] + [worst]
-    trial_options = replace(options, dtau0=options.dtau_refined)
+    # a trial starts next to a steady state: a short budget (a wrong side fails fast)
+    trial_options = replace(options, dtau0=options.dtau_refined,
+                            max_steps=min(options.max_steps, TRIAL_STEPS), stall_steps=TRIAL_STALL)
     for k in dict.fromkeys(int(k) for k in near):
         for ratio in (1.01, 0.99):
             try:
@@ -292,7 +299,10 @@ def continue_in_theta(problem: SteadyProblem, target_deg: float, options, total,
         raise ConvergenceError(f"no steeper start converged up to {steepest:g} deg"
                                f" ({last_error})", getattr(last_error, "report", {}))
     theta_ok, step = start, min(2.0, start - target_deg)
-    near = replace(options, dtau0=options.dtau_refined)
+    # each step starts close to its solution: a short budget, so that a step beyond the
+    # end of the branch fails fast
+    near = replace(options, dtau0=options.dtau_refined, max_steps=min(options.max_steps, NEAR_STEPS),
+                   stall_steps=NEAR_STALL)
     while theta_ok > target_deg:
         trial = max(target_deg, theta_ok - step)
         problem.set_inclination(trial)
@@ -386,8 +396,8 @@ def solve_steady(case: Case, cells: int | None = None, progress=None, options=No
                                                  math.cos(case.theta)),
                              temperature_lag=temperature_lag)
         # already close: start with a long pseudo-step
-        x = relax(fine, prolong(problem, x, fine), replace(opts, dtau0=opts.dtau_refined),
-                  total, progress)
+        x = relax(fine, prolong(problem, x, fine),
+                  replace(opts, dtau0=opts.dtau_refined, stall_steps=FINE_STALL), total, progress)
         problem = fine
     if deposition:
         x = deposition_branch(problem, x, opts, total)

@@ -1,0 +1,235 @@
+"""Branches of steady states: pseudo-arclength continuation in theta, M or W from a
+converged state (``ekt branch``), with the stability of each point, its folds (the
+stopping angle theta_stop, hysteresis) and where the bed appears or vanishes.
+
+case -> solve_steady (start) -> continuation.trace_branch on the steady residual ->
+per point: headline numbers, regime, the rightmost eigenvalue of the physical-time
+Jacobian (dynamics.TransientProblem) -> BranchResult (CSV / NetCDF / figure).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import kernels
+from .case import Case
+from .column import STEADY, Column, pack
+from .continuation import ArclengthSystem, trace_branch
+from .dynamics import TransientProblem
+from .io import ResultFileError, atomic_write_bytes, check_output_folder, write_netcdf
+from .steady import SteadyProblem, solve_steady
+
+PARAMETERS = {"theta": ("case.inclination_deg", "theta_deg", "degree"),
+              "M": ("case.mass_holdup", "M", "rho_p d"),
+              "W": ("case.wall_spacing", "W", "d")}
+COLUMNS = ("theta_deg", "M", "W", "delta", "h", "flux", "u_top", "s0", "p0", "nu_h", "p_h",
+           "T_base", "regime", "stable", "rightmost_eigenvalue")
+UNITS = dict(theta_deg="degree", M="rho_p d", W="d", delta="d", h="d",
+             flux="rho_p d (g d)^1/2", u_top="(g d)^1/2", s0="rho_p g d", p0="rho_p g d",
+             nu_h="1", p_h="rho_p g d", T_base="g d", stable="1 (stable) / 0 (unstable)",
+             rightmost_eigenvalue="(g/d)^1/2")
+
+
+@dataclass
+class BranchResult:
+    """The traced branch: one dict per point (keys :data:`COLUMNS`), the folds (values of
+    the parameter where it turns), the bed events, why the trace ended."""
+    parameter: str
+    points: list = field(default_factory=list)
+    folds: list = field(default_factory=list)
+    bed_events: list = field(default_factory=list)     # (value, "appears" | "vanishes")
+    stopped: str = ""
+    case_name: str = ""
+    wall_time: float = 0.0
+
+    @property
+    def values(self) -> np.ndarray:
+        key = PARAMETERS[self.parameter][1]
+        return np.array([p[key] for p in self.points])
+
+    def column(self, key) -> np.ndarray:
+        return np.array([p[key] for p in self.points])
+
+    def summary(self) -> str:
+        name = PARAMETERS[self.parameter][1]
+        v = self.values
+        parts = [f"{len(self.points)} points, {name} {v.min():.4g} .. {v.max():.4g}"]
+        if self.folds:
+            parts.append("folds at " + ", ".join(f"{name} = {f:.6g}" for f in self.folds))
+        else:
+            parts.append("no fold")
+        parts += [f"bed {kind} near {name} = {value:.4g}" for value, kind in self.bed_events]
+        parts.append(f"ended: {self.stopped}")
+        return "; ".join(parts)
+
+    def csv_text(self) -> str:
+        lines = [f"# parameter = {self.parameter}", f"# case = {self.case_name}",
+                 f"# folds = {' '.join(repr(float(f)) for f in self.folds)}",
+                 f"# stopped = {self.stopped}", ",".join(COLUMNS)]
+        for p in self.points:
+            lines.append(",".join(str(p[k]) if isinstance(p[k], str) else repr(float(p[k]))
+                                  for k in COLUMNS))
+        return "\n".join(lines) + "\n"
+
+    def write(self, path) -> None:
+        """CSV (one row per point) or NetCDF (dimension ``point``)."""
+        check_output_folder(path)
+        if str(path).lower().endswith(".csv"):
+            atomic_write_bytes(path, self.csv_text().encode())
+        elif str(path).lower().endswith(".nc"):
+            numeric = [k for k in COLUMNS if k != "regime"]
+            variables = {k: (("point",), self.column(k).astype(float), UNITS[k]) for k in numeric}
+            variables["has_bed"] = (("point",), (self.column("regime") == "bed").astype(float),
+                                    "1 (bed) / 0 (no bed)")
+            write_netcdf(path, {"point": len(self.points)}, variables,
+                         {"title": "ekt_transient branch", "parameter": self.parameter,
+                          "case": self.case_name, "stopped": self.stopped,
+                          "folds": " ".join(repr(float(f)) for f in self.folds)})
+        else:
+            raise ResultFileError(f"branch output {path} must end in .csv or .nc")
+
+
+def set_parameter(problem: SteadyProblem, parameter: str, value: float) -> SteadyProblem:
+    """The problem at ``parameter = value``: theta and W change the kernels' parameters in
+    place; M changes the mass grid (a new problem with the same number of cells)."""
+    if parameter == "theta":
+        problem.set_inclination(value)
+        return problem
+    if parameter == "W":
+        problem.prm[kernels.WALL] = value
+        return problem
+    case = problem.case.with_overrides(**{"case.mass_holdup": float(value)})
+    fresh = SteadyProblem(case, Column.graded(value, problem.N, case.numerics.grading,
+                                              math.cos(case.theta)), problem.temperature_lag)
+    fresh.prm[:] = problem.prm
+    return fresh
+
+
+def state_of(profile, problem: SteadyProblem) -> np.ndarray:
+    """The steady state vector of a profile solved on ``problem``'s column."""
+    return pack(profile.p[1:-1], profile.T[1:-1], profile.u[1:-1], float(profile.T[-1]))
+
+
+def rightmost_eigenvalue(case: Case, problem: SteadyProblem, x) -> float:
+    """Largest real part of the eigenvalues of the physical-time Jacobian at the steady
+    state x (> 0: unstable)."""
+    tp = TransientProblem(case, problem.column)
+    tp.prm[:] = problem.prm
+    tp.prm[kernels.ETA_N_MAX] = case.numerics.normal_viscosity_max
+    profile = problem.to_result(x, True, _NoStats())
+    y = tp.from_profile(profile)
+    f = tp.rhs(y)
+    ab = tp.jacobian(y, f)
+    l, u = tp.bands
+    n = y.size
+    J = np.zeros((n, n))
+    for j in range(n):
+        lo, hi = max(0, j - u), min(n, j + l + 1)
+        J[lo:hi, j] = ab[u + np.arange(lo, hi) - j, j]
+    return float(np.max(np.linalg.eigvals(J).real))
+
+
+class _NoStats:
+    steps = rejected = newton_iterations = 0
+    wall_time = 0.0
+    residual = math.nan
+
+
+def point_record(case: Case, problem: SteadyProblem, x, parameter, value, stability) -> dict:
+    profile = problem.to_result(x, True, _NoStats())
+    rec = dict(theta_deg=problem.theta_deg, M=problem.M, W=float(problem.prm[kernels.WALL]),
+               delta=profile.delta, h=profile.h, flux=profile.flux, u_top=profile.u_top,
+               s0=profile.s0, p0=profile.p0, nu_h=profile.nu_h, p_h=profile.p_h,
+               T_base=profile.T_base, regime=profile.regime)
+    if stability:
+        lam = rightmost_eigenvalue(case, problem, x)
+        rec.update(stable=float(lam < 0.0), rightmost_eigenvalue=lam)
+    else:
+        rec.update(stable=math.nan, rightmost_eigenvalue=math.nan)
+    return rec
+
+
+def trace(case: Case, parameter: str, start: float, end: float, cells: int | None = None,
+          ds: float = 0.5, ds_max: float = 2.0, max_points: int = 200, stability: bool = True,
+          progress=None) -> BranchResult:
+    """Trace the steady branch of ``case`` in ``parameter`` ("theta" in degrees, "M" or
+    "W") from ``start`` (solved by :func:`steady.solve_steady`) towards ``end``.
+
+    Parameters
+    ----------
+    case : Case
+        The other parameters, the material and the numerics.
+    parameter : {"theta", "M", "W"}
+    start, end : float
+        Range of the parameter; the trace may pass folds and turn back (it stops when it
+        leaves the range on either side).
+    cells : int, optional
+        N (default the case's).
+    ds, ds_max : float
+        Initial and largest arclength step (in the parameter's units, roughly).
+    stability : bool
+        Compute the rightmost eigenvalue of the physical-time Jacobian at every point.
+    progress : callable, optional
+        Called with each point's record.
+
+    Returns
+    -------
+    BranchResult
+    """
+    if parameter not in PARAMETERS:
+        raise ValueError(f"parameter = {parameter!r}; allowed: {', '.join(PARAMETERS)}")
+    t0 = time.perf_counter()
+    field_name = PARAMETERS[parameter][0]
+    at_start = case.with_overrides(**{field_name: float(start)})
+    N = cells or case.numerics.cells
+    profile = solve_steady(at_start, cells=N)
+    if profile.regime == "rest":
+        raise ValueError(f"no flowing steady state at {parameter} = {start:g} to start from"
+                         f" ({profile.summary()})")
+    holder = {"problem": SteadyProblem(at_start, Column.graded(at_start.M, N,
+                                                               at_start.numerics.grading,
+                                                               math.cos(at_start.theta)),
+                                       temperature_lag=100.0)}
+    x0 = state_of(profile, holder["problem"])
+
+    def problem_at(lam):
+        holder["problem"] = set_parameter(holder["problem"], parameter, lam)
+        return holder["problem"]
+
+    def residual(x, lam):
+        return problem_at(lam).residual(x)
+
+    def jacobian(x, lam, R):
+        return problem_at(lam).jacobian(x, R)
+
+    def admissible(x, lam):
+        return problem_at(lam).admissible(x)
+
+    x_scale = np.ones_like(x0)
+    STEADY.view(x_scale, "u")[:] = max(1.0, float(np.max(np.abs(STEADY.view(x0, "u")))))
+    system = ArclengthSystem(residual, jacobian, holder["problem"].bands, x_scale, admissible)
+    result = BranchResult(parameter, case_name=case.name)
+    lo, hi = sorted((start, end))
+
+    def on_point(point):
+        problem = problem_at(point.lam)
+        rec = point_record(at_start, problem, point.x, parameter, point.lam, stability)
+        result.points.append(rec)
+        if progress is not None:
+            progress(rec)
+
+    branch = trace_branch(system, x0, float(start), float(end), ds=ds, ds_max=ds_max,
+                          max_points=max_points, on_point=on_point,
+                          lam_bounds=(lo - 1e-9, hi + 1e-9))
+    result.folds = [float(f) for f in branch.folds]
+    result.stopped = branch.stopped
+    key = PARAMETERS[parameter][1]
+    for a, b in zip(result.points[:-1], result.points[1:]):
+        if (a["regime"] == "bed") != (b["regime"] == "bed"):
+            result.bed_events.append((0.5 * (a[key] + b[key]),
+                                      "appears" if b["regime"] == "bed" else "vanishes"))
+    result.wall_time = time.perf_counter() - t0
+    return result

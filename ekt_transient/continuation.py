@@ -1,0 +1,200 @@
+"""Pseudo-arclength continuation of steady branches (Keller), on the banded steady
+Jacobian with one bordering row and column.
+
+A branch of the steady discrete equations R(x, lam) = 0 is followed in one parameter lam
+(the inclination in degrees, or M, or W) from a converged state.  Each step predicts along
+the unit tangent (dx/ds, dlam/ds) and corrects with Newton on the bordered system
+
+    [ R_x      R_lam ] [dx  ]     [ R                                ]
+    [ t_x^T    t_lam ] [dlam] = - [ t . (x - x_pred) + t_lam (lam - lam_pred) ]
+
+solved by a sparse LU of the band plus the border (well posed at folds, where R_x alone
+is singular).  Folds are where dlam/ds changes sign.  The norm that defines arclength
+weights each unknown by a fixed scale, so that lam and the profiles count alike.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.sparse import csc_matrix
+from scipy.sparse.linalg import splu
+
+
+def band_to_csc(ab: np.ndarray, bands: tuple[int, int], border_col: np.ndarray,
+                border_row: np.ndarray, corner: float) -> csc_matrix:
+    """The (n+1) x (n+1) bordered matrix from LAPACK band storage ``ab`` (bands (l, u)),
+    the last column ``border_col`` (n), the last row ``border_row`` (n) and ``corner``."""
+    l, u = bands
+    n = ab.shape[1]
+    rows, cols, vals = [], [], []
+    for k in range(l + u + 1):
+        offset = u - k                      # ab[k, j] = A[j - offset, j]
+        j = np.arange(max(0, offset), min(n, n + offset))
+        i = j - offset
+        rows.append(i)
+        cols.append(j)
+        vals.append(ab[k, j])
+    rows += [np.arange(n), np.full(n, n), np.array([n])]
+    cols += [np.full(n, n), np.arange(n), np.array([n])]
+    vals += [border_col, border_row, np.array([corner])]
+    return csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(n + 1, n + 1))
+
+
+@dataclass
+class BranchPoint:
+    lam: float
+    x: np.ndarray
+    dlam_ds: float
+    newton: int = 0
+
+
+@dataclass
+class Branch:
+    points: list = field(default_factory=list)
+    folds: list = field(default_factory=list)     # lam at each fold (dlam/ds = 0)
+    stopped: str = ""                             # why the trace ended
+
+
+class ArclengthSystem:
+    """The bordered Newton machinery for R(x, lam) = 0 (see the module docstring).
+
+    ``residual(x, lam) -> (R, scale)``; ``jacobian(x, lam, R) -> ab`` in band storage
+    with ``bands``; ``x_scale`` the typical size of each unknown (the arclength metric);
+    ``admissible(x, lam)`` may refuse a corrected state."""
+
+    def __init__(self, residual, jacobian, bands, x_scale, admissible=None, tol=1e-8,
+                 newton_max=12, lam_step=1e-4):
+        self.residual, self.jacobian, self.bands = residual, jacobian, bands
+        self.weight = 1.0 / (np.asarray(x_scale, dtype=float) * math.sqrt(len(x_scale)))
+        self.admissible = admissible or (lambda x, lam: True)
+        self.tol, self.newton_max, self.lam_step = tol, newton_max, lam_step
+
+    def _bordered(self, x, lam, row, corner):
+        R, scale = self.residual(x, lam)
+        ab = self.jacobian(x, lam, R)
+        R_lam = (self.residual(x, lam + self.lam_step)[0] - R) / self.lam_step
+        return R, scale, splu(band_to_csc(ab, self.bands, R_lam, row, corner))
+
+    def tangent(self, x, lam, previous=None, towards=None):
+        """Unit tangent (t_x, t_lam); oriented along ``previous``, or towards increasing
+        (``towards`` > 0) or decreasing lam at the start."""
+        n = x.size
+        if previous is None:
+            row, corner = np.zeros(n), 1.0
+        else:
+            row, corner = previous[0] * self.weight ** 2, previous[1]
+        *_, lu = self._bordered(x, lam, row, corner)
+        rhs = np.zeros(n + 1)
+        rhs[n] = 1.0
+        sol = lu.solve(rhs)
+        t_x, t_lam = sol[:n], sol[n]
+        norm = math.sqrt(float(np.sum((t_x * self.weight) ** 2)) + t_lam ** 2)
+        t_x, t_lam = t_x / norm, t_lam / norm
+        if previous is None and towards is not None and towards * t_lam < 0:
+            t_x, t_lam = -t_x, -t_lam
+        return t_x, t_lam
+
+    def correct(self, x, lam, t, ds):
+        """Newton on the bordered system from the predictor x + ds t_x, lam + ds t_lam.
+        Returns (x, lam, iterations) or None."""
+        t_x, t_lam = t
+        x_pred, lam_pred = x + ds * t_x, lam + ds * t_lam
+        xc, lc = x_pred.copy(), lam_pred
+        n = x.size
+        w2 = self.weight ** 2
+        for it in range(self.newton_max):
+            R, scale, lu = self._bordered(xc, lc, t_x * w2, t_lam)
+            if not np.all(np.isfinite(R)):
+                return None
+            g = float(np.sum(t_x * w2 * (xc - x_pred)) + t_lam * (lc - lam_pred))
+            if (float(np.max(np.abs(R) / np.maximum(scale, 1e-300))) < self.tol
+                    and abs(g) < 1e-10):
+                return (xc, lc, it) if self.admissible(xc, lc) else None
+            try:
+                delta = lu.solve(-np.concatenate([R, [g]]))
+            except RuntimeError:
+                return None
+            if not np.all(np.isfinite(delta)):
+                return None
+            # damp steps that would change ln p, ln T by more than 1
+            big = float(np.max(np.abs(delta[:n] * self.weight * math.sqrt(n))))
+            alpha = min(1.0, 1.0 / big) if big > 0 else 1.0
+            xc, lc = xc + alpha * delta[:n], lc + alpha * delta[n]
+        return None
+
+    def refine_fold(self, point, t, ds, t_next, iterations=30, tol=1e-10):
+        """lam at the fold between ``point`` (tangent t) and the point ``ds`` further on
+        (tangent t_next): regula falsi on s for dlam/ds(s) = 0, each s a corrected state."""
+        s0, f0, s1, f1 = 0.0, t[1], ds, t_next[1]
+        lam_fold = point.lam
+        for _ in range(iterations):
+            s = s1 - f1 * (s1 - s0) / (f1 - f0) if f1 != f0 else 0.5 * (s0 + s1)
+            res = self.correct(point.x, point.lam, t, s)
+            if res is None:
+                break
+            xs, lam_fold, _ = res
+            f = self.tangent(xs, lam_fold, previous=t)[1]
+            if abs(f) < tol or abs(s1 - s0) < 1e-14:
+                break
+            if (f > 0) == (f0 > 0):
+                s0, f0 = s, f
+                f1 *= 0.5 if (f > 0) == (f0 > 0) else 1.0
+            else:
+                s1, f1 = s, f
+        return lam_fold
+
+
+def trace_branch(system: ArclengthSystem, x0: np.ndarray, lam0: float, lam_end: float,
+                 ds: float = 0.5, ds_min: float = 1e-4, ds_max: float = 2.0,
+                 max_points: int = 400, on_point: Callable | None = None,
+                 stop: Callable | None = None, lam_bounds=(-math.inf, math.inf)) -> Branch:
+    """Follow R(x, lam) = 0 from the solution (x0, lam0) towards ``lam_end`` by
+    pseudo-arclength (it may pass folds and come back).  Stops on reaching ``lam_end``,
+    leaving ``lam_bounds``, after ``max_points``, when the step falls below ``ds_min``
+    (the message says where), or when ``stop(point)`` says so.  Folds are located to
+    ~1e-8 in lam (:meth:`ArclengthSystem.refine_fold`)."""
+    direction = 1.0 if lam_end >= lam0 else -1.0
+    branch = Branch()
+    t = system.tangent(x0, lam0, towards=direction)
+    point = BranchPoint(lam0, x0.copy(), t[1])
+    branch.points.append(point)
+    if on_point:
+        on_point(point)
+    while len(branch.points) < max_points:
+        lam = point.lam
+        if (lam_end - lam) * direction <= 1e-12:
+            branch.stopped = "reached the end of the requested range"
+            break
+        if not lam_bounds[0] <= lam <= lam_bounds[1]:
+            branch.stopped = f"left the range {lam_bounds} at lam = {lam:.6g}"
+            break
+        step = ds
+        if t[1] * direction > 0 and abs(t[1]) > 1e-12:   # do not overshoot lam_end
+            step = min(ds, abs((lam_end - lam) / t[1]) * (1 + 1e-9))
+        res = system.correct(point.x, lam, t, step)
+        if res is None:
+            ds *= 0.5
+            if ds < ds_min:
+                branch.stopped = f"arclength step below {ds_min:g} at lam = {lam:.6g}"
+                break
+            continue
+        xc, lc, its = res
+        t_new = system.tangent(xc, lc, previous=t)
+        if t_new[1] * t[1] < 0:
+            branch.folds.append(system.refine_fold(point, t, step, t_new))
+        t = t_new
+        point = BranchPoint(lc, xc, t_new[1], newton=its)
+        branch.points.append(point)
+        if on_point:
+            on_point(point)
+        if stop is not None and stop(point):
+            branch.stopped = "stopped by the caller"
+            break
+        ds = min(ds_max, ds * (1.5 if its <= 4 else 1.0))
+    else:
+        branch.stopped = f"{max_points} points"
+    return branch

@@ -1,0 +1,97 @@
+"""Every case solved or classified: continuation along the DEM path, the three regimes as
+answers, branches with their folds and stability."""
+import math
+
+import numpy as np
+import pytest
+from limits import LIMITS, differences
+
+from ekt_transient import paper_case, read_result
+from ekt_transient.continuation import ArclengthSystem, trace_branch
+from ekt_transient.steady import SteadyProblem, continue_in_theta, solve_steady
+
+
+def test_pseudo_arclength_passes_a_fold_and_locates_it():
+    """x^2 + lam - 1 = 0 (a fold at lam = 1, x = 0) with a second, slaved unknown: the
+    trace starts on the lower half, turns at the fold and comes back on the upper half."""
+    def residual(x, lam):
+        R = np.array([x[0] ** 2 + lam - 1.0, x[1] - 2.0 * lam])
+        return R, np.abs(R) + 1.0
+
+    def jacobian(x, lam, R):
+        ab = np.zeros((3, 2))
+        ab[1, 0], ab[1, 1] = 2.0 * x[0], 1.0
+        return ab
+
+    system = ArclengthSystem(residual, jacobian, (1, 1), np.ones(2), lam_step=1e-7)
+    branch = trace_branch(system, np.array([-math.sqrt(0.75), 0.5]), 0.25, 3.0, ds=0.3,
+                          ds_max=0.3, lam_bounds=(-1.0, 3.0))
+    assert len(branch.folds) == 1
+    assert branch.folds[0] == pytest.approx(1.0, abs=1e-6)
+    x_last = branch.points[-1].x
+    assert x_last[0] > 0.5                      # came back on the other half of the branch
+    assert all(abs(p.x[0] ** 2 + p.lam - 1) < 1e-8 for p in branch.points)
+
+
+def test_continued_state_equals_the_direct_relaxation():
+    """Where both converge, continuation in theta from a steeper slope and the direct
+    relaxation from the loose packing give the same discrete steady state."""
+    case = paper_case(25.0, 27.0, 30.0)
+    direct = solve_steady(case, cells=100)
+    assert direct.route == "relaxation"
+    problem = SteadyProblem(case, direct_column(case, 100), temperature_lag=100.0)
+    from ekt_transient.stepper import ContinuationOptions, ContinuationStats
+    x, start = continue_in_theta(problem, 27.0, ContinuationOptions(tolerance=1e-8),
+                                 ContinuationStats())
+    assert start > 27.0
+    from ekt_transient.steady import deposition_branch
+    x = deposition_branch(problem, x, ContinuationOptions(tolerance=1e-8), ContinuationStats())
+    continued = problem.to_result(x, True, ContinuationStats())
+    for key in ("delta", "h", "flux", "u_top", "s0", "p0"):
+        assert getattr(continued, key) == pytest.approx(getattr(direct, key), rel=1e-6), key
+
+
+def direct_column(case, N):
+    from ekt_transient.column import Column
+    return Column.graded(case.M, N, case.numerics.grading, math.cos(case.theta))
+
+
+def test_low_slope_is_reached_by_continuation_and_matches_the_bvp(steady_solution):
+    """(25, 24 deg, 30), one of the paper's DEM angles: the loose packing jams there; the
+    flowing state on the DEM path is found by continuation and is the BVP's."""
+    from ekt_transient.bvp import solve_bvp_case
+    r = steady_solution(25.0, 24.0, 30.0, 400)
+    assert r.regime == "bed" and r.route.startswith("continuation in theta")
+    assert r.dense_top and r.nu_h > 0.5
+    b = solve_bvp_case(paper_case(25.0, 24.0, 30.0), guess=r)
+    d = differences(r, b)
+    for key, limit in LIMITS.items():
+        assert d[key] <= limit, (key, d[key], limit)
+
+
+def test_at_rest_below_the_end_of_the_flowing_branch(tmp_path, ekt):
+    out = tmp_path / "rest.npz"
+    proc = ekt("steady", "--M", 25, "--theta", 20, "--W", 30, "--cells", 100, "-o", out,
+               "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    assert "at rest: the flowing branch for M = 25, W = 30 ends at theta = " in proc.stdout
+    r = read_result(out)
+    assert r.regime == "rest" and not r.dense_top
+    assert 21.0 < r.stats["theta_stop"] < 23.0
+    # the static pile: no motion, no agitation, hydrostatic, nu from the elastic law
+    assert np.all(r.u == 0.0) and np.all(r.T == 0.0)
+    th = math.radians(20.0)
+    np.testing.assert_allclose(r.p, math.cos(th) * (25.0 - r.m), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(r.nu, 0.587 + r.p / (0.0006 * 2.94e6), rtol=1e-12)
+    assert np.trapezoid(r.nu, r.z) == pytest.approx(25.0, rel=1e-6)
+    # ... and just above theta_stop the flow is there
+    flowing = solve_steady(paper_case(25.0, r.stats["theta_stop"] + 0.5, 30.0), cells=100)
+    assert flowing.regime == "bed" and flowing.u_top > 1.0
+
+
+@pytest.mark.slow
+def test_flowing_layer_above_a_bed_does_not_depend_on_M(steady_solution):
+    shallow, deep = steady_solution(25.0, 30.0, 30.0, 400), steady_solution(60.0, 30.0, 30.0, 400)
+    assert deep.delta > shallow.delta + 50
+    for f in (lambda r: r.flux, lambda r: r.u_top, lambda r: r.h - r.delta):
+        assert f(deep) == pytest.approx(f(shallow), rel=5e-3)
