@@ -3,32 +3,34 @@ deg until fully mobile, then the slope lowered to 30 deg) run to the flowing ste
 with an animation and a space-time diagram.  About a minute from a clean checkout.
 
     python examples/bed_formation.py [--out bed_formation] [--cells 100] [--t-end 600]
+
+Needs the package installed (``pip install -e .``); the case file is read from
+``runs/`` next to this folder.
 """
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from ekt_transient import load_case
+from ekt_transient.controller import Run, RunSettings, dem_protocol
+from ekt_transient.plotting import animate_history, spacetime_figure
 
-from ekt_transient import load_case  # noqa: E402
-from ekt_transient.controller import Run, RunSettings, dem_protocol  # noqa: E402
-from ekt_transient.plotting import animate_history, spacetime_figure  # noqa: E402
+# the case files, next to this folder (the package itself is the installed one)
+RUNS = Path(__file__).resolve().parents[1] / "runs"
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default="bed_formation")
-    ap.add_argument("--cells", type=int, default=100)
-    ap.add_argument("--t-end", type=float, default=600.0)
+    ap = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
+    ap.add_argument("--out", default="bed_formation", help="output folder (default bed_formation)")
+    ap.add_argument("--cells", type=int, default=100, help="mass cells N (default 100)")
+    ap.add_argument("--t-end", type=float, default=600.0, help="end time, units (d/g)^1/2 (default 600)")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    case = dem_protocol(load_case(ROOT / "runs" / "paper_M25_theta30_W30.toml"))
+    case = dem_protocol(load_case(RUNS / "paper_M25_theta30_W30.toml"))
     # dense output while the bed forms, sparse afterwards
     times = np.unique(np.concatenate([np.linspace(0, 60, 121), np.linspace(60, args.t_end, 40)]))
     run = Run(case, RunSettings(args.t_end, times), cells=args.cells)

@@ -2,21 +2,24 @@
 pressure jump left by the paper's literal nu-continuity, for the three paper cases.
 
     python examples/eps_sensitivity.py
+
+Needs the package installed (``pip install -e .``); the case files are read from ``runs/``
+next to this folder.  A few minutes (transient at N = 1600 and 400, nine BVPs per case).
 """
 from __future__ import annotations
 
+import argparse
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from ekt_transient import load_case
+from ekt_transient.bvp import BVPError, solve_bvp_case
+from ekt_transient.steady import solve_steady
 
-from ekt_transient import load_case  # noqa: E402
-from ekt_transient.bvp import BVPError, solve_bvp_case  # noqa: E402
-from ekt_transient.steady import solve_steady  # noqa: E402
+# the case files, next to this folder (the package itself is the installed one)
+RUNS = Path(__file__).resolve().parents[1] / "runs"
 
 CASES = ["paper_M25_theta30_W30", "paper_M25_theta25_W30", "paper_M37_theta35_W20"]
 
@@ -29,9 +32,11 @@ def row(tag, r, hydro):
             f"p(0)/(p_h+M cos) - 1 {r.p[0] / hydro - 1:+.2e}  jump {jump:+.3e}")
 
 
-def main():
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
+    ap.parse_args(argv)
     for name in CASES:
-        case = load_case(ROOT / "runs" / f"{name}.toml")
+        case = load_case(RUNS / f"{name}.toml")
         fine = solve_steady(case, cells=1600)
         guess = solve_steady(case, cells=400)
         def hydro(r, case=case):

@@ -3,35 +3,37 @@
 27 deg (the bed grows).  Under a minute from a clean checkout.
 
     python examples/tilt.py [--out tilt] [--cells 100]
+
+Needs the package installed (``pip install -e .``); the case file is read from
+``runs/`` next to this folder.
 """
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from ekt_transient import load_case
+from ekt_transient.controller import Run, RunSettings
+from ekt_transient.history import output_times
+from ekt_transient.plotting import spacetime_figure
+from ekt_transient.steady import solve_steady
 
-from ekt_transient import load_case  # noqa: E402
-from ekt_transient.controller import Run, RunSettings  # noqa: E402
-from ekt_transient.history import output_times  # noqa: E402
-from ekt_transient.plotting import spacetime_figure  # noqa: E402
-from ekt_transient.steady import solve_steady  # noqa: E402
+# the case files, next to this folder (the package itself is the installed one)
+RUNS = Path(__file__).resolve().parents[1] / "runs"
 
 SCHEDULE = [[0, 30], [10, 33], [150, 33], [160, 30], [300, 30], [310, 27], [450, 27]]
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default="tilt")
-    ap.add_argument("--cells", type=int, default=100)
+    ap = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
+    ap.add_argument("--out", default="tilt", help="output folder (default tilt)")
+    ap.add_argument("--cells", type=int, default=100, help="mass cells N (default 100)")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    case = load_case(ROOT / "runs" / "paper_M25_theta30_W30.toml")
+    case = load_case(RUNS / "paper_M25_theta30_W30.toml")
     start = solve_steady(case, cells=args.cells)
     t_end = float(SCHEDULE[-1][0])
     run = Run(case.with_schedule(SCHEDULE), RunSettings(t_end, output_times(t_end, 181)),

@@ -1,0 +1,49 @@
+"""examples/tutorial.py runs from a clean folder and its table says what the README says:
+for the paper's three cases the transient's steady state and the BVP agree."""
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+TUTORIAL = Path(__file__).resolve().parents[1] / "examples" / "tutorial.py"
+CASES = ("paper_M25_theta30_W30", "paper_M25_theta25_W30", "paper_M37_theta35_W20")
+HEADS = ("δ", "h", "p(0)", "s(0)", "u_top", "flux")
+
+
+def read_table(path):
+    """{(case, method): {column: value}} from the markdown tables of table.md."""
+    rows, header = {}, None
+    for line in path.read_text().splitlines():
+        if not line.startswith("|") or line.startswith("|---"):
+            continue
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if cells[0] == "case":
+            header = cells[2:]
+            continue
+        rows[(cells[0], cells[1])] = dict(zip(header, map(float, cells[2:])))
+    return rows
+
+
+@pytest.mark.slow
+def test_tutorial_runs_and_its_table_agrees(tmp_path, record_property):
+    start = time.monotonic()
+    done = subprocess.run([sys.executable, str(TUTORIAL), "--out", str(tmp_path)],
+                          capture_output=True, text=True, cwd=tmp_path)
+    seconds = time.monotonic() - start
+    record_property("tutorial_seconds", round(seconds, 1))
+    print(f"tutorial: {seconds:.1f} s")
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert seconds < 180, f"the tutorial took {seconds:.0f} s (budget 3 minutes)"
+    for name in ("table.md", "overview.png", "spacetime.png", "history_vs_steady.png",
+                 "history.npz"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    rows = read_table(tmp_path / "table.md")
+    for case in CASES:
+        (tr,) = [v for (c, m), v in rows.items() if c == case and m.startswith("transient")]
+        bvp = rows[(case, "BVP")]
+        assert set(tr) == set(HEADS) and set(bvp) == set(HEADS)
+        for key in ("h", "u_top", "flux"):
+            assert abs(bvp[key] / tr[key] - 1) < 0.01, (case, key, tr[key], bvp[key])
+        assert abs(bvp["δ"] - tr["δ"]) < 1.0, case   # the bed surface, to about a cell
