@@ -185,7 +185,9 @@ def trace_branch(system: ArclengthSystem, x0: np.ndarray, lam0: float, lam_end: 
         xc, lc, its = res
         t_new = system.tangent(xc, lc, previous=t)
         if t_new[1] * t[1] < 0:
-            branch.folds.append(system.refine_fold(point, t, step, t_new))
+            fold = system.refine_fold(point, t, step, t_new)
+            if not any(abs(fold - f) < 1e-6 * max(1.0, abs(f)) for f in branch.folds):
+                branch.folds.append(fold)
         t = t_new
         point = BranchPoint(lc, xc, t_new[1], newton=its)
         branch.points.append(point)

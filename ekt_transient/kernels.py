@@ -28,8 +28,8 @@ from .column import STEADY, TRANSIENT
 
 # the kernel parameter vector: one record of names; the index constants below follow it
 PARAM_NAMES = ("e", "eps", "kn", "nu_c", "a_el", "mu", "C", "W", "sin", "cos", "c_s", "tan",
-               "eta_n_max")
-(E, EPS, KN, NUC, AEL, MU, CW, WALL, SIN, COS, CS, TAN, ETA_N_MAX) = range(len(PARAM_NAMES))
+               "eta_n_max", "top_hint")
+(E, EPS, KN, NUC, AEL, MU, CW, WALL, SIN, COS, CS, TAN, ETA_N_MAX, TOP_HINT) = range(len(PARAM_NAMES))
 NPARAM = len(PARAM_NAMES)
 # diagnostics per cell, per face and of the top, filled by column_terms
 CELL_DIAGNOSTICS = ("dz", "p", "gamma", "production", "phi", "wall_force", "nu", "eta")
@@ -66,6 +66,7 @@ def make_params(material, theta: float, W: float, eta_n_max: float = 1e300) -> n
     prm[SIN], prm[COS], prm[TAN] = math.sin(theta), math.cos(theta), math.tan(theta)
     prm[CS] = cl.singular_constant(prm[E], prm[KN], prm[NUC])
     prm[ETA_N_MAX] = eta_n_max
+    prm[TOP_HINT] = math.nan
     return prm
 
 
@@ -156,12 +157,38 @@ def top_temperature(T1, T2, lnG1, lnG2, d1, d2, prm):
         fb = top_flux_mismatch(b, T1, T2, lnG1, lnG2, d1, d2, prm)
     if fa * fb > 0.0:
         return math.nan     # no root: the top condition fails, and so does the residual
+    return math.exp(illinois(a, fa, b, fb, T1, T2, lnG1, lnG2, d1, d2, prm))
+
+
+@njit(cache=True)
+def top_temperature_near(ln_hint, T1, T2, lnG1, lnG2, d1, d2, prm):
+    """The root of the top flux condition nearest to a given ln T_h (prm[TOP_HINT]): for
+    linearising about a steady state whose T_h is not the root top_temperature would pick
+    (a dense top past the turn of the falling root, see column_terms); NaN without one."""
+    width = 1e-3
+    fh = top_flux_mismatch(ln_hint, T1, T2, lnG1, lnG2, d1, d2, prm)
+    for _ in range(12):
+        a, b = ln_hint - width, ln_hint + width
+        fa = top_flux_mismatch(a, T1, T2, lnG1, lnG2, d1, d2, prm)
+        fb = top_flux_mismatch(b, T1, T2, lnG1, lnG2, d1, d2, prm)
+        if fa * fh <= 0.0:
+            return math.exp(illinois(a, fa, ln_hint, fh, T1, T2, lnG1, lnG2, d1, d2, prm))
+        if fb * fh <= 0.0:
+            return math.exp(illinois(ln_hint, fh, b, fb, T1, T2, lnG1, lnG2, d1, d2, prm))
+        width *= 2.0
+    return math.nan
+
+
+@njit(cache=True)
+def illinois(a, fa, b, fb, T1, T2, lnG1, lnG2, d1, d2, prm):
+    """Root in ln T_h of top_flux_mismatch on a bracket [a, b] (fa fb <= 0)."""
     side = 0
+    c = 0.5 * (a + b)
     for _ in range(300):
         c = (a * fb - b * fa) / (fb - fa) if fb != fa else 0.5 * (a + b)
         fc = top_flux_mismatch(c, T1, T2, lnG1, lnG2, d1, d2, prm)
         if fc == 0.0:
-            return math.exp(c)
+            return c
         if (fc > 0.0) == (fa > 0.0):
             a, fa = c, fc
             if side == -1:
@@ -174,7 +201,7 @@ def top_temperature(T1, T2, lnG1, lnG2, d1, d2, prm):
             side = 1
         if abs(b - a) < 1e-14 * (1.0 + abs(c)):
             break
-    return math.exp(0.5 * (a + b))
+    return 0.5 * (a + b)
 
 
 @njit(cache=True)
@@ -217,7 +244,10 @@ def column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, T_h_given=math.na
     d1 = 0.5 * dz[N - 1]
     d2 = dz[N - 1] + 0.5 * dz[N - 2]
     if math.isnan(T_h_given):
-        T_h = top_temperature(T1, T2, lnG1, lnG2, d1, d2, prm)
+        if math.isnan(prm[TOP_HINT]):
+            T_h = top_temperature(T1, T2, lnG1, lnG2, d1, d2, prm)
+        else:
+            T_h = top_temperature_near(math.log(prm[TOP_HINT]), T1, T2, lnG1, lnG2, d1, d2, prm)
         top[TOP_F] = 0.0
     else:
         T_h = T_h_given
