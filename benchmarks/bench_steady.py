@@ -3,11 +3,18 @@
 Reports, per N, the median wall time of 5 warm runs (Numba cache warm), pseudo-steps and
 Newton iterations (all grid levels), the average time per Newton iteration over the run
 (grid sequencing puts most iterations on the coarse levels), the median cost of one Newton
-iteration at N itself (residual + coloured Jacobian + banded solve) and that per cell, and
-once the cold-start time of the CLI with an empty Numba cache.  Timings are not tests: this
-machine is shared; ratios from one run are what to compare.
+iteration at N itself and that per cell; then the split of one Newton iteration at N as
+the stepper does it (the Jacobian, which evaluates the residual with it; the residual of
+the line-search trial; the banded solve, ``scipy.linalg.solve_banded``; the rest, Python
+overhead: pseudo-time masses, the step limit, the norms), the cost of the exact Jacobian in
+residual evaluations ((fused call - residual) / residual) and, for comparison, of the
+coloured finite-difference one; and once the cold-start time of the CLI with an empty Numba
+cache.  ``--jacobian fd`` runs the solves with the finite-difference Jacobian instead (the
+before/after comparison).  Timings are not tests: this machine is shared; ratios from one
+run are what to compare.
 
     python benchmarks/bench_steady.py [--repeat 5] [--cells 100 200 400 800 1600] [--cold]
+                                      [--jacobian exact|fd]
 """
 from __future__ import annotations
 
@@ -19,6 +26,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -44,28 +53,92 @@ def bvp_time(case, repeat):
     return statistics.median(alone), statistics.median(total)
 
 
-def newton_iteration_cost(case, N, repeat=20):
-    """Median time of one Newton iteration at N (residual, coloured Jacobian, banded
-    solve) on the steady state: what one pseudo-step costs on the finest level."""
+def steady_problem_and_state(case, N):
+    """The steady problem at N and its converged state vector."""
     import math
 
-    from scipy.linalg import solve_banded
-
-    from ekt_transient.column import Column, pack
+    from ekt_transient.column import STEADY, Column
     from ekt_transient.steady import SteadyProblem
 
     r = solve_steady(case, cells=N)
-    prob = SteadyProblem(case, Column.graded(case.M, N, case.numerics.grading, math.cos(case.theta)))
-    x = pack(r.p[1:-1], r.T[1:-1], r.u[1:-1])
+    prob = SteadyProblem(case, Column.graded(case.M, N, case.numerics.grading, math.cos(case.theta)),
+                         temperature_lag=100.0)
+    extra = {"ln_T_h": math.log(r.T[-1])} if "ln_T_h" in STEADY.extras else {}
+    x = STEADY.pack(N, ln_p=np.log(r.p[1:-1]), ln_T=np.log(r.T[1:-1]), u=r.u[1:-1], **extra)
+    return prob, x
+
+
+def median_time(fn, repeat):
+    fn()
     times = []
     for _ in range(repeat):
         t = time.perf_counter()
-        R, _ = prob.residual(x)
-        ab = prob.jacobian(x, R)
-        ab[5, :] += prob.mass(x)
-        solve_banded((5, 5), ab, R, check_finite=False)
+        fn()
         times.append(time.perf_counter() - t)
     return statistics.median(times)
+
+
+def newton_iteration_split(case, N, repeat=40):
+    """Median times (s) at N of one Newton iteration as ``stepper.pseudo_transient`` does
+    it, on the steady state, and its parts: the Jacobian (problem.jacobian, which evaluates
+    the residual with it), the residual of the line-search trial, the banded solve and the
+    rest; plus the Jacobian's cost in residual evaluations (exact and finite-difference)."""
+    from scipy.linalg import solve_banded
+
+    from ekt_transient import jacobian, kernels
+    from ekt_transient.stepper import scaled_norms
+
+    prob, x = steady_problem_and_state(case, N)
+    l, u = prob.bands
+    nvar = prob.layout.n
+    R, scale = prob.residual(x)
+    cell = np.empty((N, kernels.NDIAG_CELL))
+    face = np.empty((N + 1, kernels.NDIAG_FACE))
+    top = np.empty(kernels.NTOP)
+    ab = prob.jacobian(x, R)
+    Rw, sw = np.empty_like(R), np.empty_like(R)
+
+    def one_iteration():
+        abi = prob.jacobian(x, R)
+        d = prob.mass(x)
+        abi = -abi
+        abi[u, :] += d / 1.0
+        dx = solve_banded((l, u), abi, R, check_finite=False)
+        dx = prob.limit(x, dx, 1.0)
+        x_new = x + 1e-12 * dx
+        R_new, scale_new = prob.residual(x_new)
+        scaled_norms(R_new, scale_new, nvar)
+        prob.admissible(x_new)
+
+    t_res = median_time(lambda: prob.residual(x), repeat)
+    t_jac = median_time(lambda: prob.jacobian(x, R), repeat)
+    t_solve = median_time(lambda: solve_banded((l, u), -ab, R, check_finite=False), repeat)
+    t_iter = median_time(one_iteration, repeat)
+    t_kernel = median_time(lambda: kernels.evaluate(x, prob.dm, prob.mc, prob.M, prob.prm, Rw, sw,
+                                                    cell, face, top), repeat)
+    t_fused = median_time(lambda: jacobian.steady_residual_jacobian(
+        x, prob.dm, prob.mc, prob.M, prob.prm, Rw, sw, cell, face, top, ab), repeat)
+    t_fd = median_time(lambda: kernels.steady_jacobian_fd(x, prob.dm, prob.mc, prob.M, prob.prm,
+                                                          R, ab), max(5, repeat // 4))
+    return dict(iteration=t_iter, jacobian=t_jac, residual=t_res, solve=t_solve,
+                overhead=t_iter - t_jac - t_res - t_solve,
+                exact_cost=(t_fused - t_kernel) / t_kernel, fd_cost=t_fd / t_kernel)
+
+
+def use_fd_jacobian():
+    """Make SteadyProblem use the coloured finite-difference Jacobian (the before case)."""
+    from ekt_transient import kernels
+    from ekt_transient.steady import SteadyProblem
+
+    def jacobian_fd(self, x, R):
+        l, u = self.bands
+        ab = np.empty((l + u + 1, x.size))
+        kernels.steady_jacobian_fd(x, self.dm, self.mc, self.M, self.prm, R, ab)
+        return ab
+
+    SteadyProblem.jacobian = jacobian_fd
+    if hasattr(SteadyProblem, "residual_and_jacobian"):   # the stepper would use it
+        del SteadyProblem.residual_and_jacobian
 
 
 def main(argv=None):
@@ -73,11 +146,18 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--cells", type=int, nargs="+", default=[100, 200, 400, 800, 1600])
     ap.add_argument("--cold", action="store_true", help="also time a cold start (empty cache)")
+    ap.add_argument("--jacobian", choices=("exact", "fd"), default="exact",
+                    help="Jacobian of the solves: exact (the package's) or finite differences")
+    ap.add_argument("--no-bvp", action="store_true", help="skip the BVP timing")
     args = ap.parse_args(argv)
+    if args.jacobian == "fd":
+        use_fd_jacobian()
     case = paper_case(25.0, 30.0, 30.0)
     solve_steady(case, cells=50)  # warm the Numba cache and the process
+    print(f"solves with the {args.jacobian} Jacobian")
     print(f"{'N':>6} {'median s':>9} {'min s':>8} {'steps':>6} {'Newton':>7} "
           f"{'ms/Newton(avg)':>14} {'ms/Newton@N':>11} {'us/cell':>8}")
+    splits = {}
     for N in args.cells:
         times, last = [], None
         for _ in range(args.repeat):
@@ -86,12 +166,22 @@ def main(argv=None):
             times.append(time.perf_counter() - t)
         med = statistics.median(times)
         newton = last.stats["newton_iterations"]
-        at_n = newton_iteration_cost(case, N)
+        splits[N] = sp = newton_iteration_split(case, N)
         print(f"{N:>6} {med:>9.3f} {min(times):>8.3f} {last.stats['steps']:>6} {newton:>7} "
-              f"{1e3 * med / newton:>14.3f} {1e3 * at_n:>11.3f} {1e6 * at_n / N:>8.2f}")
-    alone, total = bvp_time(case, args.repeat)
-    print(f"BVP (solve_bvp, tol 1e-6) median s: {alone:.3f} from a given guess, "
-          f"{total:.3f} including its default guess (ekt steady at N = 400)")
+              f"{1e3 * med / newton:>14.3f} {1e3 * sp['iteration']:>11.3f} "
+              f"{1e6 * sp['iteration'] / N:>8.2f}")
+    print(f"\none Newton iteration at N (ms; {args.jacobian} Jacobian); Jacobian cost in residual "
+          "evaluations, exact and finite-difference")
+    print(f"{'N':>6} {'iteration':>9} {'Jacobian':>9} {'residual':>9} {'solve':>7} {'rest':>7} "
+          f"{'exact J/R':>9} {'FD J/R':>7}")
+    for N, sp in splits.items():
+        print(f"{N:>6} {1e3 * sp['iteration']:>9.3f} {1e3 * sp['jacobian']:>9.3f} "
+              f"{1e3 * sp['residual']:>9.3f} {1e3 * sp['solve']:>7.3f} {1e3 * sp['overhead']:>7.3f} "
+              f"{sp['exact_cost']:>9.2f} {sp['fd_cost']:>7.2f}")
+    if not args.no_bvp:
+        alone, total = bvp_time(case, args.repeat)
+        print(f"BVP (solve_bvp, tol 1e-6) median s: {alone:.3f} from a given guess, "
+              f"{total:.3f} including its default guess (ekt steady at N = 400)")
     if args.cold:
         with tempfile.TemporaryDirectory() as cache:
             env = dict(os.environ, NUMBA_CACHE_DIR=cache)

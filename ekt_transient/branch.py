@@ -129,6 +129,8 @@ def rightmost_eigenvalue(case: Case, problem: SteadyProblem, x) -> float:
     for j in range(n):
         lo, hi = max(0, j - u), min(n, j + l + 1)
         J[lo:hi, j] = ab[u + np.arange(lo, hi) - j, j]
+    if not np.all(np.isfinite(J)):
+        return math.nan     # the physical-time problem is not defined here: stability unknown
     return float(np.max(np.linalg.eigvals(J).real))
 
 
@@ -146,7 +148,8 @@ def point_record(case: Case, problem: SteadyProblem, x, parameter, value, stabil
                T_base=profile.T_base, regime=profile.regime)
     if stability:
         lam = rightmost_eigenvalue(case, problem, x)
-        rec.update(stable=float(lam < 0.0), rightmost_eigenvalue=lam)
+        rec.update(stable=float(lam < 0.0) if math.isfinite(lam) else math.nan,
+                   rightmost_eigenvalue=lam)
     else:
         rec.update(stable=math.nan, rightmost_eigenvalue=math.nan)
     return rec

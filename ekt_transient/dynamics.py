@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from . import kernels
+from . import jacobian, kernels
 from .case import Case
 from .column import TRANSIENT, Column
 from .io import Profile
@@ -53,9 +53,12 @@ class TransientProblem(ColumnProblem):
         return f
 
     def jacobian(self, y, f):
+        """df/dy in band storage with ``bands``: exact (``jacobian.dynamic_rhs_jacobian``,
+        which evaluates f with it; ``f`` is not needed; ``kernels.dynamic_jacobian_fd`` is
+        the finite-difference oracle of tests/test_jacobian.py)."""
         l, u = self.bands
         ab = np.empty((l + u + 1, y.size))
-        kernels.dynamic_jacobian_fd(y, self.dm, self.mc, self.M, self.prm, f, ab)
+        jacobian.dynamic_rhs_jacobian(y, self.dm, self.mc, self.M, self.prm, np.empty_like(y), ab)
         return ab
 
     def error_weights(self, y, rtol):

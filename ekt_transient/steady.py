@@ -11,12 +11,14 @@ from dataclasses import replace
 
 import numpy as np
 
-from . import kernels
+from . import jacobian, kernels
 from .case import Case
 from .column import STEADY, Column, pack, unpack
 from .io import Profile
 from .problem import ColumnProblem
 from .stepper import ContinuationOptions, ContinuationStats, ConvergenceError, StallError, pseudo_transient
+
+T_FLOOR = 1e-250   # deep cold beds reach T ~ 1e-30 and below (T falls e-fold per ~1.4 d)
 
 
 class SteadyProblem(ColumnProblem):
@@ -51,10 +53,25 @@ class SteadyProblem(ColumnProblem):
         return R, scale, cell_diag, face_diag, top
 
     def jacobian(self, x, R):
+        """dR/dx in band storage with ``bands``: exact, from :meth:`residual_and_jacobian`
+        (``R`` is not needed; ``kernels.steady_jacobian_fd`` is the finite-difference
+        oracle of tests/test_jacobian.py)."""
+        return self.residual_and_jacobian(x)[2]
+
+    def residual_and_jacobian(self, x):
+        """(R, scale, ab): the residual and its scale, bit-identical to :meth:`residual`,
+        and the exact banded Jacobian, from one fused call
+        (``jacobian.steady_residual_jacobian``); R = NaN (ab = 0) outside the domain."""
+        n = x.size
+        R, scale = np.empty(n), np.empty(n)
+        cell_diag = np.empty((self.N, kernels.NDIAG_CELL))
+        face_diag = np.empty((self.N + 1, kernels.NDIAG_FACE))
+        top = np.empty(kernels.NTOP)
         l, u = self.bands
-        ab = np.empty((l + u + 1, x.size))
-        kernels.steady_jacobian_fd(x, self.dm, self.mc, self.M, self.prm, R, ab)
-        return ab
+        ab = np.empty((l + u + 1, n))
+        jacobian.steady_residual_jacobian(x, self.dm, self.mc, self.M, self.prm, R, scale,
+                                          cell_diag, face_diag, top, ab)
+        return R, scale, ab
 
     def mass(self, x):
         """Pseudo-time mass per row: 0 for the constraints (z-momentum, top condition)."""
@@ -74,12 +91,12 @@ class SteadyProblem(ColumnProblem):
         return dx
 
     def admissible(self, x):
-        """T within (1e-30, 1e6) in every cell, and a collisional top: nu_h < nu_c by the
+        """T within (T_FLOOR, 1e6) in every cell, and a collisional top: nu_h < nu_c by the
         top condition (3.12) (a top at nu_c is where the flowing branch ends)."""
         T = np.exp(STEADY.view(x, "ln_T"))
         T_h = float(np.exp(STEADY.view(x, "ln_T_h")[0]))
         nu_h = kernels.top_state(T_h, self.prm)[0]
-        return bool(np.all(T < 1e6) and np.all(T > 1e-30) and nu_h < self.prm[kernels.NUC])
+        return bool(np.all(T < 1e6) and np.all(T > T_FLOOR) and nu_h < self.prm[kernels.NUC])
 
     def describe(self, row):
         return STEADY.describe(row, self.N)
@@ -370,6 +387,69 @@ def solve_steady(case: Case, cells: int | None = None, progress=None, options=No
     levels = coarse_levels(N) if sequencing else [N]
     total = ContinuationStats()
     start = time.perf_counter()
+    try:
+        return relax_and_sequence(case, levels, opts, total, start, progress, temperature_lag,
+                                  deposition, routes)
+    except ConvergenceError as first:
+        if not routes or case.M <= SHALLOW_HOLDUP:
+            raise
+        reason = first
+    # a deep, cold bed: the flowing layer does not depend on M (docs/model.md), so a
+    # shallower column's state with its bed extended downwards starts next to the solution
+    shallow_case = case.with_overrides(**{"case.mass_holdup": SHALLOW_HOLDUP})
+    try:
+        shallow = solve_steady(shallow_case, cells=levels[-1], progress=progress,
+                               options=options, temperature_lag=temperature_lag,
+                               sequencing=sequencing, deposition=False)
+    except ConvergenceError:
+        raise reason from None
+    if shallow.regime != "bed":
+        raise reason
+    # on the finest level directly: the extension is close everywhere but at the base
+    problem = SteadyProblem(case, Column.graded(case.M, levels[-1], case.numerics.grading,
+                                                math.cos(case.theta)),
+                            temperature_lag=temperature_lag)
+    x0 = extended_bed(shallow, problem)
+    x = relax(problem, x0, replace(opts, dtau0=opts.dtau_refined), total, progress)
+    return sequence(case, problem, x, levels[-1:], opts, total, start, progress,
+                    temperature_lag, deposition,
+                    f"continuation in M from {SHALLOW_HOLDUP:g} (bed extended)")
+
+
+SHALLOW_HOLDUP = 30.0    # deep beds start from this hold-up's state, its bed extended
+
+
+def extended_bed(shallow: Profile, problem: SteadyProblem):
+    """A start for a deeper column: the shallow state as a function of the mass above a
+    point (the flowing layer and the top of the bed), and below it the bed continued with
+    ln T and ln u linear in that mass (fitted over the shallow bed away from the base,
+    where the no-flux condition bends the profiles); p hydrostatic."""
+    depth_s = shallow.M - np.asarray(shallow.m)          # mass above, from 0 (top) to M_s
+    depth = problem.M - problem.mc
+    keep = depth_s <= shallow.M - BASE_LAYER_MASS
+    fit = (depth_s > shallow.M - BASE_LAYER_MASS - FIT_MASS) & keep
+    lnT_s, lnu_s = np.log(shallow.T), np.log(np.maximum(shallow.u, 1e-300))
+    slope_T = np.polyfit(depth_s[fit], lnT_s[fit], 1)[0]
+    slope_u = np.polyfit(depth_s[fit], lnu_s[fit], 1)[0]
+    edge = shallow.M - BASE_LAYER_MASS
+    order = np.argsort(depth_s[keep])
+    d_k, T_k, u_k = depth_s[keep][order], lnT_s[keep][order], lnu_s[keep][order]
+    lnT = np.where(depth <= edge, np.interp(depth, d_k, T_k),
+                   np.interp(edge, d_k, T_k) + slope_T * (depth - edge))
+    lnu = np.where(depth <= edge, np.interp(depth, d_k, u_k),
+                   np.interp(edge, d_k, u_k) + slope_u * (depth - edge))
+    p = shallow.p_h + problem.prm[kernels.COS] * depth
+    return pack(p, np.exp(lnT), np.exp(lnu), float(shallow.T[-1]))
+
+
+BASE_LAYER_MASS = 4.0    # the part of a bed next to the base that the base bends
+FIT_MASS = 4.0           # ... and the part above it the extrapolation is fitted over
+
+
+def relax_and_sequence(case, levels, opts, total, start, progress, temperature_lag,
+                       deposition, routes) -> Profile:
+    """The direct route (loose packing, else continuation in theta, else the column at
+    rest) on the coarsest level, then :func:`sequence`."""
     problem = SteadyProblem(case, Column.graded(case.M, levels[0], case.numerics.grading,
                                                 math.cos(case.theta)),
                             temperature_lag=temperature_lag)
@@ -385,12 +465,20 @@ def solve_steady(case: Case, cells: int | None = None, progress=None, options=No
             x, theta_start = continue_in_theta(problem, case.theta_deg, opts, total, progress)
         except BranchEnd as end:
             total.wall_time = time.perf_counter() - start
-            return rest_result(case, N, end.theta_stop, total,
+            return rest_result(case, levels[-1], end.theta_stop, total,
                                route=f"continuation in theta: branch ends at {end.theta_stop:.2f} deg")
         except ConvergenceError as exc:
             raise ConvergenceError(f"{direct}; continuation in theta: {exc}",
                                    exc.report or direct.report) from None
         route = f"continuation in theta from {theta_start:g} deg"
+    return sequence(case, problem, x, levels, opts, total, start, progress, temperature_lag,
+                    deposition, route)
+
+
+def sequence(case, problem, x, levels, opts, total, start, progress, temperature_lag,
+             deposition, route) -> Profile:
+    """Carry a converged coarse state up through the finer levels, apply the deposition
+    rule, and make the result."""
     for n in levels[1:]:
         fine = SteadyProblem(case, Column.graded(case.M, n, case.numerics.grading,
                                                  math.cos(case.theta)),
@@ -405,6 +493,7 @@ def solve_steady(case: Case, cells: int | None = None, progress=None, options=No
     result = problem.to_result(x, True, total, label=case.name, route=route)
     result.stats["levels"] = len(levels)
     result.stats["regime_trials"] = total.regime_trials
+    result.stats["route"] = route
     return result
 
 

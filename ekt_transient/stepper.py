@@ -129,6 +129,17 @@ def scaled_norms(R, scale, groups, floor=1e-3):
     return float(np.max(scaled)), float(np.sqrt(np.mean((R / total) ** 2)))
 
 
+def scale_rows(ab, bands, weight):
+    """Multiply row i of the band-stored matrix ``ab`` by weight[i], in place."""
+    l, u = bands
+    n = ab.shape[1]
+    j = np.arange(n)
+    for k in range(l + u + 1):
+        i = j + k - u
+        valid = (i >= 0) & (i < n)
+        ab[k, valid] *= weight[i[valid]]
+
+
 def worst_report(problem, R, scale, x):
     scaled = np.abs(R) / np.maximum(scale, 1e-300)
     scaled = np.where(np.isfinite(scaled), scaled, np.inf)
@@ -153,6 +164,11 @@ def pseudo_transient(problem: PseudoTimeProblem, x0, options: ContinuationOption
     tau = 0.0
     cuts = 0
     l, u = problem.bands
+    # a problem that evaluates its residual and exact Jacobian in one call (jacobian.py)
+    # has the line-search trials evaluated so: the accepted trial's Jacobian is the next
+    # iteration's, one residual evaluation less per iteration (the iterates are the same)
+    fused = getattr(problem, "residual_and_jacobian", None)
+    ab_next = None
     best, best_step = rmax, 0
     while rmax > options.tolerance:
         if options.stall_steps and stats.steps - best_step > options.stall_steps:
@@ -167,12 +183,18 @@ def pseudo_transient(problem: PseudoTimeProblem, x0, options: ContinuationOption
                 f"no steady state after {stats.steps} pseudo-steps (tau = {tau:.3g}): residual "
                 f"{rmax:.3g} > {options.tolerance:g}, worst in {rep['equation']} at cell {rep['cell']}",
                 rep)
-        ab = problem.jacobian(x, R)
+        ab = problem.jacobian(x, R) if ab_next is None else ab_next
+        ab_next = None
         d = problem.mass(x)
         ab = -ab
         ab[u, :] += d / dtau
+        # equilibrate the rows by their scales: in a deep cold bed the energy rows' terms
+        # are ~1e-30 while the same columns (ln T) carry ~1e17 in the x-momentum rows, and
+        # unscaled pivoting would lose the energy equation in round-off
+        weight = 1.0 / np.maximum(scale, 1e-300)
+        scale_rows(ab, (l, u), weight)
         try:
-            dx = solve_banded((l, u), ab, R, check_finite=False)
+            dx = solve_banded((l, u), ab, R * weight, check_finite=False)
         except (np.linalg.LinAlgError, ValueError):
             dx = None
         ok = dx is not None and np.all(np.isfinite(dx))
@@ -184,18 +206,21 @@ def pseudo_transient(problem: PseudoTimeProblem, x0, options: ContinuationOption
             full = None
             for _ in range(options.line_search + 1):
                 x_new = x + alpha * dx
-                R_new, scale_new = problem.residual(x_new)
+                if fused is None:
+                    (R_new, scale_new), ab_new = problem.residual(x_new), None
+                else:
+                    R_new, scale_new, ab_new = fused(x_new)
                 rmax_new, rnorm_new = scaled_norms(R_new, scale_new, groups)
                 ok = bool(np.isfinite(rnorm_new)) and problem.admissible(x_new)
                 if full is None:
-                    full = (ok, x_new, R_new, scale_new, rmax_new, rnorm_new)
+                    full = (ok, x_new, R_new, scale_new, rmax_new, rnorm_new, ab_new)
                 if ok and rnorm_new < (1.0 - 1e-4 * alpha) * rnorm:
                     break
                 alpha *= 0.5
             else:
                 # no decrease: the full step is still a faithful pseudo-time step while
                 # dtau is small (the residual may rise on the way), otherwise cut dtau
-                ok, x_new, R_new, scale_new, rmax_new, rnorm_new = full
+                ok, x_new, R_new, scale_new, rmax_new, rnorm_new, ab_new = full
                 ok = ok and dtau < options.dtau_trust
         stats.newton_iterations += 1
         if not ok:
@@ -216,6 +241,7 @@ def pseudo_transient(problem: PseudoTimeProblem, x0, options: ContinuationOption
         factor = min(options.growth, max(options.min_growth if ratio > 0.7 else 0.5, ratio))
         dtau = min(options.dtau_max, dtau * factor)
         x, R, scale, rmax, rnorm = x_new, R_new, scale_new, rmax_new, rnorm_new
+        ab_next = ab_new
         stats.steps += 1
         stats.history.append((tau, dtau, rmax))
         if rmax < options.stall_factor * best:

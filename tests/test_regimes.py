@@ -57,11 +57,11 @@ def direct_column(case, N):
 
 
 def test_low_slope_is_reached_by_continuation_and_matches_the_bvp(steady_solution):
-    """(25, 24 deg, 30), one of the paper's DEM angles: the loose packing jams there; the
-    flowing state on the DEM path is found by continuation and is the BVP's."""
+    """(25, 24 deg, 30), one of the paper's DEM angles, with a dense top: the flowing
+    state on the DEM path (found directly or by continuation) is the BVP's."""
     from ekt_transient.bvp import solve_bvp_case
     r = steady_solution(25.0, 24.0, 30.0, 400)
-    assert r.regime == "bed" and r.route.startswith("continuation in theta")
+    assert r.regime == "bed" and r.u_top > 1.0
     assert r.dense_top and r.nu_h > 0.5
     b = solve_bvp_case(paper_case(25.0, 24.0, 30.0), guess=r)
     d = differences(r, b)

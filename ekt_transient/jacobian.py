@@ -1,0 +1,487 @@
+"""Exact banded Jacobians of the steady residual and of the physical-time right-hand side,
+fused with the residual in one Numba call.
+
+Design: the derivatives are derived by hand, by the local chain rule of the stencil, not by
+forward-mode dual numbers.  Every quantity of ``kernels.column_terms`` is local: a cell's
+closures depend on its own (nu, T, u), a face's fluxes on its two cells, a cell's sources
+(collisional fraction phi, the shear rate in L) on three cells, and the top state on the
+two top cells.  So the Jacobian is assembled from a few partial derivatives per cell and
+per face in one O(N) sweep, in the basis q = (ln nu, ln T, u) of each cell, and then mapped
+to the unknowns of the problem (``column.STEADY``: nu from the equation of state;
+``column.TRANSIENT``: q plus v).  Dual numbers were rejected because
+
+* the kernels are scalar float code that may not change: duals would need a second, generic
+  copy of the residual (a Numba struct type or tuples), much larger to compile;
+* colouring is still needed with one-direction duals (9 or 12 dual evaluations, each
+  costlier than a residual), and multi-direction duals carry 9-12 derivatives through every
+  operation: both cost far more than the ~1-2 residual evaluations of the local chain rule;
+* the residual contains iterations (the inversion of the equation of state, the Illinois
+  root of the top flux condition in physical time, the Newton steps of nu_s(T)).
+  Derivatives carried through bisection or secant-bisection steps are not derivatives of
+  the root; here every implicit piece is differentiated by the implicit function theorem
+  at its solution: dnu/dln p = p / P_nu and dnu/dln T = -T P_T / P_nu (on the branch of the
+  state, the bed branch being linear), dln T_h/dq = -F_q / F_lnTh for the top flux
+  mismatch F (physical time; in the steady problem ln T_h is an unknown of
+  ``column.STEADY.extras`` and F its equation, so F_q and F_lnTh are that row), and
+  dnu_s/dT = -G_s / (2 T G_nu(nu_s)).
+
+Numba's compile time (the cold start) grows with the number of branches and array stores
+far more than with arithmetic: the kernels use flat work arrays, one loop over a cell's two
+faces, and 0/1 masks instead of conditional expressions where both sides are finite.
+
+The residual and its scale and diagnostics come from ``kernels.evaluate`` (steady), so R
+is bit-identical to it.  ``dynamic_rhs`` does not return its diagnostics, and calling it and
+``column_terms`` both would double the residual's cost, so :func:`dynamic_rhs_jacobian`
+calls ``kernels.column_terms`` and repeats the short assembly of ``kernels.dynamic_rhs``
+expression for expression (tests/test_jacobian.py checks that f is bit-identical).
+
+Non-smooth points (kinks) take the one-sided derivative of the branch whose value is taken,
+which is what a finite difference sees away from the kink: L = max(1, f0 |u'| / w) (0 on
+L = 1, on the other branch d|du|/d du = sign(du) with sign(0) = +1); phi = clip(., 0, 1)
+(0 when clipped, also at exactly 0 or 1); the cap min(nu, nu_s(T)) (the nu branch on a
+tie); |dnu| in phi (sign(0) = +1); the regime switch at nu_c (closures of the cell's
+regime); the wall friction mu (1 - exp(-C|u|/w)) sign(u) (its u-derivative mu C/w
+exp(-C|u|/w) is continuous); the clamp of nu_s at nu_c - SINGULAR_GAP_MIN (derivative 0);
+``nua != nub`` at a face (the residual skips the nu'-flux term when it is 0; its
+derivative vanishes only where both cells are capped).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from . import closures as cl
+from . import kernels as k
+from .kernels import (
+    AEL,
+    COS,
+    CS,
+    CW,
+    DZ,
+    EPS,
+    ETA,
+    ETA_N_MAX,
+    KN,
+    MU,
+    NS,
+    NT,
+    NUC,
+    NUCELL,
+    PCELL,
+    PHI,
+    QFACE,
+    S_LNP,
+    S_LNT,
+    S_U,
+    SFACE,
+    SIN,
+    T_LNNU,
+    T_LNT,
+    T_U,
+    T_V,
+    TAN,
+    TOP_PH,
+    TOP_TH,
+    WALL,
+    WORK,
+    E,
+)
+
+# unknowns of the column as a whole after the cells (ln T_h of the steady problem)
+NS_EXTRA = getattr(k, "NS_EXTRA", 0)
+# the unknowns of a cell in the basis q = (ln nu, ln T, u) (and v) of the Jacobians
+SQ = (S_LNP, S_LNT, S_U)
+TQ = (T_LNNU, T_LNT, T_U, T_V)
+
+
+@njit(cache=True)
+def terms_jacobian(nu, T, u, dm, prm, cell_diag, face_diag, top, th_free, dE, dX, dP, dEta, dph,
+                   dtop):
+    """Derivatives of ``kernels.column_terms`` (evaluated at nu, T, u with these
+    diagnostics) in the basis q = (ln nu, ln T, u) of each cell.  All arrays are flat:
+
+    dE[9 i + 3 k + v], dX[9 i + 3 k + v]: the energy balance E_i = -(Q_{i+1/2} - Q_{i-1/2})
+    + PROD_i - GAMMA_i and the shear balance X_i = s_{i+1/2} - s_{i-1/2} - WALLF_i with
+    respect to q_v of cell i - 1 + k; dP[3 i + v], dEta[3 i + v]: the cell pressure and
+    viscosity with respect to q_v of cell i (v = 2, u: 0); dph[2 s + v]: p_h with respect to
+    (ln nu, ln T) of cell N - 2 + s.
+
+    The top temperature is either the root of the top flux condition F = 0 (``th_free``
+    False: physical time; T_h then depends on the two top cells, by the implicit function
+    theorem) or an unknown of its own (True: the steady problem with ln T_h in
+    ``column.STEADY.extras``).  dtop: dE_{N-1}, dX_{N-1}, p_h and F with respect to ln T_h,
+    then F with respect to (ln nu, ln T) of cells N-2, N-1 (dtop[4 + 2 s + v]).
+
+    Compile time grows with the number of branches more than with arithmetic, so choices
+    between values are written as arithmetic with 0/1 masks where both sides are finite."""
+    N = dm.shape[0]
+    e, eps, kn, nu_c, a_el, c_s = prm[E], prm[EPS], prm[KN], prm[NUC], prm[AEL], prm[CS]
+    kT = np.empty(N)
+    dk = np.empty(3 * N)
+    nus_c = np.empty(N)          # nu_s(T_i) of each cell and its T-derivative
+    dnus_c = np.empty(N)
+    for i in range(N):
+        tr = cl.transport_derivatives(nu[i], T[i], e, kn, nu_c, a_el)
+        kT[i] = tr[6]
+        dP[3 * i], dP[3 * i + 1], dP[3 * i + 2] = nu[i] * tr[1], T[i] * tr[2], 0.0
+        dEta[3 * i], dEta[3 * i + 1], dEta[3 * i + 2] = nu[i] * tr[4], T[i] * tr[5], 0.0
+        dk[3 * i], dk[3 * i + 1], dk[3 * i + 2] = nu[i] * tr[7], T[i] * tr[8], 0.0
+        nus_c[i] = cl.singular_volume_fraction(T[i], kn, nu_c, c_s)
+        dnus_c[i] = cl.singular_volume_fraction_T(nus_c[i], T[i], kn, nu_c, c_s)
+    dz = cell_diag[:, DZ]
+    eta = cell_diag[:, ETA]
+    # face f, side s (cells f-1, f; the top face: N-2, N-1), q_v at [6 f + 3 s + v]:
+    # shear stress, energy flux, shear work and shear rate grad_u
+    nf = 6 * (N + 1)
+    fS = np.empty(4 * nf)
+    fS[:] = 0.0
+    fQ, fW, fG = fS[nf:2 * nf], fS[2 * nf:3 * nf], fS[3 * nf:]
+    gu = np.empty(N + 1)
+    # base face, no slip: s_0 = eta_0 u_0 / (dz_0 / 2), side 1 only
+    gu[0] = u[0] / (0.5 * dz[0])
+    fG[3], fG[5] = gu[0], 1.0 / (0.5 * dz[0])
+    for v in range(3):
+        fS[3 + v] = dEta[v] * gu[0] + eta[0] * fG[3 + v]
+        fW[3 + v] = fS[3 + v] * u[0]
+    fW[5] += face_diag[0, SFACE]
+    for f in range(1, N):
+        a, b = f - 1, f
+        dzc = 0.5 * (dz[a] + dz[b])
+        du = u[b] - u[a]
+        gu[f] = du / dzc
+        H = k.harmonic(eta[a], eta[b])
+        H0, H1 = 2.0 * eta[b] ** 2 / (eta[a] + eta[b]) ** 2, 2.0 * eta[a] ** 2 / (eta[a] + eta[b]) ** 2
+        Hk = k.harmonic(kT[a], kT[b])
+        Hk0, Hk1 = 2.0 * kT[b] ** 2 / (kT[a] + kT[b]) ** 2, 2.0 * kT[a] ** 2 / (kT[a] + kT[b]) ** 2
+        dT = T[b] - T[a]
+        # nu'-part K (ln G)' with G capped at nu_s(T_face).  The residual skips it where
+        # nua == nub (it is 0 there); its derivative vanishes only where both are capped
+        T_face = math.sqrt(T[a] * T[b])
+        nus = cl.singular_volume_fraction(T_face, kn, nu_c, c_s)
+        nua, nub = min(nu[a], nus), min(nu[b], nus)
+        live = np.float64((nu[a] <= nus) | (nu[b] <= nus))
+        K, K_nu, K_T = cl.nu_flux_coefficient_derivatives(0.5 * (nua + nub), T_face, e, kn, nu_c)
+        dlnG = live * (math.log(cl.G_of(nub, nu_c)) - math.log(cl.G_of(nua, nu_c)))
+        dnus = cl.singular_volume_fraction_T(nus, T_face, kn, nu_c, c_s) * 0.5 * T_face
+        q12 = -(Hk * dT + K * dlnG) / dzc            # the flux q1 + q2 of the face
+        for s in range(2):
+            c = a + s
+            sf = np.float64(s)
+            sign = 2.0 * sf - 1.0
+            j = 6 * f + 3 * s
+            fG[j] = gu[f] * 0.5 * dz[c] / dzc
+            fG[j + 2] = sign / dzc
+            for v in range(3):
+                d = H * fG[j + v] + (H0 + sf * (H1 - H0)) * dEta[3 * c + v] * gu[f]
+                fS[j + v] = d
+                fW[j + v] = d * du
+                fQ[j + v] -= (Hk0 + sf * (Hk1 - Hk0)) * dk[3 * c + v] * dT / dzc
+            fW[j + 2] += face_diag[f, SFACE] * sign
+            nuc = nua + sf * (nub - nua)
+            # q2 in the capped nu of this side at fixed T_face, then through T_face
+            q_nu = -live * (0.5 * K_nu * dlnG + sign * K * cl.G_nu(nuc, nu_c) / cl.G_of(nuc, nu_c)) / dzc
+            capped = np.float64(nu[c] > nus)
+            fQ[j] += q12 * 0.5 * dz[c] / dzc + (1.0 - capped) * q_nu * nu[c]
+            fQ[j + 1] += -live * K_T * dlnG / dzc * 0.5 * T_face - Hk * sign * T[c] / dzc
+            fQ[6 * f + 1] += capped * q_nu * dnus
+            fQ[6 * f + 4] += capped * q_nu * dnus
+    # top: T_h from F(ln T_h; T1, T2, lnG1, lnG2, d1, d2) = 0 (physical time) or given
+    T_h = top[TOP_TH]
+    p_h = top[TOP_PH]
+    tan = prm[TAN]
+    d1, d2 = 0.5 * dz[N - 1], dz[N - 1] + 0.5 * dz[N - 2]
+    nu_h = cl.top_volume_fraction(T_h)
+    trh = cl.transport_derivatives(nu_h, T_h, e, kn, nu_c, a_el)
+    nus = cl.singular_volume_fraction(T_h, kn, nu_c, c_s)
+    nuk = min(nu_h, nus)
+    m = np.float64(nu_h <= nus)
+    dnuk = -m * nu_h / T_h + (1.0 - m) * cl.singular_volume_fraction_T(nus, T_h, kn, nu_c, c_s)
+    trk = cl.transport_derivatives(nuk, T_h, e, kn, nu_c, a_el)
+    K, K_nu, K_T = cl.nu_flux_coefficient_derivatives(nuk, T_h, e, kn, nu_c)
+    lnGh = math.log(cl.G_of(nuk, nu_c))
+    lnG1 = math.log(cl.G_of(min(nu[N - 1], nus_c[N - 1]), nu_c))
+    lnG2 = math.log(cl.G_of(min(nu[N - 2], nus_c[N - 2]), nu_c))
+    T1, T2 = T[N - 1], T[N - 2]
+    slope_T = k.one_sided_slope(T_h, T1, T2, d1, d2)
+    slope_G = k.one_sided_slope(lnGh, lnG1, lnG2, d1, d2)
+    kh = trk[6]
+    w_h = math.sqrt(T_h)
+    c0 = 1.0 / d1 + 1.0 / d2
+    dQ_dT = (-(trk[7] * dnuk + trk[8]) * slope_T - kh * c0 - (K_nu * dnuk + K_T) * slope_G
+             - K * c0 * cl.G_nu(nuk, nu_c) / cl.G_of(nuk, nu_c) * dnuk)
+    dph_dT = -trh[1] * nu_h / T_h + trh[2]
+    dQh_dT = -tan * tan * (dph_dT * w_h + 0.5 * p_h / w_h)
+    F_lnTh = T_h * (dQ_dT - dQh_dT)
+    # partials of one_sided_slope(v0, v1, v2, d1, d2) in d1 and d2, for T and ln G
+    g = d2 - d1
+    F_d1 = -(kh * (-T_h / d1 ** 2 + T1 * d2 * (d2 - 2.0 * d1) / (d1 * g) ** 2 + T2 / g ** 2)
+             + K * (-lnGh / d1 ** 2 + lnG1 * d2 * (d2 - 2.0 * d1) / (d1 * g) ** 2 + lnG2 / g ** 2))
+    F_d2 = -(kh * (-T_h / d2 ** 2 + T1 / g ** 2 - T2 * d1 * (2.0 * d2 - d1) / (d2 * g) ** 2)
+             + K * (-lnGh / d2 ** 2 + lnG1 / g ** 2 - lnG2 * d1 * (2.0 * d2 - d1) / (d2 * g) ** 2))
+    s_h = face_diag[N, SFACE]
+    gu[N] = s_h / eta[N - 1]
+    solved = 1.0 - np.float64(th_free)
+    for s in range(2):                # cells N-2 (s = 0, slope weight c2) and N-1 (c1)
+        c = N - 2 + s
+        sf = np.float64(s)
+        cw = d1 / (d2 * g) + sf * (-d2 / (d1 * g) - d1 / (d2 * g))
+        nuc = min(nu[c], nus_c[c])
+        r = cl.G_nu(nuc, nu_c) / cl.G_of(nuc, nu_c)
+        um = np.float64(nu[c] <= nus_c[c])
+        # F with respect to q_v of cell c: through T_c, ln G_c (capped at nu_s(T_c)), d1, d2
+        dtop[4 + 2 * s] = (-um * K * cw * r * nu[c]
+                           - ((1.0 - sf) * F_d2 * 0.5 + sf * (0.5 * F_d1 + F_d2)) * dz[c])
+        dtop[5 + 2 * s] = -kh * cw * T[c] - (1.0 - um) * K * cw * r * T[c] * dnus_c[c]
+        for v in range(2):
+            dlnTh = -solved * dtop[4 + 2 * s + v] / F_lnTh
+            j = 6 * N + 3 * s + v
+            dph[2 * s + v] = T_h * dph_dT * dlnTh
+            fS[j] = tan * dph[2 * s + v]
+            fQ[j] = T_h * dQh_dT * dlnTh
+            fG[j] = fS[j] / eta[N - 1] - sf * s_h * dEta[3 * c + v] / eta[N - 1] ** 2
+
+    # cell sources.  loc: d ugrad, d produced, the face parts of E and X (9 each), d phi
+    # (3), the wall friction's partials (3), the cell's own dissipation partials (3)
+    loc = np.empty(45)
+    phi = g_du = 0.0
+    for i in range(N):
+        loc[:] = 0.0
+        for t in range(2):            # faces i (t = 0) and i + 1
+            f = i + t
+            c0 = f - 1 - f // N       # the top face lies on cells N-2, N-1
+            ww = (1.0 - t) * (0.5 + 0.5 * np.float64(i == 0)) + t * 0.5 * np.float64(f < N)
+            for s in range(2):
+                for v in range(3):
+                    j = 6 * f + 3 * s + v
+                    o = 3 * (c0 + s - i + 1) + v
+                    loc[o] += 0.5 * fG[j]
+                    loc[9 + o] += ww * fW[j]
+                    loc[18 + o] += (1.0 - 2.0 * t) * fQ[j]
+                    loc[27 + o] -= (1.0 - 2.0 * t) * fS[j]
+        phi = cell_diag[i, PHI]
+        if 0.0 < phi < 1.0:
+            # dnu = (nu_hi - nu_lo) dz_i / Z, Z = sum_c w_c dz_c (kernels.column_terms)
+            lo, hi = max(i - 1, 0), min(i + 1, N - 1)
+            Z = 0.0
+            for c in range(lo, hi + 1):
+                Z += (0.5 + 0.5 * np.float64((c == i) & (lo < i) & (i < hi))) * dz[c]
+            dnu = (nu[hi] - nu[lo]) / Z * dz[i]
+            sg = 2.0 * np.float64(dnu >= 0.0) - 1.0
+            for c in range(lo, hi + 1):
+                own = np.float64(c == i)
+                dd = (dnu * (0.5 + 0.5 * np.float64((c == i) & (lo < i) & (i < hi))) * dz[c] / Z
+                      + (np.float64(c == hi) - np.float64(c == lo)) * nu[c] * dz[i] / Z - own * dnu)
+                loc[36 + c - i + 1] = (-(nu_c - nu[i]) / (dnu * dnu) * sg * dd
+                                       - own * nu[i] / (sg * dnu))
+        ugrad = 0.5 * (gu[i] + gu[i + 1])
+        gc = g_du = 0.0
+        if phi > 0.0:
+            nuk = min(nu[i], nus_c[i])
+            gc, g_nu, g_T, g_du = cl.gamma_coll_derivatives(nuk, T[i], ugrad, e, eps, kn, nu_c)
+            um = np.float64(nu[i] <= nus_c[i])
+            loc[42] = phi * g_nu * nu[i] * um
+            loc[43] = phi * (g_T + (1.0 - um) * g_nu * dnus_c[i]) * T[i]
+        gb = cl.gamma_bed(nu[i], T[i], eps, kn, nu_c)
+        loc[42] += (1.0 - phi) * gb
+        loc[43] += (1.0 - phi) * gb
+        gamma = phi * gc + (1.0 - phi) * gb
+        produced = (0.5 + 0.5 * np.float64(i == 0)) * face_diag[i, WORK] + 0.5 * face_diag[i + 1, WORK]
+        # sidewall friction 2 mu_w(u, w) P dz / W: its partials in q of the cell
+        w = math.sqrt(T[i])
+        ex = prm[MU] * prm[CW] / w * math.exp(-prm[CW] * abs(u[i]) / w) * cell_diag[i, PCELL]
+        mw = cl.wall_friction(u[i], w, prm[MU], prm[CW])
+        fac = 2.0 * dz[i] / prm[WALL]
+        loc[39] = fac * mw * (dP[3 * i] - cell_diag[i, PCELL])
+        loc[40] = fac * (-0.5 * ex * u[i] + mw * dP[3 * i + 1])
+        loc[41] = fac * ex
+        for o in range(9):
+            kk = o // 3
+            v = o - 3 * kk
+            own = np.float64(kk == 1)
+            lnnu = np.float64(v == 0)
+            dE[9 * i + o] = (loc[18 + o] + phi * loc[9 + o]
+                             - dz[i] * (phi * g_du * loc[o] + lnnu * loc[36 + kk] * (gc - gb)
+                                        + own * loc[42 + v])
+                             + lnnu * (loc[36 + kk] * produced + own * gamma * dz[i]))
+            dX[9 * i + o] = loc[27 + o] - own * loc[39 + v]
+    # ln T_h: Q_h, s_h (and grad_u at the top through it) in the top cell's rows, p_h
+    dtop[2] = T_h * dph_dT
+    dtop[3] = F_lnTh
+    dtop[1] = tan * dtop[2]
+    dtop[0] = -T_h * dQh_dT - dz[N - 1] * phi * g_du * 0.5 * dtop[1] / eta[N - 1]
+
+
+@njit(cache=True)
+def steady_residual_jacobian(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, top, ab):
+    """``kernels.evaluate`` (R, scale, diagnostics: bit-identical) and dR/dx in LAPACK band
+    storage with ``column.STEADY.bands`` (l, u), ab[u + i - j, j] = J[i, j].  Returns
+    False (R = NaN, ab = 0) for a state outside the domain."""
+    ab[:, :] = 0.0
+    if not k.evaluate(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, top):
+        return False
+    N = dm.shape[0]
+    ku = 2 * NS - 1
+    T = np.empty(N)
+    u = np.empty(N)
+    # ln nu of cell c from the equation of state: d ln nu = a_c d ln p + b_c d ln T
+    a = np.empty(N)
+    b = np.empty(N)
+    for i in range(N):
+        T[i] = math.exp(x[NS * i + S_LNT])
+        u[i] = x[NS * i + S_U]
+    dE = np.empty(9 * N)
+    dX = np.empty(9 * N)
+    dP = np.empty(3 * N)
+    dEta = np.empty(3 * N)
+    dph = np.empty(4)
+    dtop = np.empty(8)
+    terms_jacobian(cell_diag[:, NUCELL].copy(), T, u, dm, prm, cell_diag, face_diag, top,
+                   NS_EXTRA > 0, dE, dX, dP, dEta, dph, dtop)
+    for c in range(N):
+        a[c] = math.exp(x[NS * c + S_LNP]) / dP[3 * c]
+        b[c] = -dP[3 * c + 1] / dP[3 * c]
+    jh = NS * N                         # ln T_h and the top flux condition, if unknowns
+    for i in range(N):
+        r_z = NS * i + S_LNP
+        ab[ku, r_z] = math.exp(x[r_z]) * (2.0 * np.float64(i == N - 1) - 1.0)
+        if i < N - 1:
+            ab[ku - NS, r_z + NS] = math.exp(x[r_z + NS])
+        for kk in range(3):
+            c = i - 1 + kk
+            if (c < 0) | (c >= N):
+                continue
+            j = 9 * i + 3 * kk
+            for v in range(3):
+                jc = NS * c + SQ[v]
+                # d/dq of cell c -> d/d(ln p, ln T, u) of cell c
+                m0 = a[c] * np.float64(v == 0) + b[c] * np.float64(v == 1)
+                ab[ku + NS * i + S_LNT - jc, jc] += (dE[j] * m0 + dE[j + 1] * np.float64(v == 1)
+                                                     + dE[j + 2] * np.float64(v == 2))
+                ab[ku + NS * i + S_U - jc, jc] += (dX[j] * m0 + dX[j + 1] * np.float64(v == 1)
+                                                   + dX[j + 2] * np.float64(v == 2))
+    # the top load p_h in the top z-momentum row and the top flux condition (cells N-2, N-1)
+    r_z = NS * (N - 1) + S_LNP
+    for s in range(2):
+        c = N - 2 + s
+        for v in range(2):
+            jc = NS * c + SQ[v]
+            m0 = a[c] * np.float64(v == 0) + b[c] * np.float64(v == 1)
+            ab[ku + r_z - jc, jc] -= dph[2 * s] * m0 + dph[2 * s + 1] * np.float64(v == 1)
+            if NS_EXTRA > 0:
+                ab[ku + jh - jc, jc] += dtop[4 + 2 * s] * m0 + dtop[5 + 2 * s] * np.float64(v == 1)
+    if NS_EXTRA > 0:
+        # ln T_h in the energy, x- and z-momentum rows of the top cell and the condition
+        for q in range(4):
+            row = NS * (N - 1) + SQ[(1, 2, 0, 0)[q]] + NS * (q == 3)
+            ab[ku + row - jh, jh] = (dtop[0], dtop[1], -dtop[2], dtop[3])[q]
+    return True
+
+
+@njit(cache=True)
+def dynamic_rhs_jacobian(y, dm, mc, M, prm, f, ab):
+    """``kernels.dynamic_rhs`` (f, bit-identical) and df/dy in LAPACK band storage
+    (l, u) = (7, 7).  Returns False (f = NaN, ab = 0) for a state outside the domain."""
+    N = dm.shape[0]
+    ab[:, :] = 0.0
+    if not k.transient_state_in_domain(y):
+        f[:] = np.nan
+        return False
+    # --- f: the body of kernels.dynamic_rhs, expression for expression
+    nu = np.empty(N)
+    T = np.empty(N)
+    u = np.empty(N)
+    dv = np.empty(N)
+    sig = np.empty(N)
+    cell_diag = np.empty((N, k.NDIAG_CELL))
+    face_diag = np.empty((N + 1, k.NDIAG_FACE))
+    top = np.empty(k.NTOP)
+    for i in range(N):
+        nu[i] = math.exp(y[NT * i + T_LNNU])
+        T[i] = math.exp(y[NT * i + T_LNT])
+        u[i] = y[NT * i + T_U]
+        v_dn = y[NT * (i - 1) + T_V] if i > 0 else 0.0
+        dv[i] = y[NT * i + T_V] - v_dn
+    k.column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top)
+    for i in range(N):
+        eta = cell_diag[i, ETA]
+        eta_n = eta / (1.0 + eta / prm[ETA_N_MAX])
+        sig[i] = (4.0 / 3.0) * eta_n * nu[i] * dv[i] / dm[i]
+    for i in range(N):
+        normal = cell_diag[i, PCELL] - sig[i]
+        elastic = cl.p_elastic(nu[i], prm[KN], prm[NUC], prm[AEL])
+        f[NT * i + T_LNNU] = -nu[i] * dv[i] / dm[i]
+        energy = (-(face_diag[i + 1, QFACE] - face_diag[i, QFACE]) + cell_diag[i, k.PROD]
+                  - cell_diag[i, k.GAMMA] - (normal - elastic) * dv[i])
+        f[NT * i + T_LNT] = energy / (1.5 * dm[i] * T[i])
+        f[NT * i + T_U] = (face_diag[i + 1, SFACE] - face_diag[i, SFACE] + dm[i] * prm[SIN]
+                           - cell_diag[i, k.WALLF]) / dm[i]
+        if i < N - 1:
+            dmf = 0.5 * (dm[i] + dm[i + 1])
+            above = cell_diag[i + 1, PCELL] - sig[i + 1]
+        else:
+            dmf = 0.5 * dm[i]
+            above = top[TOP_PH]
+        f[NT * i + T_V] = -(above - normal) / dmf - prm[COS]
+    # --- df/dy
+    dE = np.empty(9 * N)
+    dX = np.empty(9 * N)
+    dP = np.empty(3 * N)
+    dEta = np.empty(3 * N)
+    dph = np.empty(4)
+    dtop = np.empty(8)
+    terms_jacobian(nu, T, u, dm, prm, cell_diag, face_diag, top, False, dE, dX, dP, dEta,
+                   dph, dtop)
+    ku = 2 * NT - 1
+    csig = np.empty(N)             # sigma_i = csig_i (v_i - v_{i-1})
+    dsig = np.empty(2 * N)         # sigma_i in (ln nu_i, ln T_i)
+    for i in range(N):
+        ratio = 1.0 / (1.0 + cell_diag[i, ETA] / prm[ETA_N_MAX])
+        csig[i] = (4.0 / 3.0) * cell_diag[i, ETA] * ratio * nu[i] / dm[i]
+        for v in range(2):
+            dsig[2 * i + v] = ((4.0 / 3.0) * ratio * ratio * dEta[3 * i + v] * nu[i] * dv[i] / dm[i]
+                               + (sig[i] if v == 0 else 0.0))
+    for i in range(N):
+        r_n, r_e, r_u, r_v = NT * i + T_LNNU, NT * i + T_LNT, NT * i + T_U, NT * i + T_V
+        de = 1.0 / (1.5 * dm[i] * T[i])
+        dmf = 0.5 * (dm[i] + dm[i + 1]) if i < N - 1 else 0.5 * dm[i]
+        # pressure minus the elastic part minus sigma, and its derivative in ln nu
+        work = cell_diag[i, PCELL] - sig[i] - cl.p_elastic(nu[i], prm[KN], prm[NUC], prm[AEL])
+        el = prm[AEL] * prm[KN] * nu[i] if nu[i] >= prm[NUC] else 0.0
+        for kk in range(3):
+            c = i - 1 + kk
+            if c < 0 or c >= N:
+                continue
+            for v in range(4):
+                jc = NT * c + TQ[v]
+                if v < 3:          # energy (ln nu, ln T, u of cell c) and x-momentum
+                    d = dE[9 * i + 3 * kk + v]
+                    if kk == 1 and v < 2:
+                        d -= dv[i] * (dP[3 * i + v] - dsig[2 * i + v] - (el if v == 0 else 0.0))
+                        if v == 1:         # the 1 / T_i of f_lnT = energy / (1.5 dm T)
+                            d -= f[r_e] / de
+                    ab[ku + r_e - jc, jc] += d * de
+                    ab[ku + r_u - jc, jc] += dX[9 * i + 3 * kk + v] / dm[i]
+                # z-momentum of face i+1/2: -(above - normal) / dmf - cos
+                d = 0.0
+                if kk == 1:
+                    d = ((dP[3 * i + v] - dsig[2 * i + v]) if v < 2 else 0.0)
+                    if v == 3:
+                        d = -csig[i] - (csig[i + 1] if i < N - 1 else 0.0)
+                elif kk == 0 and v == 3:
+                    d = csig[i]
+                elif kk == 2:
+                    d = -(dP[3 * c + v] - dsig[2 * c + v]) if v < 2 else (csig[c] if v == 3 else 0.0)
+                if i == N - 1 and v < 2:                    # the top load p_h
+                    d -= dph[2 * kk + v]
+                ab[ku + r_v - jc, jc] += d / dmf
+            # mass and the compression work: v_{c} for c = i - 1, i
+            if kk < 2:
+                jv = NT * c + T_V
+                sgn = 1.0 if kk == 0 else -1.0
+                ab[ku + r_n - jv, jv] += sgn * nu[i] / dm[i]
+                ab[ku + r_e - jv, jv] += sgn * (work - dv[i] * csig[i]) * de
+        ab[ku, r_n] += f[r_n]
+    return True
+

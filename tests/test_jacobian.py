@@ -1,0 +1,285 @@
+"""The exact Jacobians of ``ekt_transient.jacobian`` against finite differences, in every
+regime of the column, and the residuals of the fused calls against the kernels.
+
+The oracle.  The coloured forward differences of ``kernels.steady_jacobian_fd`` /
+``dynamic_jacobian_fd`` (steps 1e-7, 1e-9 for ln nu) are accurate only to ~1e-4 of a row's
+largest entry: truncation where the closures are strongly curved (cells within ~1e-4 of
+nu_c, G ~ 1/(nu_c - nu)) and roundoff in the cold-bed rows, whose terms are large against
+their derivatives.  They are checked at that level.  The strict check uses central
+differences of every unknown, Richardson-extrapolated (error O(h^4)), with h = 1e-3 and
+1e-4 for logarithms and h (|u| + 1e-6) for velocities; for ln nu of the physical-time
+state the step is also at most 1e-2 of the distance of nu to nu_c and to the cap nu_s(T),
+so that no difference straddles a kink of the cell's own closures.  Of the two estimates
+the closer is taken per entry: the larger step loses to truncation near nu_c and at a dense
+top, the smaller to roundoff far from equilibrium; a wrong exact entry differs from both.
+
+The criterion.  An entry J_ij is compared relative to its row's scale,
+|J_ij - J_fd,ij| <= 1e-6 max_j |J_fd,ij|: entries below 1e-6 of the row's largest are
+negligible to Newton and are held to that absolute level.  The dense differences also
+check the band structure (nothing outside the band).
+"""
+import math
+
+import numpy as np
+import pytest
+
+from ekt_transient import closures as cl
+from ekt_transient import jacobian, kernels
+from ekt_transient.column import STEADY, TRANSIENT, Column
+from ekt_transient.dynamics import TransientProblem
+from ekt_transient.steady import SteadyProblem
+from ekt_transient.stepper import ContinuationOptions, ConvergenceError, pseudo_transient
+
+N = 60
+TOL = 1e-6          # exact vs central differences, relative to the row scale
+TOL_FORWARD = 1e-3  # exact vs the kernels' forward differences (their own accuracy)
+REGIMES = ("collisional", "singular zone", "interface (0 < phi < 1)", "bed", "dilute top",
+           "dense top")
+WORST = {}          # steady/physical -> regime -> worst deviation (printed at the end)
+
+
+# ------------------------------------------------------------------------- states
+def steady_problem(case):
+    return SteadyProblem(case, Column.graded(case.M, N, case.numerics.grading,
+                                             math.cos(case.theta)), temperature_lag=100.0)
+
+
+def steady_state(r):
+    extra = {"ln_T_h": math.log(r.T[-1])} if "ln_T_h" in STEADY.extras else {}
+    return STEADY.pack(N, ln_p=np.log(r.p[1:-1]), ln_T=np.log(r.T[1:-1]), u=r.u[1:-1], **extra)
+
+
+def lifted_top_bed_cell(problem, x):
+    """The top bed cell moved to p = 0.99 p_sat(T) at fixed p (the deposition trial of
+    steady.py): nu inside the near-singular zone nu_s(T) < nu < nu_c, and 0 < phi < 1."""
+    nu = problem.diagnostics(x)[2][:, kernels.NUCELL]
+    k = int(np.nonzero(nu >= problem.prm[kernels.NUC])[0][-1])
+    p_sat_1 = kernels.cell_pressure(problem.prm[kernels.NUC], 1.0, problem.prm)
+    x = x.copy()
+    STEADY.view(x, "ln_T")[k] = 2.0 * math.log(math.exp(STEADY.view(x, "ln_p")[k]) / (0.99 * p_sat_1))
+    return x
+
+
+@pytest.fixture(scope="module")
+def steady_states(steady_solution):
+    from ekt_transient import paper_case
+
+    out = {}
+    rng = np.random.default_rng(3)
+    for c3 in [(25, 30, 30), (25, 25, 30), (37, 35, 20)]:
+        case = paper_case(*c3)
+        prob = steady_problem(case)
+        x = steady_state(steady_solution(*c3, N))
+        out[f"steady state {c3}"] = (prob, x)
+        if c3 != (25, 30, 30):
+            continue
+        out["top bed cell in the singular zone"] = (prob, lifted_top_bed_cell(prob, x))
+        xp = x.copy()
+        for name, size in (("ln_p", 1e-3), ("ln_T", 0.05)):
+            STEADY.view(xp, name)[:] += size * rng.standard_normal(N)
+        STEADY.view(xp, "u")[:] *= 1.0 + 0.01 * rng.standard_normal(N)
+        out["perturbed steady state"] = (prob, xp)
+        out["loose packing"] = (prob, prob.loose_packing())
+        try:
+            pseudo_transient(prob, prob.loose_packing(), ContinuationOptions(max_steps=25))
+        except ConvergenceError as exc:
+            out["after 25 pseudo-steps"] = (prob, exc.report["state"])
+    return out
+
+
+def as_transient(prob, x, v):
+    """The physical-time state of a steady state vector (nu from its equation of state),
+    with vertical velocities v."""
+    nu = prob.diagnostics(x)[2][:, kernels.NUCELL]
+    return TRANSIENT.pack(N, ln_nu=np.log(nu), ln_T=STEADY.view(x, "ln_T"),
+                          u=STEADY.view(x, "u"), v=v)
+
+
+@pytest.fixture(scope="module")
+def transient_states(steady_states):
+    from ekt_transient import paper_case
+
+    out = {}
+    rng = np.random.default_rng(5)
+    for c3 in [(25, 30, 30), (25, 25, 30)]:
+        case = paper_case(*c3)
+        tp = TransientProblem.for_case(case, N)
+        prob, x = steady_states[f"steady state {c3}"]
+        out[f"steady state {c3} + random v"] = (tp, as_transient(prob, x,
+                                                                 1e-3 * rng.standard_normal(N)))
+        if c3 != (25, 30, 30):
+            continue
+        out["loose packing"] = (tp, tp.loose_packing())
+        y = tp.loose_packing()
+        TRANSIENT.view(y, "v")[:] = 1e-2 * rng.standard_normal(N)
+        out["loose packing + random v"] = (tp, y)
+        lifted = steady_states["top bed cell in the singular zone"][1]
+        out["top bed cell in the singular zone + random v"] = (
+            tp, as_transient(prob, lifted, 1e-4 * rng.standard_normal(N)))
+    return out
+
+
+# ------------------------------------------------------------------------- tools
+def dense(ab, lu, n):
+    l, u = lu
+    J = np.zeros((n, n))
+    for j in range(n):
+        for i in range(max(0, j - u), min(n, j + l + 1)):
+            J[i, j] = ab[u + i - j, j]
+    return J
+
+
+def central(fun, x, steps):
+    """Dense Richardson-extrapolated central differences (every unknown on its own)."""
+    def quotient(j, h):
+        xp, xm = x.copy(), x.copy()
+        xp[j] += h
+        xm[j] -= h
+        return (fun(xp) - fun(xm)) / (2.0 * h)
+
+    J = np.empty((x.size, x.size))
+    for j in range(x.size):
+        J[:, j] = (4.0 * quotient(j, 0.5 * steps[j]) - quotient(j, steps[j])) / 3.0
+    return J
+
+
+def regimes(nu, T, phi, prm, nu_h):
+    """The regime of each cell (the two top cells: the top's, by nu_h)."""
+    out = []
+    for i in range(nu.size):
+        nus = cl.singular_volume_fraction(T[i], prm[kernels.KN], prm[kernels.NUC], prm[kernels.CS])
+        if i >= nu.size - 2:
+            out.append("dense top" if nu_h > 0.3 else "dilute top")
+        elif 0.0 < phi[i] < 1.0:
+            out.append("interface (0 < phi < 1)")
+        elif nu[i] >= prm[kernels.NUC]:
+            out.append("bed")
+        elif nu[i] > nus:
+            out.append("singular zone")
+        else:
+            out.append("collisional")
+    # a cell inside the singular zone counts there even when it also straddles (phi)
+    for i in range(nu.size - 2):
+        nus = cl.singular_volume_fraction(T[i], prm[kernels.KN], prm[kernels.NUC], prm[kernels.CS])
+        if nus < nu[i] < prm[kernels.NUC]:
+            out[i] = "singular zone"
+    return out
+
+
+def deviation(Je, Jo):
+    return np.abs(Je - Jo) / np.maximum(np.max(np.abs(Jo), axis=1), 1e-300)[:, None]
+
+
+def check(kind, label, Je, oracles, lu, nvar, cells, J_forward):
+    n = Je.shape[0]
+    inside = dense(np.ones((sum(lu) + 1, n)), lu, n) > 0
+    dev = np.min([deviation(Je, Jo) for Jo in oracles], axis=0)
+    for Jo in oracles:   # the band holds everything
+        assert np.all(Jo[~inside] == 0.0), f"{label}: entries outside the band"
+    worst = WORST.setdefault(kind, {})
+    for i in range(n):
+        cell = min(i // nvar, len(cells) - 1)
+        worst[cells[cell]] = max(worst.get(cells[cell], 0.0), float(dev[i].max()))
+    i, j = np.unravel_index(np.argmax(dev), dev.shape)
+    assert dev[i, j] <= TOL, (f"{label}: row {i} col {j}: exact {Je[i, j]:.9e}, central "
+                              f"{[float(Jo[i, j]) for Jo in oracles]}, deviation {dev[i, j]:.2e}")
+    fwd = deviation(Je, J_forward).max()
+    assert fwd <= TOL_FORWARD, (label, fwd)
+
+
+# ------------------------------------------------------------------------- tests
+STEADY_LABELS = ["steady state (25, 30, 30)", "steady state (25, 25, 30)",
+                 "steady state (37, 35, 20)", "top bed cell in the singular zone",
+                 "perturbed steady state", "loose packing", "after 25 pseudo-steps"]
+TRANSIENT_LABELS = ["steady state (25, 30, 30) + random v", "steady state (25, 25, 30) + random v",
+                    "loose packing", "loose packing + random v",
+                    "top bed cell in the singular zone + random v"]
+
+
+def fused_steady(prob, x):
+    n = x.size
+    R, scale = np.empty(n), np.empty(n)
+    cell = np.empty((N, kernels.NDIAG_CELL))
+    face = np.empty((N + 1, kernels.NDIAG_FACE))
+    top = np.empty(kernels.NTOP)
+    ab = np.empty((sum(STEADY.bands) + 1, n))
+    ok = jacobian.steady_residual_jacobian(x, prob.dm, prob.mc, prob.M, prob.prm, R, scale,
+                                           cell, face, top, ab)
+    return ok, R, scale, cell, face, top, ab
+
+
+@pytest.mark.parametrize("label", STEADY_LABELS)
+def test_steady_jacobian_matches_finite_differences(label, steady_states):
+    prob, x = steady_states[label]
+    ok, R, scale, cell, face, top, ab = fused_steady(prob, x)
+    assert ok
+    # the residual, its scale and the diagnostics are those of kernels.evaluate, bit for bit
+    R0, scale0, cell0, face0, top0 = prob.diagnostics(x)
+    for a, b in ((R, R0), (scale, scale0), (cell, cell0), (face, face0), (top, top0)):
+        assert np.array_equal(a, b)
+
+    def residual(xx):
+        out = np.empty(xx.size)
+        kernels.steady_residual(xx, prob.dm, prob.mc, prob.M, prob.prm, out)
+        return out
+
+    is_u = np.zeros(x.size, bool)
+    STEADY.view(is_u, "u")[:] = True
+    oracles = [central(residual, x, np.where(is_u, h * (np.abs(x) + 1e-6), h)) for h in (1e-3, 1e-4)]
+    ab_fd = np.empty_like(ab)
+    kernels.steady_jacobian_fd(x, prob.dm, prob.mc, prob.M, prob.prm, R, ab_fd)
+    cells = regimes(cell[:, kernels.NUCELL], np.exp(STEADY.view(x, "ln_T")),
+                    cell[:, kernels.PHI], prob.prm, top[kernels.TOP_NUH])
+    check("steady", label, dense(ab, STEADY.bands, x.size), oracles, STEADY.bands, STEADY.n,
+          cells, dense(ab_fd, STEADY.bands, x.size))
+
+
+@pytest.mark.parametrize("label", TRANSIENT_LABELS)
+def test_physical_time_jacobian_matches_finite_differences(label, transient_states):
+    tp, y = transient_states[label]
+    f = np.empty(y.size)
+    ab = np.empty((sum(TRANSIENT.bands) + 1, y.size))
+    assert jacobian.dynamic_rhs_jacobian(y, tp.dm, tp.mc, tp.M, tp.prm, f, ab)
+    assert np.array_equal(f, tp.rhs(y))            # bit for bit kernels.dynamic_rhs
+    nu, T, u, _ = tp.cell_states(y)
+    cell, _, top = tp.column_terms(nu, T, u)
+    prm = tp.prm
+    oracles = []
+    for h in (1e-3, 1e-4):
+        steps = np.empty(y.size)
+        for name in TRANSIENT.fields:
+            TRANSIENT.view(steps, name)[:] = (h if name.startswith("ln_") else
+                                              h * (np.abs(TRANSIENT.view(y, name)) + 1e-6))
+        nus = np.array([cl.singular_volume_fraction(t, prm[kernels.KN], prm[kernels.NUC],
+                                                    prm[kernels.CS]) for t in T])
+        gap = np.minimum(np.abs(nu - prm[kernels.NUC]), np.abs(nu - nus))
+        TRANSIENT.view(steps, "ln_nu")[:] = np.minimum(h, 1e-2 * gap / nu)
+        oracles.append(central(tp.rhs, y, steps))
+    cells = regimes(nu, T, cell[:, kernels.PHI], prm, top[kernels.TOP_NUH])
+    check("physical time", label, dense(ab, TRANSIENT.bands, y.size), oracles, TRANSIENT.bands,
+          TRANSIENT.n, cells, dense(tp.jacobian(y, f), TRANSIENT.bands, y.size))
+
+
+def test_every_regime_was_checked():
+    """Runs after the Jacobian tests (file order): each regime was met in both problems."""
+    for kind in ("steady", "physical time"):
+        missing = set(REGIMES) - set(WORST.get(kind, {}))
+        assert not missing, (kind, missing)
+    print()
+    for kind, worst in WORST.items():
+        print(kind, {k: f"{v:.1e}" for k, v in sorted(worst.items())})
+
+
+def test_outside_the_domain_the_fused_calls_say_so(steady_states):
+    prob, x = steady_states["steady state (25, 30, 30)"]
+    bad = x.copy()
+    STEADY.view(bad, "ln_T")[3] = 800.0
+    ok, R, *_, ab = fused_steady(prob, bad)
+    assert not ok and np.all(np.isnan(R)) and not np.any(ab)
+    tp = TransientProblem.for_case(prob.case, N)
+    y = tp.loose_packing()
+    TRANSIENT.view(y, "u")[2] = np.nan
+    f = np.empty(y.size)
+    ab = np.empty((sum(TRANSIENT.bands) + 1, y.size))
+    assert not jacobian.dynamic_rhs_jacobian(y, tp.dm, tp.mc, tp.M, tp.prm, f, ab)
+    assert np.all(np.isnan(f)) and not np.any(ab)
