@@ -212,6 +212,8 @@ def case_from_dict(data: dict, name: str = "case") -> Case:
     """Build and validate a :class:`Case` from a nested dict (the parsed TOML)."""
     if not isinstance(data, dict):
         raise CaseError("case data must be a table")
+    # a [sweep] table (the grid of `ekt sweep`) is read by that command alone
+    data = {k: v for k, v in data.items() if k != "sweep"}
     for section in data:
         if section not in SECTIONS:
             raise CaseError(f"unknown table [{section}]; allowed: " + ", ".join(SECTIONS))

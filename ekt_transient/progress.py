@@ -75,6 +75,19 @@ class Progress:
         else:
             self._line(text)
 
+    def count(self, done, total):
+        """Cases done of a sweep."""
+        if self.quiet:
+            return
+        text = f"{done} of {total} cases"
+        if self.tty:
+            bar = self._bar(total=float(total))
+            bar.n = done
+            bar.set_postfix_str(text, refresh=False)
+            bar.refresh()
+        else:
+            self._line(text, force=done in (0, total) and not self.last_text)
+
     def physical(self, step, t, dt, t_end, rate):
         """One accepted step of ``stepper.bdf2``."""
         if self.quiet:

@@ -159,6 +159,16 @@ def prolong(problem_coarse: SteadyProblem, x_coarse, problem_fine: SteadyProblem
     return pack(p, np.exp(lnT), u, T_h)
 
 
+def prolong_profile(profile: Profile, problem: SteadyProblem):
+    """A start for ``problem`` from a neighbouring steady profile (any N, nearby M, theta
+    or W): ln T and u interpolated in the mass coordinate, p hydrostatic from the
+    profile's top load at the problem's slope, T_h carried over."""
+    lnT = np.interp(problem.mc, profile.m, np.log(profile.T))
+    u = np.interp(problem.mc, profile.m, profile.u)
+    p = profile.p_h + problem.prm[kernels.COS] * (problem.M - problem.mc)
+    return pack(p, np.exp(lnT), u, float(profile.T[-1]))
+
+
 def accumulate(total, stats):
     """Add a later relaxation's statistics to the run's."""
     total.steps += stats.steps
@@ -199,7 +209,7 @@ def deposition_branch(problem: SteadyProblem, x, options, stats, max_moves: int 
         T_trial[k] = (p[k] / (0.99 * p_sat_1)) ** 2
         try:
             x_new, st = pseudo_transient(problem, pack(p, T_trial, u, T_h),
-                                         replace(options, dtau0=options.dtau_refined))
+                                         trial_options(options))
         except ConvergenceError:
             return x
         residual = stats.residual
@@ -216,6 +226,7 @@ NEAR_STEADY = 0.1        # a stall below this residual is a cell caught at a reg
 THETA_START_STEP = 3.0   # degrees between the steeper slopes tried as starts
 THETA_START_MAX = 60.0   # steepest start tried
 THETA_STEP_MIN = 0.05    # continuation steps below this: the flowing branch has ended
+DENSE_END = 0.5          # nu_h of a credible end of the flowing branch (it ends at nu_c)
 NEAR_STEPS = 80          # pseudo-steps allowed to a continuation step (from a close state)
 TRIAL_STEPS = 200        # ... and to a regime trial (steady.relax)
 TRIAL_STALL = 50
@@ -231,6 +242,13 @@ class BranchEnd(ConvergenceError):
         super().__init__(message, report)
         self.theta_stop = theta_stop
         self.state = state
+
+
+def trial_options(options: ContinuationOptions) -> ContinuationOptions:
+    """A trial (a cell moved across the regime switch) starts next to a steady state: a
+    long first pseudo-step and a short budget, so that a wrong side fails fast."""
+    return replace(options, dtau0=options.dtau_refined,
+                   max_steps=min(options.max_steps, TRIAL_STEPS), stall_steps=TRIAL_STALL)
 
 
 def stalling(options: ContinuationOptions) -> ContinuationOptions:
@@ -275,14 +293,12 @@ def relax(problem: SteadyProblem, x0, options: ContinuationOptions, total, progr
     worst = int(stalled.report["cell"])
     gap = np.abs(nu - problem.prm[kernels.NUC])
     near = [k for k in np.argsort(gap)[:3]] + [worst]
-    # a trial starts next to a steady state: a short budget (a wrong side fails fast)
-    trial_options = replace(options, dtau0=options.dtau_refined,
-                            max_steps=min(options.max_steps, TRIAL_STEPS), stall_steps=TRIAL_STALL)
+    options_near = trial_options(options)
     for k in dict.fromkeys(int(k) for k in near):
         for ratio in (1.01, 0.99):
             try:
                 x, st = pseudo_transient(problem, with_cell_on_side(problem, x_stalled, k, ratio),
-                                         trial_options, progress=progress)
+                                         options_near, progress=progress)
             except ConvergenceError:
                 continue
             accumulate(total, st)
@@ -329,6 +345,13 @@ def continue_in_theta(problem: SteadyProblem, target_deg: float, options, total,
             step *= 0.5
             if step < THETA_STEP_MIN:
                 problem.set_inclination(theta_ok)
+                nu_h = problem.diagnostics(x)[4][kernels.TOP_NUH]
+                if nu_h < DENSE_END:
+                    # the flowing branch ends where the top densifies towards nu_c; with a
+                    # dilute top this is the continuation failing, not the branch ending
+                    raise ConvergenceError(
+                        f"continuation in theta from {start:g} deg stopped at"
+                        f" {theta_ok:.2f} deg with a dilute top (nu_h = {nu_h:.3f})") from None
                 raise BranchEnd(f"the flowing branch ends near theta = {theta_ok:.2f} deg"
                                 f" (continuation from {start:g} deg could not go lower)",
                                 theta_ok, x) from None
@@ -389,28 +412,43 @@ def solve_steady(case: Case, cells: int | None = None, progress=None, options=No
     start = time.perf_counter()
     try:
         return relax_and_sequence(case, levels, opts, total, start, progress, temperature_lag,
-                                  deposition, routes)
+                                  deposition, routes, options)
     except ConvergenceError as first:
         if not routes or case.M <= SHALLOW_HOLDUP:
             raise
-        reason = first
-    # a deep, cold bed: the flowing layer does not depend on M (docs/model.md), so a
-    # shallower column's state with its bed extended downwards starts next to the solution
+        result = deep_route(case, levels, opts, total, start, progress, temperature_lag,
+                            deposition, options, sequencing)
+        if result is None:
+            raise first from None
+        return result
+
+
+def deep_route(case, levels, opts, total, start, progress, temperature_lag, deposition,
+               options, sequencing) -> Profile | None:
+    """A deep, cold bed from the M = 30 state: the flowing layer does not depend on M
+    (docs/model.md), so that state with its bed extended downwards starts next to the
+    solution; where the M = 30 column is at rest, so is this one (same theta_stop).
+    None when that does not work either."""
     shallow_case = case.with_overrides(**{"case.mass_holdup": SHALLOW_HOLDUP})
     try:
         shallow = solve_steady(shallow_case, cells=levels[-1], progress=progress,
                                options=options, temperature_lag=temperature_lag,
                                sequencing=sequencing, deposition=False)
     except ConvergenceError:
-        raise reason from None
-    if shallow.regime != "bed":
-        raise reason
+        return None
+    if shallow.regime == "rest":
+        total.wall_time = time.perf_counter() - start
+        return rest_result(case, levels[-1], shallow.stats["theta_stop"], total,
+                           route=f"as for M = {SHALLOW_HOLDUP:g}: {shallow.route}")
     # on the finest level directly: the extension is close everywhere but at the base
     problem = SteadyProblem(case, Column.graded(case.M, levels[-1], case.numerics.grading,
                                                 math.cos(case.theta)),
                             temperature_lag=temperature_lag)
-    x0 = extended_bed(shallow, problem)
-    x = relax(problem, x0, replace(opts, dtau0=opts.dtau_refined), total, progress)
+    try:
+        x = relax(problem, extended_bed(shallow, problem), replace(opts, dtau0=opts.dtau_refined),
+                  total, progress)
+    except ConvergenceError:
+        return None
     return sequence(case, problem, x, levels[-1:], opts, total, start, progress,
                     temperature_lag, deposition,
                     f"continuation in M from {SHALLOW_HOLDUP:g} (bed extended)")
@@ -447,9 +485,10 @@ FIT_MASS = 4.0           # ... and the part above it the extrapolation is fitted
 
 
 def relax_and_sequence(case, levels, opts, total, start, progress, temperature_lag,
-                       deposition, routes) -> Profile:
-    """The direct route (loose packing, else continuation in theta, else the column at
-    rest) on the coarsest level, then :func:`sequence`."""
+                       deposition, routes, options=None) -> Profile:
+    """The direct route (loose packing; else, for a deep bed, :func:`deep_route`; else
+    continuation in theta, or the column at rest) on the coarsest level, then
+    :func:`sequence`."""
     problem = SteadyProblem(case, Column.graded(case.M, levels[0], case.numerics.grading,
                                                 math.cos(case.theta)),
                             temperature_lag=temperature_lag)
@@ -461,6 +500,11 @@ def relax_and_sequence(case, levels, opts, total, start, progress, temperature_l
     except ConvergenceError as direct:
         if not routes:
             raise
+        if case.M > SHALLOW_HOLDUP:
+            result = deep_route(case, levels, opts, total, start, progress, temperature_lag,
+                                deposition, options, len(levels) > 1)
+            if result is not None:
+                return result
         try:
             x, theta_start = continue_in_theta(problem, case.theta_deg, opts, total, progress)
         except BranchEnd as end:

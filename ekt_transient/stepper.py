@@ -31,6 +31,10 @@ class PseudoTimeProblem(Protocol):
     def jacobian(self, x: np.ndarray, R: np.ndarray) -> np.ndarray:
         """dR/dx in LAPACK band storage with ``bands`` (l, u)."""
 
+    def residual_and_jacobian(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(R, scale, ab) in one call: the residual as :meth:`residual` gives it and the
+        Jacobian as :meth:`jacobian`."""
+
     def mass(self, x: np.ndarray) -> np.ndarray:
         """Pseudo-time mass per row (0 for constraints)."""
 
@@ -167,7 +171,6 @@ def pseudo_transient(problem: PseudoTimeProblem, x0, options: ContinuationOption
     # a problem that evaluates its residual and exact Jacobian in one call (jacobian.py)
     # has the line-search trials evaluated so: the accepted trial's Jacobian is the next
     # iteration's, one residual evaluation less per iteration (the iterates are the same)
-    fused = getattr(problem, "residual_and_jacobian", None)
     ab_next = None
     best, best_step = rmax, 0
     while rmax > options.tolerance:
@@ -206,10 +209,9 @@ def pseudo_transient(problem: PseudoTimeProblem, x0, options: ContinuationOption
             full = None
             for _ in range(options.line_search + 1):
                 x_new = x + alpha * dx
-                if fused is None:
-                    (R_new, scale_new), ab_new = problem.residual(x_new), None
-                else:
-                    R_new, scale_new, ab_new = fused(x_new)
+                # the trial's Jacobian comes with its residual (one fused call) and is
+                # reused by the next step when the trial is accepted
+                R_new, scale_new, ab_new = problem.residual_and_jacobian(x_new)
                 rmax_new, rnorm_new = scaled_norms(R_new, scale_new, groups)
                 ok = bool(np.isfinite(rnorm_new)) and problem.admissible(x_new)
                 if full is None:

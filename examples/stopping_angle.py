@@ -49,6 +49,27 @@ def theta_start(M, W, cells, lo, hi=35.0, tol=0.05) -> float:
     return hi
 
 
+def plot_angles(rows, M, cells, path):
+    fig, ax = plt.subplots(figsize=(6, 5))
+    Ws = [r["W"] for r in rows]
+    ax.plot(Ws, [r["theta_start"] for r in rows], "o-", color="C1",
+            label="θ_start: a packing released at rest flows")
+    ax.plot(Ws, [r["theta_stop"] for r in rows], "s-", color="C0",
+            label="θ_stop: end of the flowing branch")
+    ax.plot(Ws, [r["theta_unstable"] for r in rows], "v--", color="C0", mfc="none",
+            label="flowing branch unstable below")
+    ax.fill_between(Ws, [r["theta_stop"] for r in rows], [r["theta_start"] for r in rows],
+                    color="0.9", label="hysteresis: flowing or at rest")
+    ax.set_xlabel("sidewall spacing W/d")
+    ax.set_ylabel("inclination θ (°)")
+    ax.set_title(f"Stopping and starting angles, M = {M:g} (N = {cells})")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.15), ncol=2,
+              frameon=False)
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--M", type=float, default=37.0)
@@ -75,23 +96,7 @@ def main(argv=None):
         print(f"W = {W:4g}: theta_stop = {stop:.2f} deg (branch end), unstable below "
               f"{loss:.2f} deg, theta_start = {start:.2f} deg; {branch.summary()}", flush=True)
     (out / "stopping_angle.json").write_text(json.dumps(rows, indent=1))
-    fig, ax = plt.subplots(figsize=(6, 4.2))
-    Ws = [r["W"] for r in rows]
-    ax.plot(Ws, [r["theta_start"] for r in rows], "o-", color="C1",
-            label="θ_start: a packing released at rest flows")
-    ax.plot(Ws, [r["theta_stop"] for r in rows], "s-", color="C0",
-            label="θ_stop: end of the flowing branch")
-    ax.plot(Ws, [r["theta_unstable"] for r in rows], "v--", color="C0", mfc="none",
-            label="flowing branch unstable below")
-    ax.fill_between(Ws, [r["theta_stop"] for r in rows], [r["theta_start"] for r in rows],
-                    color="0.9", label="hysteresis: flowing or at rest")
-    ax.set_xlabel("sidewall spacing W/d")
-    ax.set_ylabel("inclination θ (°)")
-    ax.set_title(f"Stopping and starting angles, M = {args.M:g} (N = {args.cells})")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    save_figure(fig, out / "stopping_angle.png")
+    plot_angles(rows, args.M, args.cells, out / "stopping_angle.png")
     print(f"wrote {out}/stopping_angle.png, stopping_angle.json and the branches")
 
 

@@ -118,6 +118,7 @@ def test_history_contract_animation_and_spacetime(tmp_path, ekt):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.gif", "h.npz", "st.png"]
 
 
+@pytest.mark.slow
 def test_mp4_without_ffmpeg_is_a_clear_message(tmp_path, ekt, monkeypatch):
     import shutil
     out = tmp_path / "h.npz"
@@ -142,6 +143,7 @@ def run_cli(args, env=None):
                           capture_output=True, text=True, env=env)
 
 
+@pytest.mark.slow
 def test_restart_after_sigkill_reproduces_the_uninterrupted_run(tmp_path):
     """The run kills itself (SIGKILL, no clean-up) right after its 5th checkpoint: a known
     point of the run whatever the machine's speed; the restart must reproduce the

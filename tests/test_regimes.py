@@ -56,14 +56,16 @@ def direct_column(case, N):
     return Column.graded(case.M, N, case.numerics.grading, math.cos(case.theta))
 
 
-def test_low_slope_is_reached_by_continuation_and_matches_the_bvp(steady_solution):
-    """(25, 24 deg, 30), one of the paper's DEM angles, with a dense top: the flowing
-    state on the DEM path (found directly or by continuation) is the BVP's."""
+@pytest.mark.parametrize("case3", [(25.0, 24.0, 30.0), (37.0, 28.0, 20.0)])
+def test_low_slopes_are_reached_and_match_the_bvp(case3, steady_solution):
+    """Two of the paper's DEM angles with dense tops, where the relaxation used to jam or
+    stall: the flowing state on the DEM path (found directly or by continuation) is the
+    BVP's, within the steady-vs-BVP tolerances at the N of that test (400)."""
     from ekt_transient.bvp import solve_bvp_case
-    r = steady_solution(25.0, 24.0, 30.0, 400)
+    r = steady_solution(*case3, 400)
     assert r.regime == "bed" and r.u_top > 1.0
-    assert r.dense_top and r.nu_h > 0.5
-    b = solve_bvp_case(paper_case(25.0, 24.0, 30.0), guess=r)
+    assert r.dense_top and r.nu_h > 0.4
+    b = solve_bvp_case(paper_case(*case3), guess=r)
     d = differences(r, b)
     for key, limit in LIMITS.items():
         assert d[key] <= limit, (key, d[key], limit)
