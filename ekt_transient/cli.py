@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 
 from .case import CaseError, case_from_overrides, dump_toml, load_case
 from .io import ResultFileError
@@ -311,6 +312,91 @@ def cmd_branch(args) -> int:
     return EXIT_OK
 
 
+def cmd_sweep(args) -> int:
+    import tomllib
+
+    from .case import load_case
+    from .progress import Progress
+    from .sweep import SweepError, parse_values, run_sweep, write_sweep
+
+    table = {}
+    if args.case:
+        try:
+            with open(args.case, "rb") as fh:
+                table = tomllib.load(fh).pop("sweep", {})
+        except (OSError, tomllib.TOMLDecodeError):
+            table = {}   # load_case below reports the file's problem in one line
+    lists = {}
+    for name in ("M", "theta", "W"):
+        given = getattr(args, name)
+        if given is None and name in table:
+            given = table[name]
+            given = ",".join(map(str, given)) if isinstance(given, list) else str(given)
+        if given is None:
+            raise UsageError(f"ekt sweep needs --{name} LIST (a,b,c or start:stop:step) or"
+                             f" {name} in the case file's [sweep] table")
+        lists[name] = parse_values(given, f"--{name}")
+    if args.case:
+        unknown = set(table) - {"M", "theta", "W"}
+        if unknown:
+            raise UsageError(f"unknown key sweep.{sorted(unknown)[0]}; allowed: M, theta, W")
+        case = load_case(args.case)
+    else:
+        case = case_from_overrides({"case.mass_holdup": lists["M"][0],
+                                    "case.inclination_deg": lists["theta"][0],
+                                    "case.wall_spacing": lists["W"][0]})
+    for name, field in (("M", "case.mass_holdup"), ("theta", "case.inclination_deg"),
+                        ("W", "case.wall_spacing")):
+        for value in (lists[name][0], lists[name][-1]):   # validate the grid's ends
+            case.with_overrides(**{field: value})
+    cells = _positive(args.cells, "--cells", int) if args.cells else case.numerics.cells
+    if cells < 10:
+        raise UsageError(f"--cells = {cells} is outside [10, inf)")
+    workers = _positive(args.workers, "--workers", int)
+    path = checked_output(args.output, (".nc", ".csv"))
+    total = len(lists["M"]) * len(lists["theta"]) * len(lists["W"])
+    bar = Progress(f"sweep {total} cases", quiet=args.quiet)
+    start = time.perf_counter()
+    try:
+        records = run_sweep(case, lists["M"], lists["theta"], lists["W"], path, cells=cells,
+                            workers=workers, scheduler=args.scheduler, progress=bar.count)
+        write_sweep(path, records, case, cells)
+    except SweepError as exc:
+        bar.close()
+        raise UsageError(str(exc)) from None
+    bar.close()
+    regimes = {}
+    for r in records:
+        regimes[r["regime"] or "failed"] = regimes.get(r["regime"] or "failed", 0) + 1
+    counts = ", ".join(f"{v} {k}" for k, v in sorted(regimes.items()))
+    print(f"wrote {path}: {len(records)} cases ({counts}) in {time.perf_counter() - start:.1f} s")
+    return EXIT_OK
+
+
+def cmd_plot_sweep(args) -> int:
+    from .plotting import sweep_figures
+
+    out = checked_output(args.output, (".png", ".pdf", ".svg"))
+    try:
+        import xarray as xr
+    except ImportError:
+        raise UsageError("ekt plot-sweep needs xarray: pip install -e \".[xarray]\"") from None
+    from pathlib import Path
+
+    source = Path(args.sweep)
+    if not source.exists():
+        raise UsageError(f"sweep file {source} does not exist")
+    try:
+        ds = xr.load_dataset(source)
+    except Exception as exc:
+        raise UsageError(f"sweep file {source} cannot be read: {exc}") from None
+    if "regime" not in ds or "M" not in ds.dims:
+        raise UsageError(f"{source} is not a sweep written by ekt sweep")
+    sweep_figures(ds, out, kind=args.kind)
+    print(f"wrote {out}")
+    return EXIT_OK
+
+
 def cmd_steady(args) -> int:
     from .io import write_result
     from .progress import Progress
@@ -433,6 +519,30 @@ def build_parser() -> argparse.ArgumentParser:
                         " default branch.csv)")
     branch.add_argument("--quiet", action="store_true", help="no line per point")
     branch.set_defaults(func=cmd_branch)
+    sw = sub.add_parser("sweep", help="steady states over a grid of M, theta, W (continuation"
+                        " along each theta line, process pool or Dask), resumable")
+    sw.add_argument("case", nargs="?", help="case file (TOML; material, numerics, optional"
+                    " [sweep] table with M, theta, W)")
+    for flag, text in (("M", "mass hold-ups"), ("theta", "inclinations in degrees"),
+                       ("W", "sidewall spacings")):
+        sw.add_argument(f"--{flag}", metavar="LIST", help=f"{text}: a,b,c or start:stop:step"
+                        " (stop included)")
+    sw.add_argument("--cells", metavar="N", help="number of mass cells (default the case's)")
+    sw.add_argument("--workers", default="1", metavar="N", help="lines in parallel on a local"
+                    " process pool (default 1)")
+    sw.add_argument("--scheduler", metavar="ADDRESS", help="a Dask distributed scheduler"
+                    " (tcp://host:8786) instead of the pool (extra: cluster)")
+    sw.add_argument("-o", "--output", default="sweep.nc", help="table: .nc (xarray Dataset)"
+                    " or .csv (one row per case); finished lines are kept in OUTPUT.parts/")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.set_defaults(func=cmd_sweep)
+    ps = sub.add_parser("plot-sweep", help="regime maps, flux(theta) and the sidewall scaling"
+                        " of a sweep")
+    ps.add_argument("sweep", help="sweep file written by ekt sweep (.nc)")
+    ps.add_argument("-o", "--output", required=True, help="figure (.png/.pdf/.svg)")
+    ps.add_argument("--kind", default="all", choices=("all", "map", "flux", "scaling"),
+                    help="which panels (default all)")
+    ps.set_defaults(func=cmd_plot_sweep)
     return parser
 
 

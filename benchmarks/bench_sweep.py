@@ -1,0 +1,70 @@
+"""Benchmark: a theta line of 31 angles (20..50 deg) at (M, W) = (25, 30), N = 200, by
+`ekt sweep` (continuation along the line) against 31 separate steady solves, all in one
+run on this machine.  Timings are not tests: report the ratios.
+
+    python benchmarks/bench_sweep.py [--cells 200] [--cli]
+
+--cli also times 31 separate `ekt steady` processes (what a shell loop costs, Numba
+cache warm) and `ekt sweep` as one process.
+"""
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from ekt_transient import paper_case
+from ekt_transient.steady import solve_steady
+from ekt_transient.sweep import run_sweep
+
+THETAS = [20.0 + k for k in range(31)]
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cells", type=int, default=200)
+    ap.add_argument("--cli", action="store_true")
+    args = ap.parse_args(argv)
+    case = paper_case(25.0, 30.0, 30.0)
+    solve_steady(case, cells=50)                       # warm the process and the cache
+    with tempfile.TemporaryDirectory() as scratch:
+        t = time.perf_counter()
+        records = run_sweep(case, [25.0], THETAS, [30.0], Path(scratch) / "line.nc",
+                            cells=args.cells)
+        line = time.perf_counter() - t
+    t = time.perf_counter()
+    for theta in THETAS:
+        solve_steady(paper_case(25.0, theta, 30.0), cells=args.cells)
+    separate = time.perf_counter() - t
+    regimes = {}
+    for r in records:
+        regimes[r["regime"]] = regimes.get(r["regime"], 0) + 1
+    print(f"theta line of {len(THETAS)} angles, N = {args.cells} ({regimes}):")
+    print(f"  sweep (continuation along the line): {line:7.2f} s  {len(THETAS) / line:6.1f} cases/s")
+    print(f"  31 separate solve_steady calls:      {separate:7.2f} s  {len(THETAS) / separate:6.1f}"
+          f" cases/s  (ratio {separate / line:.1f})")
+    if args.cli:
+        with tempfile.TemporaryDirectory() as scratch:
+            t = time.perf_counter()
+            for theta in THETAS:
+                subprocess.run([sys.executable, "-m", "ekt_transient", "steady", "--M", "25",
+                                "--theta", str(theta), "--W", "30", "--cells", str(args.cells),
+                                "-o", f"{scratch}/s.npz", "--quiet"], check=True,
+                               capture_output=True)
+            shell = time.perf_counter() - t
+            t = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "ekt_transient", "sweep", "--M", "25",
+                            "--theta", "20:50:1", "--W", "30", "--cells", str(args.cells),
+                            "-o", f"{scratch}/line.csv", "--quiet"], check=True,
+                           capture_output=True)
+            one = time.perf_counter() - t
+        print(f"  31 `ekt steady` processes:           {shell:7.2f} s  {len(THETAS) / shell:6.1f} cases/s")
+        print(f"  one `ekt sweep` process:             {one:7.2f} s  {len(THETAS) / one:6.1f}"
+              f" cases/s  (ratio {shell / one:.1f})")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,366 @@
+"""Parameter studies over grids of (M, theta, W): ``ekt sweep`` and :func:`sweep`.
+
+The grid is cut into lines of theta at fixed (M, W).  A line is solved from its steepest
+angle down, each state relaxed from the one above it (the DEM path: pour steep, lower the
+slope; neighbours seed each other), and once the flowing branch has ended the rest of the
+line is at rest.  Lines are independent: they run on a local process pool (``workers``)
+or on a Dask distributed cluster (``scheduler``).  Every finished line is written
+atomically as a part file beside the output, so a killed sweep restarted with the same
+command skips what is done; the parts are gathered into an ``xarray.Dataset`` (NetCDF)
+or a CSV table with one row per case.
+
+case -> lines (M, W) -> solve_line (steady.solve_steady / continued relaxation) -> part
+files -> Dataset / CSV.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import signal
+import time
+import tomllib
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from .case import Case, case_from_dict, dump_toml
+from .column import Column
+from .io import ResultFileError, atomic_write_bytes, check_output_folder
+from .steady import (
+    SteadyProblem,
+    deposition_branch,
+    prolong_profile,
+    relax,
+    rest_result,
+    solve_steady,
+    trial_options,
+)
+from .stepper import ContinuationOptions, ContinuationStats, ConvergenceError
+
+FLOATS = ("delta", "h", "flux", "u_top", "s0", "p0", "nu_h", "p_h", "T_base", "theta_stop",
+          "wall_time")
+FLAGS = ("dense_top", "converged")
+STRINGS = ("regime", "route", "error")
+VARIABLES = FLOATS + FLAGS + STRINGS
+UNITS = dict(delta="d", h="d", flux="rho_p d (g d)^1/2", u_top="(g d)^1/2", s0="rho_p g d",
+             p0="rho_p g d", nu_h="1", p_h="rho_p g d", T_base="g d", theta_stop="degree",
+             wall_time="s", dense_top="1 (nu_h > 0.3)", converged="1")
+NEIGHBOUR_DTAU0 = 1e3     # first pseudo-step from a neighbouring state
+# fault injection for the restart test: SIGKILL the sweep after writing this many parts
+KILL_AFTER_LINES = "EKT_KILL_AFTER_LINES"
+
+
+class SweepError(ValueError):
+    """A sweep that cannot be run as asked (bad list, foreign parts, missing extra)."""
+
+
+def parse_values(text: str, name: str) -> list[float]:
+    """A LIST of the command line: ``a,b,c`` or ``start:stop:step`` (stop included)."""
+    text = str(text).strip()
+    try:
+        if ":" in text:
+            parts = [float(v) for v in text.split(":")]
+            if len(parts) != 3:
+                raise ValueError
+            start, stop, step = parts
+            if not step > 0 or stop < start:
+                raise SweepError(f"{name} = {text}: start:stop:step needs step > 0 and"
+                                 " stop >= start")
+            count = int(math.floor((stop - start) / step + 1e-9)) + 1
+            values = [start + k * step for k in range(count)]
+        else:
+            values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise SweepError(f"{name} = {text!r} must be comma-separated numbers or"
+                         " start:stop:step") from None
+    if not values or not all(math.isfinite(v) for v in values):
+        raise SweepError(f"{name} = {text!r} must be finite numbers")
+    return sorted(set(round(v, 10) for v in values))
+
+
+@dataclass(frozen=True)
+class Line:
+    """One line of the grid: fixed M and W, the angles from the steepest down."""
+    M: float
+    W: float
+    thetas: tuple
+
+    @property
+    def key(self) -> str:
+        return f"M{self.M:g}_W{self.W:g}"
+
+
+def record_of(result, wall_time: float, M: float, theta: float, W: float) -> dict:
+    rec = dict(M=M, theta_deg=theta, W=W, delta=result.delta, h=result.h, flux=result.flux,
+               u_top=result.u_top, s0=result.s0, p0=result.p0, nu_h=result.nu_h,
+               p_h=result.p_h, T_base=result.T_base,
+               theta_stop=float(result.stats.get("theta_stop", math.nan)),
+               wall_time=wall_time, dense_top=bool(result.dense_top),
+               converged=bool(result.converged), regime=result.regime, route=result.route,
+               error="")
+    if result.regime == "rest":
+        rec["delta"] = math.nan     # a pile at rest has no bed-flow interface
+    return rec
+
+
+def failed_record(exc, wall_time, M, theta, W) -> dict:
+    rec = {k: math.nan for k in FLOATS}
+    rec.update(M=M, theta_deg=theta, W=W, wall_time=wall_time, dense_top=False,
+               converged=False, regime="", route="", error=str(exc).splitlines()[0][:500])
+    return rec
+
+
+def continued(previous, case: Case, cells: int):
+    """The steady state of ``case`` relaxed from the neighbouring state ``previous`` (the
+    next steeper angle of the line), on the column ``ekt steady`` uses for this case, with
+    the same deposition rule; None when that relaxation does not converge."""
+    problem = SteadyProblem(case, Column.graded(case.M, cells, case.numerics.grading,
+                                                math.cos(case.theta)), temperature_lag=100.0)
+    options = ContinuationOptions(tolerance=case.numerics.tolerance,
+                                  max_steps=case.numerics.max_steps)
+    stats = ContinuationStats()
+    start = time.perf_counter()
+    try:
+        # the neighbour is close: start near Newton (a long first pseudo-step)
+        x = relax(problem, prolong_profile(previous, problem),
+                  replace(trial_options(options), dtau0=NEIGHBOUR_DTAU0), stats)
+    except ConvergenceError:
+        return None
+    x = deposition_branch(problem, x, options, stats)
+    stats.wall_time = time.perf_counter() - start
+    return problem.to_result(x, True, stats, label=case.name,
+                             route=f"continued from theta = {previous.theta_deg:g} deg")
+
+
+def solve_line(case_toml: str, line: Line, cells: int) -> list[dict]:
+    """Solve one line (runs in a worker: the case travels as TOML text)."""
+    base = case_from_dict(tomllib.loads(case_toml))
+    records, previous, rest = [], None, None
+    for theta in line.thetas:
+        case = base.with_overrides(**{"case.mass_holdup": line.M,
+                                      "case.inclination_deg": theta,
+                                      "case.wall_spacing": line.W})
+        start = time.perf_counter()
+        try:
+            if rest is not None:
+                # below the end of this line's flowing branch: at rest as well
+                result = rest_result(case, cells, rest.stats["theta_stop"], ContinuationStats(),
+                                     route=rest.route)
+            else:
+                result = continued(previous, case, cells) if previous is not None else None
+                if result is None:
+                    result = solve_steady(case, cells=cells)
+        except ConvergenceError as exc:
+            records.append(failed_record(exc, time.perf_counter() - start, line.M, theta, line.W))
+            continue
+        records.append(record_of(result, time.perf_counter() - start, line.M, theta, line.W))
+        if result.regime == "rest":
+            rest = result
+        else:
+            previous = result
+    return records
+
+
+# ------------------------------------------------------------------ the store
+def fingerprint(case: Case, Ms, thetas, Ws, cells) -> str:
+    text = json.dumps([dump_toml(case.with_overrides(**{"case.mass_holdup": 1.0,
+                                                        "case.inclination_deg": 30.0,
+                                                        "case.wall_spacing": 1.0})),
+                       list(Ms), list(thetas), list(Ws), cells])
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+class PartStore:
+    """Finished lines as JSON files in ``OUTPUT.parts/``, each written atomically, and a
+    manifest naming the sweep they belong to."""
+
+    def __init__(self, output: Path, key: str):
+        self.folder = Path(str(output) + ".parts")
+        self.key = key
+
+    def open(self) -> None:
+        manifest = self.folder / "manifest.json"
+        if manifest.exists():
+            found = json.loads(manifest.read_text()).get("sweep")
+            if found != self.key:
+                raise SweepError(f"{self.folder} holds the parts of another sweep (different"
+                                 " case, lists or cells); delete it or choose another output")
+        else:
+            self.folder.mkdir(exist_ok=True)
+            atomic_write_bytes(manifest, json.dumps({"sweep": self.key}).encode())
+
+    def path(self, line: Line) -> Path:
+        return self.folder / f"{line.key}.json"
+
+    def done(self, line: Line) -> bool:
+        return self.path(line).exists()
+
+    def write(self, line: Line, records: list[dict]) -> None:
+        atomic_write_bytes(self.path(line), json.dumps(records).encode())
+
+    def read(self, line: Line) -> list[dict]:
+        return json.loads(self.path(line).read_text())
+
+
+# ------------------------------------------------------------------ running
+def run_sweep(case: Case, Ms, thetas, Ws, output, cells: int | None = None,
+              workers: int = 1, scheduler: str | None = None, progress=None) -> list[dict]:
+    """Solve every (M, theta, W) of the grid; returns one record per case (sorted by M,
+    theta, W).  Finished lines are kept in ``OUTPUT.parts/``: a restart skips them."""
+    cells = cells or case.numerics.cells
+    lines = [Line(float(M), float(W), tuple(sorted(map(float, thetas), reverse=True)))
+             for M in Ms for W in Ws]
+    store = PartStore(Path(output), fingerprint(case, Ms, thetas, Ws, cells))
+    store.open()
+    todo = [line for line in lines if not store.done(line)]
+    done_cases = sum(len(line.thetas) for line in lines) - sum(len(line.thetas) for line in todo)
+    if progress is not None:
+        progress(done_cases, sum(len(line.thetas) for line in lines))
+    case_toml = dump_toml(case)
+    written = 0
+
+    def finished(line, records):
+        nonlocal done_cases, written
+        store.write(line, records)
+        written += 1
+        done_cases += len(records)
+        if progress is not None:
+            progress(done_cases, sum(len(ln.thetas) for ln in lines))
+        if os.environ.get(KILL_AFTER_LINES) == str(written):
+            os.kill(os.getpid(), signal.SIGKILL)
+
+    if scheduler:
+        try:
+            from distributed import Client, as_completed
+        except ImportError:
+            raise SweepError("--scheduler needs the cluster extra: pip install -e"
+                             " \".[cluster]\"") from None
+        with Client(scheduler) as client:
+            futures = {client.submit(solve_line, case_toml, line, cells, pure=False): line
+                       for line in todo}
+            for future in as_completed(futures):
+                finished(futures[future], future.result())
+    elif workers > 1 and len(todo) > 1:
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = {pool.submit(solve_line, case_toml, line, cells): line for line in todo}
+            for future in as_completed(futures):
+                finished(futures[future], future.result())
+    else:
+        for line in todo:
+            finished(line, solve_line(case_toml, line, cells))
+    records = [rec for line in lines for rec in store.read(line)]
+    records.sort(key=lambda r: (r["M"], r["theta_deg"], r["W"]))
+    return records
+
+
+# ------------------------------------------------------------------ outputs
+def to_dataset(records: list[dict], case: Case, cells: int):
+    """The records as an ``xarray.Dataset`` with dimensions (M, theta_deg, W)."""
+    try:
+        import xarray as xr
+    except ImportError:
+        raise SweepError("a sweep Dataset (and .nc output) needs xarray: pip install -e"
+                         " \".[xarray]\"; or write -o sweep.csv") from None
+    from ._version import __version__
+
+    Ms = sorted({r["M"] for r in records})
+    ths = sorted({r["theta_deg"] for r in records})
+    Ws = sorted({r["W"] for r in records})
+    shape = (len(Ms), len(ths), len(Ws))
+    data = {k: np.full(shape, np.nan) for k in FLOATS}
+    data.update({k: np.zeros(shape, dtype=np.int8) for k in FLAGS})
+    data.update({k: np.full(shape, "", dtype=object) for k in STRINGS})
+    for r in records:
+        i, j, k = Ms.index(r["M"]), ths.index(r["theta_deg"]), Ws.index(r["W"])
+        for key in VARIABLES:
+            data[key][i, j, k] = r[key] if r[key] is not None else np.nan
+    dims = ("M", "theta_deg", "W")
+    variables = {}
+    for key in VARIABLES:
+        values = data[key].astype(str) if key in STRINGS else data[key]
+        variables[key] = (dims, values, {"units": UNITS[key]} if key in UNITS else {})
+    return xr.Dataset(variables,
+                      coords={"M": ("M", Ms, {"units": "rho_p d"}),
+                              "theta_deg": ("theta_deg", ths, {"units": "degree"}),
+                              "W": ("W", Ws, {"units": "d"})},
+                      attrs={"title": "ekt_transient sweep", "case": case.name,
+                             "case_toml": dump_toml(case), "cells": int(cells),
+                             "version": __version__})
+
+
+def csv_text(records: list[dict]) -> str:
+    columns = ("M", "theta_deg", "W") + VARIABLES
+    lines = [",".join(columns)]
+    for r in records:
+        cells = []
+        for key in columns:
+            value = r[key]
+            if key in STRINGS:
+                cells.append('"' + str(value).replace('"', "'") + '"')
+            elif key in FLAGS:
+                cells.append(str(int(bool(value))))
+            else:
+                cells.append(repr(float(value)))
+        lines.append(",".join(cells))
+    return "\n".join(lines) + "\n"
+
+
+def write_sweep(path, records, case: Case, cells: int) -> None:
+    path = Path(path)
+    check_output_folder(path)
+    if path.suffix.lower() == ".csv":
+        atomic_write_bytes(path, csv_text(records).encode())
+    elif path.suffix.lower() == ".nc":
+        from .io import atomic_output
+
+        ds = to_dataset(records, case, cells)
+        with atomic_output(path) as tmp:
+            ds.to_netcdf(tmp)
+    else:
+        raise ResultFileError(f"sweep output {path} must end in .nc or .csv")
+
+
+def sweep(case: Case, M, theta, W, cells: int | None = None, workers: int = 1,
+          scheduler: str | None = None, output=None, progress=None):
+    """Solve the grid M x theta x W of ``case`` and return an ``xarray.Dataset``.
+
+    Parameters
+    ----------
+    case : Case
+        Material and numerics (its M, theta, W are replaced by the grid's).
+    M, theta, W : sequence of float
+        The grid (theta in degrees).
+    cells : int, optional
+        N (default the case's).
+    workers : int
+        Lines solved in parallel on a local process pool.
+    scheduler : str, optional
+        Address of a Dask distributed scheduler (``tcp://host:8786``) instead of the pool.
+    output : str or Path, optional
+        Where the finished lines are kept (``OUTPUT.parts/``) and the Dataset written
+        (.nc or .csv); default a ``sweep.nc`` in the working folder is not written, the
+        parts go to a temporary folder.
+    progress : callable, optional
+        ``progress(done_cases, total_cases)``.
+
+    Returns
+    -------
+    xarray.Dataset
+        Dimensions (M, theta_deg, W); variables delta, h, flux, u_top, s0, p0, nu_h, p_h,
+        T_base, theta_stop, wall_time, dense_top, converged, regime, route, error.
+    """
+    import tempfile
+
+    cells = cells or case.numerics.cells
+    with tempfile.TemporaryDirectory() as scratch:
+        target = Path(output) if output is not None else Path(scratch) / "sweep.nc"
+        records = run_sweep(case, list(M), list(theta), list(W), target, cells=cells,
+                            workers=workers, scheduler=scheduler, progress=progress)
+        if output is not None:
+            write_sweep(target, records, case, cells)
+        return to_dataset(records, case, cells)

@@ -1,0 +1,48 @@
+"""The regime map of the model: the box M in {10, 15, 20, 25, 30, 37, 45, 60} x theta in
+{20, 22, ..., 50} deg x W in {10, 20, 30, 50} (512 cases) by `ekt sweep` on 2 workers, with
+the regime maps, the flux against theta and the sidewall scaling.
+
+    python examples/regime_map.py [--out regime_map] [--workers 2] [--cells 200]
+
+The command-line equivalent:
+
+    ekt sweep --M 10,15,20,25,30,37,45,60 --theta 20:50:2 --W 10,20,30,50 --workers 2 -o regime_map.nc
+    ekt plot-sweep regime_map.nc -o regime_map.png
+"""
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from ekt_transient import paper_case
+from ekt_transient.plotting import sweep_figures
+from ekt_transient.sweep import sweep
+
+M = [10, 15, 20, 25, 30, 37, 45, 60]
+THETA = list(range(20, 51, 2))
+W = [10, 20, 30, 50]
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="regime_map")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--cells", type=int, default=200)
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    ds = sweep(paper_case(25.0, 30.0, 30.0), M, THETA, W, cells=args.cells,
+               workers=args.workers, output=out / "regime_map.nc")
+    wall = time.perf_counter() - start
+    counts = {str(k): int((ds.regime == k).sum()) for k in ("bed", "no bed", "rest", "")}
+    print(f"{ds.regime.size} cases in {wall:.1f} s on {args.workers} workers: {counts}"
+          " ('' = failed)")
+    for kind in ("all", "map", "flux", "scaling"):
+        sweep_figures(ds, out / f"regime_{kind}.png", kind=kind)
+    print(f"wrote {out}/regime_map.nc and regime_*.png")
+
+
+if __name__ == "__main__":
+    main()
