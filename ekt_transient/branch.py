@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -20,7 +20,8 @@ from .column import STEADY, Column, pack
 from .continuation import ArclengthSystem, trace_branch
 from .dynamics import TransientProblem
 from .io import ResultFileError, atomic_write_bytes, check_output_folder, write_netcdf
-from .steady import SteadyProblem, solve_steady
+from .steady import SteadyProblem, relax, solve_steady, trial_options
+from .stepper import ContinuationOptions, ContinuationStats, ConvergenceError
 
 PARAMETERS = {"theta": ("case.inclination_deg", "theta_deg", "degree"),
               "M": ("case.mass_holdup", "M", "rho_p d"),
@@ -211,11 +212,32 @@ def trace(case: Case, parameter: str, start: float, end: float, cells: int | Non
     def admissible(x, lam):
         return problem_at(lam).admissible(x)
 
+    span = abs(end - start)
+
+    def fallback(x, lam, direction):
+        """Across a kink: a natural-parameter step relaxed in pseudo-time (with the
+        regime trials of steady.relax), from the current state."""
+        for fraction in (0.002, 0.01):
+            target = lam + direction * fraction * span
+            if not lo <= target <= hi:
+                return None
+            problem = problem_at(target)
+            try:
+                x_new = relax(problem, x, replace(trial_options(options), dtau0=1.0),
+                              ContinuationStats())
+            except ConvergenceError:
+                continue
+            if problem.admissible(x_new):
+                return x_new, target
+        return None
+
+    options = ContinuationOptions(tolerance=case.numerics.tolerance,
+                                  max_steps=case.numerics.max_steps)
+    lo, hi = sorted((start, end))
     x_scale = np.ones_like(x0)
     STEADY.view(x_scale, "u")[:] = max(1.0, float(np.max(np.abs(STEADY.view(x0, "u")))))
     system = ArclengthSystem(residual, jacobian, holder["problem"].bands, x_scale, admissible)
     result = BranchResult(parameter, case_name=case.name)
-    lo, hi = sorted((start, end))
 
     def on_point(point):
         problem = problem_at(point.lam)
@@ -226,7 +248,7 @@ def trace(case: Case, parameter: str, start: float, end: float, cells: int | Non
 
     branch = trace_branch(system, x0, float(start), float(end), ds=ds, ds_max=ds_max,
                           max_points=max_points, on_point=on_point,
-                          lam_bounds=(lo - 1e-9, hi + 1e-9))
+                          lam_bounds=(lo - 1e-9, hi + 1e-9), fallback=fallback)
     result.folds = [float(f) for f in branch.folds]
     result.stopped = branch.stopped
     key = PARAMETERS[parameter][1]

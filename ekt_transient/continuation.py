@@ -151,12 +151,17 @@ class ArclengthSystem:
 def trace_branch(system: ArclengthSystem, x0: np.ndarray, lam0: float, lam_end: float,
                  ds: float = 0.5, ds_min: float = 1e-4, ds_max: float = 2.0,
                  max_points: int = 400, on_point: Callable | None = None,
-                 stop: Callable | None = None, lam_bounds=(-math.inf, math.inf)) -> Branch:
+                 stop: Callable | None = None, lam_bounds=(-math.inf, math.inf),
+                 fallback: Callable | None = None) -> Branch:
     """Follow R(x, lam) = 0 from the solution (x0, lam0) towards ``lam_end`` by
     pseudo-arclength (it may pass folds and come back).  Stops on reaching ``lam_end``,
     leaving ``lam_bounds``, after ``max_points``, when the step falls below ``ds_min``
     (the message says where), or when ``stop(point)`` says so.  Folds are located to
-    ~1e-8 in lam (:meth:`ArclengthSystem.refine_fold`)."""
+    ~1e-8 in lam (:meth:`ArclengthSystem.refine_fold`).
+
+    ``fallback(x, lam, direction) -> (x, lam) | None`` is tried where the corrector fails
+    at the smallest step (a kink of the discrete equations, e.g. a cell changing regime):
+    a step in lam by another method, after which the trace goes on from a fresh tangent."""
     direction = 1.0 if lam_end >= lam0 else -1.0
     branch = Branch()
     t = system.tangent(x0, lam0, towards=direction)
@@ -179,8 +184,17 @@ def trace_branch(system: ArclengthSystem, x0: np.ndarray, lam0: float, lam_end: 
         if res is None:
             ds *= 0.5
             if ds < ds_min:
-                branch.stopped = f"arclength step below {ds_min:g} at lam = {lam:.6g}"
-                break
+                jump = fallback(point.x, lam, 1.0 if t[1] >= 0 else -1.0) if fallback else None
+                if jump is None:
+                    branch.stopped = f"arclength step below {ds_min:g} at lam = {lam:.6g}"
+                    break
+                xj, lj = jump
+                t = system.tangent(xj, lj, previous=t)
+                point = BranchPoint(lj, xj, t[1])
+                branch.points.append(point)
+                if on_point:
+                    on_point(point)
+                ds = max(10 * ds_min, 0.05)
             continue
         xc, lc, its = res
         t_new = system.tangent(xc, lc, previous=t)

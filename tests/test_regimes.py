@@ -97,3 +97,16 @@ def test_flowing_layer_above_a_bed_does_not_depend_on_M(steady_solution):
     assert deep.delta > shallow.delta + 50
     for f in (lambda r: r.flux, lambda r: r.u_top, lambda r: r.h - r.delta):
         assert f(deep) == pytest.approx(f(shallow), rel=5e-3)
+
+
+def test_branch_in_M_adds_bed_and_keeps_the_flowing_layer():
+    """Continuation in M at fixed (theta, W): the extra hold-up goes into the bed (delta
+    grows by about dM / nu_bed) and the flowing layer stays the same (the flux)."""
+    from ekt_transient.branch import trace
+    result = trace(paper_case(25.0, 30.0, 30.0), "M", 25.0, 35.0, cells=60, stability=False)
+    assert "reached the end" in result.stopped
+    M, delta, flux = result.column("M"), result.column("delta"), result.column("flux")
+    assert M[-1] == pytest.approx(35.0)
+    assert np.all(np.isfinite(delta))
+    assert (delta[-1] - delta[0]) == pytest.approx(10.0 / 0.6, rel=0.15)
+    assert np.max(np.abs(flux / flux[0] - 1)) < 0.02
