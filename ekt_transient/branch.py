@@ -218,8 +218,8 @@ def trace(case: Case, parameter: str, start: float, end: float, cells: int | Non
         """Across a kink: a natural-parameter step relaxed in pseudo-time (with the
         regime trials of steady.relax), from the current state."""
         for fraction in (0.002, 0.01):
-            target = lam + direction * fraction * span
-            if not lo <= target <= hi:
+            target = min(hi, max(lo, lam + direction * fraction * span))
+            if abs(target - lam) < 1e-12 * max(1.0, span):
                 return None
             problem = problem_at(target)
             try:
