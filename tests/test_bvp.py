@@ -98,17 +98,29 @@ def test_refinement_brings_the_transient_to_the_bvp(case3, steady_solution, bvp_
 
 
 @pytest.mark.slow
-def test_continuation_in_theta_where_the_transient_alone_fails():
-    from ekt_transient.bvp import solve_bvp_continued
+def test_continuation_in_theta_where_the_transient_alone_fails(monkeypatch):
+    """The BVP's own continuation in theta, for when no transient guess is to be had at
+    the target slope (ekt steady now finds (30, 24 deg, 30) itself: the guess is refused
+    there on purpose) -- and it ends at the state the transient gives."""
+    from ekt_transient import bvp
     from ekt_transient.stepper import ConvergenceError
     case = paper_case(30.0, 24.0, 30.0)
-    with pytest.raises(ConvergenceError):
-        solve_steady(case, cells=400)          # the direct route fails here ...
-    r = solve_bvp_continued(case)              # ... continuation from a steeper slope works
+    direct = solve_steady(case, cells=400)
+
+    def steady_except_at_24(c, **kw):
+        if c.theta_deg == 24.0:
+            raise ConvergenceError("no guess at 24 deg (test)")
+        return solve_steady(c, **kw)
+
+    monkeypatch.setattr(bvp, "solve_steady", steady_except_at_24)
+    r = bvp.solve_bvp_continued(case)           # continuation from a steeper slope
     assert r.stats["continued_from_deg"] > 24.0
     assert r.converged and r.theta_deg == 24.0
     assert r.p[0] == pytest.approx(r.p_h + 30.0 * math.cos(math.radians(24.0)), rel=1e-6)
     assert r.m[-1] == pytest.approx(30.0, rel=1e-6) and 0 < r.delta < r.h
+    d = differences(direct, r)
+    for key, limit in LIMITS.items():
+        assert d[key] <= limit, (key, d[key], limit)
 
 
 def test_bvp_cli_says_when_there_is_no_bed(tmp_path, ekt):
