@@ -345,7 +345,8 @@ def bdf2(problem: TimeProblem, y0, t0, t_end, options: TimeOptions, observer=Non
                 break
             if not np.all(np.isfinite(dz)):
                 break
-            size = np.sqrt(np.mean((dz * w) ** 2))
+            with np.errstate(over="ignore"):   # a wild Newton update: size inf, damped below
+                size = np.sqrt(np.mean((dz * w) ** 2))
             if it > 0 and size > previous:
                 # diverging across a kink of the closures (a cell changing regime):
                 # damp rather than give the step up at once

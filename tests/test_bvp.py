@@ -123,6 +123,7 @@ def test_continuation_in_theta_where_the_transient_alone_fails(monkeypatch):
         assert d[key] <= limit, (key, d[key], limit)
 
 
+@pytest.mark.slow
 def test_bvp_cli_says_when_there_is_no_bed(tmp_path, ekt):
     proc = ekt("bvp", "--M", 15, "--theta", 45, "--W", 15, "--cells", 100, "-o", tmp_path / "b.npz")
     assert proc.returncode == 1

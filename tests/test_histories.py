@@ -193,6 +193,7 @@ def test_schedule_validation_through_the_cli(tmp_path, ekt):
     assert proc.returncode == 2 and "case.inclination_deg[1] theta = 95 is outside (0, 90)" in proc.stderr
 
 
+@pytest.mark.slow
 def test_netcdf_history_has_named_dimensions_and_units(tmp_path, ekt):
     from scipy.io import netcdf_file
     out, nc = tmp_path / "h.npz", tmp_path / "h.nc"

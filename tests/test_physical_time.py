@@ -103,6 +103,7 @@ def test_steady_state_is_a_fixed_point_of_the_unsteady_balances(M, theta, W):
     assert result.h == pytest.approx(target.h, rel=1e-8)
 
 
+@pytest.mark.slow
 def test_mass_is_conserved_to_round_off_through_a_transient(tmp_path, ekt):
     from conftest import RUNS
     out = tmp_path / "h.npz"

@@ -126,6 +126,7 @@ def test_stored_case_loads_again_and_equals_the_original(written, suffix, tmp_pa
     assert again.numerics == original.numerics
 
 
+@pytest.mark.slow
 def test_stored_case_runs_again(written, tmp_path, ekt):
     stored = tmp_path / "from_csv.toml"
     stored.write_text(read_result(written[".csv"]).case_toml)
@@ -148,6 +149,7 @@ def redirected_run(tmp_path_factory):
     return done, out
 
 
+@pytest.mark.slow
 def test_redirected_run_progress_is_short_and_rounded(redirected_run):
     done, out = redirected_run
     assert done.returncode == 0, done.stderr
