@@ -120,9 +120,15 @@ def rightmost_eigenvalue(case: Case, problem: SteadyProblem, x) -> float:
     tp = TransientProblem(case, problem.column)
     tp.prm[:] = problem.prm
     tp.prm[kernels.ETA_N_MAX] = case.numerics.normal_viscosity_max
-    profile = problem.to_result(x, True, _NoStats())
+    # linearise about this state's own root of the top condition (past the turn of the
+    # falling root it is not the one physical time picks by default)
+    T_h = float(np.exp(STEADY.view(x, "ln_T_h")[0]))
+    tp.prm[kernels.TOP_HINT] = T_h
+    profile = problem.to_result(x, True, ContinuationStats())
     y = tp.from_profile(profile)
     f = tp.rhs(y)
+    if not np.all(np.isfinite(f)) or np.max(np.abs(f)) > 1e-5:
+        return math.nan     # not an equilibrium of the physical-time problem: unknown
     ab = tp.jacobian(y, f)
     l, u = tp.bands
     n = y.size
@@ -135,14 +141,8 @@ def rightmost_eigenvalue(case: Case, problem: SteadyProblem, x) -> float:
     return float(np.max(np.linalg.eigvals(J).real))
 
 
-class _NoStats:
-    steps = rejected = newton_iterations = 0
-    wall_time = 0.0
-    residual = math.nan
-
-
 def point_record(case: Case, problem: SteadyProblem, x, parameter, value, stability) -> dict:
-    profile = problem.to_result(x, True, _NoStats())
+    profile = problem.to_result(x, True, ContinuationStats())
     rec = dict(theta_deg=problem.theta_deg, M=problem.M, W=float(problem.prm[kernels.WALL]),
                delta=profile.delta, h=profile.h, flux=profile.flux, u_top=profile.u_top,
                s0=profile.s0, p0=profile.p0, nu_h=profile.nu_h, p_h=profile.p_h,

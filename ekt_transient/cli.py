@@ -354,6 +354,12 @@ def cmd_sweep(args) -> int:
         raise UsageError(f"--cells = {cells} is outside [10, inf)")
     workers = _positive(args.workers, "--workers", int)
     path = checked_output(args.output, (".nc", ".csv"))
+    if path.suffix.lower() == ".nc":
+        try:
+            import xarray  # noqa: F401
+        except ImportError:
+            raise UsageError("-o .nc needs xarray (pip install -e \".[xarray]\"); or write"
+                             " -o sweep.csv") from None
     total = len(lists["M"]) * len(lists["theta"]) * len(lists["W"])
     bar = Progress(f"sweep {total} cases", quiet=args.quiet)
     start = time.perf_counter()

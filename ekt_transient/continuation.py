@@ -128,9 +128,11 @@ class ArclengthSystem:
 
     def refine_fold(self, point, t, ds, t_next, iterations=30, tol=1e-10):
         """lam at the fold between ``point`` (tangent t) and the point ``ds`` further on
-        (tangent t_next): regula falsi on s for dlam/ds(s) = 0, each s a corrected state."""
+        (tangent t_next): regula falsi (Illinois) on s for dlam/ds(s) = 0, each s a
+        corrected state."""
         s0, f0, s1, f1 = 0.0, t[1], ds, t_next[1]
         lam_fold = point.lam
+        side = 0
         for _ in range(iterations):
             s = s1 - f1 * (s1 - s0) / (f1 - f0) if f1 != f0 else 0.5 * (s0 + s1)
             res = self.correct(point.x, point.lam, t, s)
@@ -142,9 +144,14 @@ class ArclengthSystem:
                 break
             if (f > 0) == (f0 > 0):
                 s0, f0 = s, f
-                f1 *= 0.5 if (f > 0) == (f0 > 0) else 1.0
+                if side == -1:          # the same end twice: halve the other (Illinois)
+                    f1 *= 0.5
+                side = -1
             else:
                 s1, f1 = s, f
+                if side == 1:
+                    f0 *= 0.5
+                side = 1
         return lam_fold
 
 

@@ -96,10 +96,13 @@ class History:
 
     def write(self, path) -> None:
         """Write the history: ``.npz`` (the contract) or ``.nc`` (NetCDF)."""
-        if str(path).lower().endswith(".nc"):
+        suffix = str(path).lower().rsplit(".", 1)[-1]
+        if suffix == "nc":
             write_history_netcdf(path, self.arrays())
-        else:
+        elif suffix == "npz":
             atomic_write_bytes(path, npz_bytes(self.arrays()))
+        else:
+            raise ResultFileError(f"history output {path} must end in .npz or .nc")
 
     def to_xarray(self):
         """The history as an ``xarray.Dataset`` with dimensions (time, cell)."""

@@ -1,4 +1,6 @@
-"""Residual kernels of the semi-discrete steady column, and their banded Jacobian.
+"""Residual kernels of the semi-discrete column (steady rows and the physical-time
+right-hand side), and their coloured finite-difference Jacobians (the test oracle of the
+exact ones in jacobian.py).
 
 The residual of cell i (mass dm_i, unknowns ln p_i, ln T_i, u_i; nu_i from the equation
 of state) has three rows:

@@ -646,8 +646,13 @@ def branch_figure(result, path, title=None):
         y = result.column(name)
         # draw segment by segment: solid where stable, dashed where not (or unknown: dotted)
         for i in range(len(x) - 1):
-            s = stable[i] if stable[i] == stable[i + 1] else 0.0
-            ls = "-" if s == 1.0 else "--" if s == 0.0 else ":"
+            pair = (stable[i], stable[i + 1])
+            if 0.0 in pair:
+                ls = "--"                    # unstable at either end
+            elif pair == (1.0, 1.0):
+                ls = "-"
+            else:
+                ls = ":"                     # stability not known at an end
             ax.plot(x[i:i + 2], y[i:i + 2], color="C0", ls=ls, lw=1.6)
         ax.plot(x, y, "o", color="C0", ms=2.5)
         for fold in result.folds:
@@ -658,6 +663,7 @@ def branch_figure(result, path, title=None):
         ax.grid(alpha=0.3)
     handles = [plt.Line2D([], [], color="C0", ls="-", label="stable"),
                plt.Line2D([], [], color="C0", ls="--", label="unstable (rightmost eigenvalue > 0)"),
+               plt.Line2D([], [], color="C0", ls=":", label="stability not known"),
                plt.Line2D([], [], color="C3", ls="none", marker="s", mfc="none",
                           label="end of the trace")]
     if result.folds:

@@ -26,12 +26,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ._version import __version__
 from .case import Case, case_from_dict, dump_toml
 from .column import Column
 from .io import ResultFileError, atomic_write_bytes, check_output_folder
 from .steady import (
     SteadyProblem,
     deposition_branch,
+    jammed,
     prolong_profile,
     relax,
     rest_result,
@@ -90,7 +92,7 @@ class Line:
 
     @property
     def key(self) -> str:
-        return f"M{self.M:g}_W{self.W:g}"
+        return f"M{self.M!r}_W{self.W!r}"
 
 
 def record_of(result, wall_time: float, M: float, theta: float, W: float) -> dict:
@@ -101,8 +103,6 @@ def record_of(result, wall_time: float, M: float, theta: float, W: float) -> dic
                wall_time=wall_time, dense_top=bool(result.dense_top),
                converged=bool(result.converged), regime=result.regime, route=result.route,
                error="")
-    if result.regime == "rest":
-        rec["delta"] = math.nan     # a pile at rest has no bed-flow interface
     return rec
 
 
@@ -129,6 +129,8 @@ def continued(previous, case: Case, cells: int):
                   replace(trial_options(options), dtau0=NEIGHBOUR_DTAU0), stats)
     except ConvergenceError:
         return None
+    if jammed(problem, x):
+        return None     # the cold solve decides between the flow and the column at rest
     x = deposition_branch(problem, x, options, stats)
     stats.wall_time = time.perf_counter() - start
     return problem.to_result(x, True, stats, label=case.name,
@@ -153,7 +155,7 @@ def solve_line(case_toml: str, line: Line, cells: int) -> list[dict]:
                 result = continued(previous, case, cells) if previous is not None else None
                 if result is None:
                     result = solve_steady(case, cells=cells)
-        except ConvergenceError as exc:
+        except Exception as exc:   # noqa: BLE001 -- a case that fails is a row, not a crash
             records.append(failed_record(exc, time.perf_counter() - start, line.M, theta, line.W))
             continue
         records.append(record_of(result, time.perf_counter() - start, line.M, theta, line.W))
@@ -169,7 +171,8 @@ def fingerprint(case: Case, Ms, thetas, Ws, cells) -> str:
     text = json.dumps([dump_toml(case.with_overrides(**{"case.mass_holdup": 1.0,
                                                         "case.inclination_deg": 30.0,
                                                         "case.wall_spacing": 1.0})),
-                       list(Ms), list(thetas), list(Ws), cells])
+                       sorted(map(float, Ms)), sorted(map(float, thetas)),
+                       sorted(map(float, Ws)), int(cells), __version__])
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -238,7 +241,11 @@ def run_sweep(case: Case, Ms, thetas, Ws, output, cells: int | None = None,
         except ImportError:
             raise SweepError("--scheduler needs the cluster extra: pip install -e"
                              " \".[cluster]\"") from None
-        with Client(scheduler) as client:
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as exc:
+            raise SweepError(f"cannot reach the scheduler {scheduler}: {exc}") from None
+        with client:
             futures = {client.submit(solve_line, case_toml, line, cells, pure=False): line
                        for line in todo}
             for future in as_completed(futures):
@@ -266,8 +273,6 @@ def to_dataset(records: list[dict], case: Case, cells: int):
     except ImportError:
         raise SweepError("a sweep Dataset (and .nc output) needs xarray: pip install -e"
                          " \".[xarray]\"; or write -o sweep.csv") from None
-    from ._version import __version__
-
     Ms = sorted({r["M"] for r in records})
     ths = sorted({r["theta_deg"] for r in records})
     Ws = sorted({r["W"] for r in records})
@@ -343,8 +348,8 @@ def sweep(case: Case, M, theta, W, cells: int | None = None, workers: int = 1,
         Address of a Dask distributed scheduler (``tcp://host:8786``) instead of the pool.
     output : str or Path, optional
         Where the finished lines are kept (``OUTPUT.parts/``) and the Dataset written
-        (.nc or .csv); default a ``sweep.nc`` in the working folder is not written, the
-        parts go to a temporary folder.
+        (.nc or .csv); default None: nothing is written, the parts go to a temporary
+        folder.
     progress : callable, optional
         ``progress(done_cases, total_cases)``.
 
@@ -356,6 +361,10 @@ def sweep(case: Case, M, theta, W, cells: int | None = None, workers: int = 1,
     """
     import tempfile
 
+    try:
+        import xarray  # noqa: F401  (the Dataset is the result: fail before any work)
+    except ImportError:
+        raise SweepError("sweep() returns an xarray.Dataset: pip install -e \".[xarray]\"") from None
     cells = cells or case.numerics.cells
     with tempfile.TemporaryDirectory() as scratch:
         target = Path(output) if output is not None else Path(scratch) / "sweep.nc"

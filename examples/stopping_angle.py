@@ -56,10 +56,10 @@ def plot_angles(rows, M, cells, path):
             label="θ_start: a packing released at rest flows")
     ax.plot(Ws, [r["theta_stop"] for r in rows], "s-", color="C0",
             label="θ_stop: end of the flowing branch")
-    ax.plot(Ws, [r["theta_unstable"] for r in rows], "v--", color="C0", mfc="none",
-            label="flowing branch unstable below")
+    ax.plot(Ws, [r["theta_stable"] for r in rows], "v--", color="C0", mfc="none",
+            label="lowest point found stable in physical time")
     ax.fill_between(Ws, [r["theta_stop"] for r in rows], [r["theta_start"] for r in rows],
-                    color="0.9", label="hysteresis: flowing or at rest")
+                    color="0.9", label="between the branch end and θ_start")
     ax.set_xlabel("sidewall spacing W/d")
     ax.set_ylabel("inclination θ (°)")
     ax.set_title(f"Stopping and starting angles, M = {M:g} (N = {cells})")
@@ -88,13 +88,14 @@ def main(argv=None):
         theta = branch.column("theta_deg")
         stable = branch.column("stable")
         stop = float(theta.min())
-        unstable = theta[stable == 0.0]
-        loss = float(unstable.max()) if unstable.size else float("nan")
+        stable_theta = theta[stable == 1.0]
+        loss = float(stable_theta.min()) if stable_theta.size else float("nan")
         start = theta_start(args.M, W, args.cells, lo=stop)
-        rows.append(dict(W=W, theta_stop=stop, theta_unstable=loss, theta_start=start,
+        rows.append(dict(W=W, theta_stop=stop, theta_stable=loss, theta_start=start,
                          folds=branch.folds, ended=branch.stopped))
-        print(f"W = {W:4g}: theta_stop = {stop:.2f} deg (branch end), unstable below "
-              f"{loss:.2f} deg, theta_start = {start:.2f} deg; {branch.summary()}", flush=True)
+        print(f"W = {W:4g}: theta_stop = {stop:.2f} deg (branch end), stable in physical time"
+              f" down to {loss:.2f} deg, theta_start = {start:.2f} deg; {branch.summary()}",
+              flush=True)
     (out / "stopping_angle.json").write_text(json.dumps(rows, indent=1))
     plot_angles(rows, args.M, args.cells, out / "stopping_angle.png")
     print(f"wrote {out}/stopping_angle.png, stopping_angle.json and the branches")
