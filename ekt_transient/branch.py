@@ -16,7 +16,7 @@ import numpy as np
 
 from . import kernels
 from .case import Case
-from .column import STEADY, Column, pack
+from .column import STEADY, pack
 from .continuation import ArclengthSystem, trace_branch
 from .dynamics import TransientProblem
 from .io import ResultFileError, atomic_write_bytes, check_output_folder, write_netcdf
@@ -83,8 +83,10 @@ class BranchResult:
         elif str(path).lower().endswith(".nc"):
             numeric = [k for k in COLUMNS if k != "regime"]
             variables = {k: (("point",), self.column(k).astype(float), UNITS[k]) for k in numeric}
-            variables["has_bed"] = (("point",), (self.column("regime") == "bed").astype(float),
-                                    "1 (bed) / 0 (no bed)")
+            codes = {"no bed": 0.0, "bed": 1.0, "rest": 2.0}
+            variables["regime"] = (("point",), np.array([codes.get(r, np.nan)
+                                                          for r in self.column("regime")]),
+                                   "0 no bed, 1 bed, 2 rest")
             write_netcdf(path, {"point": len(self.points)}, variables,
                          {"title": "ekt_transient branch", "parameter": self.parameter,
                           "case": self.case_name, "stopped": self.stopped,
@@ -103,8 +105,7 @@ def set_parameter(problem: SteadyProblem, parameter: str, value: float) -> Stead
         problem.prm[kernels.WALL] = value
         return problem
     case = problem.case.with_overrides(**{"case.mass_holdup": float(value)})
-    fresh = SteadyProblem(case, Column.graded(value, problem.N, case.numerics.grading,
-                                              math.cos(case.theta)), problem.temperature_lag)
+    fresh = SteadyProblem.for_case(case, problem.N, problem.temperature_lag)
     fresh.prm[:] = problem.prm
     return fresh
 
@@ -193,10 +194,7 @@ def trace(case: Case, parameter: str, start: float, end: float, cells: int | Non
     if profile.regime == "rest":
         raise ValueError(f"no flowing steady state at {parameter} = {start:g} to start from"
                          f" ({profile.summary()})")
-    holder = {"problem": SteadyProblem(at_start, Column.graded(at_start.M, N,
-                                                               at_start.numerics.grading,
-                                                               math.cos(at_start.theta)),
-                                       temperature_lag=100.0)}
+    holder = {"problem": SteadyProblem.for_case(at_start, N)}
     x0 = state_of(profile, holder["problem"])
 
     def problem_at(lam):

@@ -34,6 +34,13 @@ class SteadyProblem(ColumnProblem):
         # per-equation pseudo-time scaling (any positive value leaves the steady state alone)
         self.temperature_lag = temperature_lag
 
+    @classmethod
+    def for_case(cls, case: Case, cells: int, temperature_lag: float = 100.0) -> SteadyProblem:
+        """The problem of ``case`` on its graded column of ``cells`` mass cells (the grid
+        ``ekt steady`` uses)."""
+        return cls(case, Column.graded(case.M, cells, case.numerics.grading,
+                                       math.cos(case.theta)), temperature_lag=temperature_lag)
+
     def residual(self, x):
         R, scale, *_ = self.diagnostics(x)
         return R, scale
@@ -197,18 +204,12 @@ def deposition_branch(problem: SteadyProblem, x, options, stats, max_moves: int 
     upper.  So the top bed cell is tried on the collisional side (its T raised until
     p = 0.99 p_sat): if the relaxation stays there, the lower state is kept; otherwise it
     returns to the same state and nothing changes."""
-    prm = problem.prm
-    # saturated pressure p_sat(T) = P(nu_c, T), proportional to T^1/2
-    p_sat_1 = kernels.cell_pressure(prm[kernels.NUC], 1.0, prm)
     for _ in range(max_moves):
         k = top_bed_cell(problem, x)
         if k is None or k == problem.N - 1:
             return x
-        p, T, u, T_h = unpack(x)
-        T_trial = T.copy()
-        T_trial[k] = (p[k] / (0.99 * p_sat_1)) ** 2
         try:
-            x_new, st = pseudo_transient(problem, pack(p, T_trial, u, T_h),
+            x_new, st = pseudo_transient(problem, with_cell_on_side(problem, x, k, 0.99),
                                          trial_options(options))
         except ConvergenceError:
             return x
@@ -232,6 +233,10 @@ TRIAL_STEPS = 200        # ... and to a regime trial (steady.relax)
 TRIAL_STALL = 50
 FINE_STALL = 100         # stall window on the finer grid levels (they start close)
 NEAR_STALL = 40
+
+
+class RoutesExhausted(ConvergenceError):
+    """Every route of :func:`solve_steady` was tried (the message says how each failed)."""
 
 
 class BranchEnd(ConvergenceError):
@@ -414,7 +419,7 @@ def solve_steady(case: Case, cells: int | None = None, progress=None, options=No
         return relax_and_sequence(case, levels, opts, total, start, progress, temperature_lag,
                                   deposition, routes, options)
     except ConvergenceError as first:
-        if not routes or case.M <= SHALLOW_HOLDUP:
+        if not routes or case.M <= SHALLOW_HOLDUP or isinstance(first, RoutesExhausted):
             raise
         result = deep_route(case, levels, opts, total, start, progress, temperature_lag,
                             deposition, options, sequencing)
@@ -441,9 +446,7 @@ def deep_route(case, levels, opts, total, start, progress, temperature_lag, depo
         return rest_result(case, levels[-1], shallow.stats["theta_stop"], total,
                            route=f"as for M = {SHALLOW_HOLDUP:g}: {shallow.route}")
     # on the finest level directly: the extension is close everywhere but at the base
-    problem = SteadyProblem(case, Column.graded(case.M, levels[-1], case.numerics.grading,
-                                                math.cos(case.theta)),
-                            temperature_lag=temperature_lag)
+    problem = SteadyProblem.for_case(case, levels[-1], temperature_lag)
     try:
         x = relax(problem, extended_bed(shallow, problem), replace(opts, dtau0=opts.dtau_refined),
                   total, progress)
@@ -489,9 +492,7 @@ def relax_and_sequence(case, levels, opts, total, start, progress, temperature_l
     """The direct route (loose packing; else, for a deep bed, :func:`deep_route`; else
     continuation in theta, or the column at rest) on the coarsest level, then
     :func:`sequence`."""
-    problem = SteadyProblem(case, Column.graded(case.M, levels[0], case.numerics.grading,
-                                                math.cos(case.theta)),
-                            temperature_lag=temperature_lag)
+    problem = SteadyProblem.for_case(case, levels[0], temperature_lag)
     route = "relaxation"
     try:
         x = relax(problem, problem.loose_packing(), opts, total, progress)
@@ -512,8 +513,8 @@ def relax_and_sequence(case, levels, opts, total, start, progress, temperature_l
             return rest_result(case, levels[-1], end.theta_stop, total,
                                route=f"continuation in theta: branch ends at {end.theta_stop:.2f} deg")
         except ConvergenceError as exc:
-            raise ConvergenceError(f"{direct}; continuation in theta: {exc}",
-                                   exc.report or direct.report) from None
+            raise RoutesExhausted(f"{direct}; continuation in theta: {exc}",
+                                  exc.report or direct.report) from None
         route = f"continuation in theta from {theta_start:g} deg"
     return sequence(case, problem, x, levels, opts, total, start, progress, temperature_lag,
                     deposition, route)
@@ -524,9 +525,7 @@ def sequence(case, problem, x, levels, opts, total, start, progress, temperature
     """Carry a converged coarse state up through the finer levels, apply the deposition
     rule, and make the result."""
     for n in levels[1:]:
-        fine = SteadyProblem(case, Column.graded(case.M, n, case.numerics.grading,
-                                                 math.cos(case.theta)),
-                             temperature_lag=temperature_lag)
+        fine = SteadyProblem.for_case(case, n, temperature_lag)
         # already close: start with a long pseudo-step
         x = relax(fine, prolong(problem, x, fine),
                   replace(opts, dtau0=opts.dtau_refined, stall_steps=FINE_STALL), total, progress)

@@ -28,7 +28,6 @@ import numpy as np
 
 from ._version import __version__
 from .case import Case, case_from_dict, dump_toml
-from .column import Column
 from .io import ResultFileError, atomic_write_bytes, check_output_folder
 from .steady import (
     SteadyProblem,
@@ -117,8 +116,7 @@ def continued(previous, case: Case, cells: int):
     """The steady state of ``case`` relaxed from the neighbouring state ``previous`` (the
     next steeper angle of the line), on the column ``ekt steady`` uses for this case, with
     the same deposition rule; None when that relaxation does not converge."""
-    problem = SteadyProblem(case, Column.graded(case.M, cells, case.numerics.grading,
-                                                math.cos(case.theta)), temperature_lag=100.0)
+    problem = SteadyProblem.for_case(case, cells)
     options = ContinuationOptions(tolerance=case.numerics.tolerance,
                                   max_steps=case.numerics.max_steps)
     stats = ContinuationStats()
