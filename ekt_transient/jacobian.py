@@ -56,7 +56,6 @@ from . import closures as cl
 from . import kernels as k
 from .kernels import (
     AEL,
-    COS,
     CS,
     CW,
     DZ,
@@ -71,12 +70,10 @@ from .kernels import (
     NUCELL,
     PCELL,
     PHI,
-    QFACE,
     S_LNP,
     S_LNT,
     S_U,
     SFACE,
-    SIN,
     T_LNNU,
     T_LNT,
     T_U,
@@ -385,10 +382,7 @@ def dynamic_rhs_jacobian(y, dm, mc, M, prm, f, ab):
     (l, u) = (7, 7).  Returns False (f = NaN, ab = 0) for a state outside the domain."""
     N = dm.shape[0]
     ab[:, :] = 0.0
-    if not k.transient_state_in_domain(y):
-        f[:] = np.nan
-        return False
-    # --- f: the body of kernels.dynamic_rhs, expression for expression
+    # --- f by kernels.dynamic_terms, which keeps the states and diagnostics used below
     nu = np.empty(N)
     T = np.empty(N)
     u = np.empty(N)
@@ -397,33 +391,8 @@ def dynamic_rhs_jacobian(y, dm, mc, M, prm, f, ab):
     cell_diag = np.empty((N, k.NDIAG_CELL))
     face_diag = np.empty((N + 1, k.NDIAG_FACE))
     top = np.empty(k.NTOP)
-    for i in range(N):
-        nu[i] = math.exp(y[NT * i + T_LNNU])
-        T[i] = math.exp(y[NT * i + T_LNT])
-        u[i] = y[NT * i + T_U]
-        v_dn = y[NT * (i - 1) + T_V] if i > 0 else 0.0
-        dv[i] = y[NT * i + T_V] - v_dn
-    k.column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top)
-    for i in range(N):
-        eta = cell_diag[i, ETA]
-        eta_n = eta / (1.0 + eta / prm[ETA_N_MAX])
-        sig[i] = (4.0 / 3.0) * eta_n * nu[i] * dv[i] / dm[i]
-    for i in range(N):
-        normal = cell_diag[i, PCELL] - sig[i]
-        elastic = cl.p_elastic(nu[i], prm[KN], prm[NUC], prm[AEL])
-        f[NT * i + T_LNNU] = -nu[i] * dv[i] / dm[i]
-        energy = (-(face_diag[i + 1, QFACE] - face_diag[i, QFACE]) + cell_diag[i, k.PROD]
-                  - cell_diag[i, k.GAMMA] - (normal - elastic) * dv[i])
-        f[NT * i + T_LNT] = energy / (1.5 * dm[i] * T[i])
-        f[NT * i + T_U] = (face_diag[i + 1, SFACE] - face_diag[i, SFACE] + dm[i] * prm[SIN]
-                           - cell_diag[i, k.WALLF]) / dm[i]
-        if i < N - 1:
-            dmf = 0.5 * (dm[i] + dm[i + 1])
-            above = cell_diag[i + 1, PCELL] - sig[i + 1]
-        else:
-            dmf = 0.5 * dm[i]
-            above = top[TOP_PH]
-        f[NT * i + T_V] = -(above - normal) / dmf - prm[COS]
+    if not k.dynamic_terms(y, dm, prm, nu, T, u, dv, sig, cell_diag, face_diag, top, f):
+        return False                 # outside the domain: f = NaN
     # --- df/dy
     dE = np.empty(9 * N)
     dX = np.empty(9 * N)

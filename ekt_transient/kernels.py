@@ -438,17 +438,20 @@ def dynamic_rhs(y, dm, mc, M, prm, f):
     stores its work reversibly in the contacts (docs/model.md, departures).
     Returns False (f = NaN) for a state outside the domain."""
     N = dm.shape[0]
+    return dynamic_terms(y, dm, prm, np.empty(N), np.empty(N), np.empty(N), np.empty(N),
+                         np.empty(N), np.empty((N, NDIAG_CELL)), np.empty((N + 1, NDIAG_FACE)),
+                         np.empty(NTOP), f)
+
+
+@njit(cache=True)
+def dynamic_terms(y, dm, prm, nu, T, u, dv, sig, cell_diag, face_diag, top, f):
+    """:func:`dynamic_rhs` into given arrays, which keep the cell states (nu, T, u), the
+    face velocity jumps dv, the viscous normal stresses sig and the diagnostics of
+    :func:`column_terms` (the exact Jacobian builds on them)."""
+    N = dm.shape[0]
     if not transient_state_in_domain(y):
         f[:] = np.nan
         return False
-    nu = np.empty(N)
-    T = np.empty(N)
-    u = np.empty(N)
-    dv = np.empty(N)
-    sig = np.empty(N)
-    cell_diag = np.empty((N, NDIAG_CELL))
-    face_diag = np.empty((N + 1, NDIAG_FACE))
-    top = np.empty(NTOP)
     for i in range(N):
         nu[i] = math.exp(y[NT * i + T_LNNU])
         T[i] = math.exp(y[NT * i + T_LNT])
