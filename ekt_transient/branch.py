@@ -19,6 +19,7 @@ from .case import Case
 from .column import STEADY, pack
 from .continuation import ArclengthSystem, trace_branch
 from .dynamics import TransientProblem
+from .io import UNITS as RESULT_UNITS
 from .io import ResultFileError, atomic_write_bytes, check_output_folder, write_netcdf
 from .steady import SteadyProblem, relax, solve_steady, trial_options
 from .stepper import ContinuationOptions, ContinuationStats, ConvergenceError
@@ -28,9 +29,7 @@ PARAMETERS = {"theta": ("case.inclination_deg", "theta_deg", "degree"),
               "W": ("case.wall_spacing", "W", "d")}
 COLUMNS = ("theta_deg", "M", "W", "delta", "h", "flux", "u_top", "s0", "p0", "nu_h", "p_h",
            "T_base", "regime", "stable", "rightmost_eigenvalue")
-UNITS = dict(theta_deg="degree", M="rho_p d", W="d", delta="d", h="d",
-             flux="rho_p d (g d)^1/2", u_top="(g d)^1/2", s0="rho_p g d", p0="rho_p g d",
-             nu_h="1", p_h="rho_p g d", T_base="g d", stable="1 (stable) / 0 (unstable)",
+UNITS = dict(RESULT_UNITS, stable="1 (stable) / 0 (unstable)",
              rightmost_eigenvalue="(g/d)^1/2")
 
 
@@ -110,8 +109,8 @@ def set_parameter(problem: SteadyProblem, parameter: str, value: float) -> Stead
     return fresh
 
 
-def state_of(profile, problem: SteadyProblem) -> np.ndarray:
-    """The steady state vector of a profile solved on ``problem``'s column."""
+def state_of(profile) -> np.ndarray:
+    """The steady state vector of a profile, on the column it was solved on."""
     return pack(profile.p[1:-1], profile.T[1:-1], profile.u[1:-1], float(profile.T[-1]))
 
 
@@ -142,7 +141,7 @@ def rightmost_eigenvalue(case: Case, problem: SteadyProblem, x) -> float:
     return float(np.max(np.linalg.eigvals(J).real))
 
 
-def point_record(case: Case, problem: SteadyProblem, x, parameter, value, stability) -> dict:
+def point_record(case: Case, problem: SteadyProblem, x, stability) -> dict:
     profile = problem.to_result(x, True, ContinuationStats())
     rec = dict(theta_deg=problem.theta_deg, M=problem.M, W=float(problem.prm[kernels.WALL]),
                delta=profile.delta, h=profile.h, flux=profile.flux, u_top=profile.u_top,
@@ -195,7 +194,7 @@ def trace(case: Case, parameter: str, start: float, end: float, cells: int | Non
         raise ValueError(f"no flowing steady state at {parameter} = {start:g} to start from"
                          f" ({profile.summary()})")
     holder = {"problem": SteadyProblem.for_case(at_start, N)}
-    x0 = state_of(profile, holder["problem"])
+    x0 = state_of(profile)
 
     def problem_at(lam):
         holder["problem"] = set_parameter(holder["problem"], parameter, lam)
@@ -239,7 +238,7 @@ def trace(case: Case, parameter: str, start: float, end: float, cells: int | Non
 
     def on_point(point):
         problem = problem_at(point.lam)
-        rec = point_record(at_start, problem, point.x, parameter, point.lam, stability)
+        rec = point_record(at_start, problem, point.x, stability)
         result.points.append(rec)
         if progress is not None:
             progress(rec)

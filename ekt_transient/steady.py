@@ -222,6 +222,9 @@ def deposition_branch(problem: SteadyProblem, x, options, stats, max_moves: int 
     return x
 
 
+SHALLOW_HOLDUP = 30.0    # deep beds start from this hold-up's state, its bed extended
+BASE_LAYER_MASS = 4.0    # the part of a bed next to the base that the base bends
+FIT_MASS = 4.0           # ... and the part above it the extrapolation is fitted over
 STALL_STEPS = 300        # pseudo-steps without halving the residual: stalled (see relax)
 NEAR_STEADY = 0.1        # a stall below this residual is a cell caught at a regime kink
 THETA_START_STEP = 3.0   # degrees between the steeper slopes tried as starts
@@ -457,9 +460,6 @@ def deep_route(case, levels, opts, total, start, progress, temperature_lag, depo
                     f"continuation in M from {SHALLOW_HOLDUP:g} (bed extended)")
 
 
-SHALLOW_HOLDUP = 30.0    # deep beds start from this hold-up's state, its bed extended
-
-
 def extended_bed(shallow: Profile, problem: SteadyProblem):
     """A start for a deeper column: the shallow state as a function of the mass above a
     point (the flowing layer and the top of the bed), and below it the bed continued with
@@ -481,10 +481,6 @@ def extended_bed(shallow: Profile, problem: SteadyProblem):
                    np.interp(edge, d_k, u_k) + slope_u * (depth - edge))
     p = shallow.p_h + problem.prm[kernels.COS] * depth
     return pack(p, np.exp(lnT), np.exp(lnu), float(shallow.T[-1]))
-
-
-BASE_LAYER_MASS = 4.0    # the part of a bed next to the base that the base bends
-FIT_MASS = 4.0           # ... and the part above it the extrapolation is fitted over
 
 
 def relax_and_sequence(case, levels, opts, total, start, progress, temperature_lag,

@@ -28,6 +28,7 @@ import numpy as np
 
 from ._version import __version__
 from .case import Case, case_from_dict, dump_toml
+from .io import UNITS as RESULT_UNITS
 from .io import ResultFileError, atomic_write_bytes, check_output_folder
 from .steady import (
     SteadyProblem,
@@ -46,9 +47,8 @@ FLOATS = ("delta", "h", "flux", "u_top", "s0", "p0", "nu_h", "p_h", "T_base", "t
 FLAGS = ("dense_top", "converged")
 STRINGS = ("regime", "route", "error")
 VARIABLES = FLOATS + FLAGS + STRINGS
-UNITS = dict(delta="d", h="d", flux="rho_p d (g d)^1/2", u_top="(g d)^1/2", s0="rho_p g d",
-             p0="rho_p g d", nu_h="1", p_h="rho_p g d", T_base="g d", theta_stop="degree",
-             wall_time="s", dense_top="1 (nu_h > 0.3)", converged="1")
+UNITS = dict(RESULT_UNITS, theta_stop="degree", wall_time="s", dense_top="1 (nu_h > 0.3)",
+             converged="1")
 NEIGHBOUR_DTAU0 = 1e3     # first pseudo-step from a neighbouring state
 # fault injection for the restart test: SIGKILL the sweep after writing this many parts
 KILL_AFTER_LINES = "EKT_KILL_AFTER_LINES"

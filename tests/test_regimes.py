@@ -124,7 +124,7 @@ def test_stability_is_computed_about_the_steady_state_itself():
         case = paper_case(25.0, theta, 30.0)
         r = solve_steady(case, cells=60)
         problem = SteadyProblem(case, direct_column(case, 60), temperature_lag=100.0)
-        x = state_of(r, problem)
+        x = state_of(r)
         tp = TransientProblem(case, problem.column)
         tp.prm[kernels.TOP_HINT] = float(np.exp(STEADY.view(x, "ln_T_h")[0]))
         f = tp.rhs(tp.from_profile(r))
