@@ -115,27 +115,17 @@ def state_of(profile) -> np.ndarray:
 
 
 def rightmost_eigenvalue(case: Case, problem: SteadyProblem, x) -> float:
-    """Largest real part of the eigenvalues of the physical-time Jacobian at the steady
-    state x (> 0: unstable)."""
+    """Largest real part of the eigenvalues of the physical-time problem linearised at the
+    steady state x (> 0: unstable; ``TransientProblem.linearisation``)."""
     tp = TransientProblem(case, problem.column)
     tp.prm[:] = problem.prm
     tp.prm[kernels.ETA_N_MAX] = case.numerics.normal_viscosity_max
-    # linearise about this state's own root of the top condition (past the turn of the
-    # falling root it is not the one physical time picks by default)
-    T_h = float(np.exp(STEADY.view(x, "ln_T_h")[0]))
-    tp.prm[kernels.TOP_HINT] = T_h
     profile = problem.to_result(x, True, ContinuationStats())
     y = tp.from_profile(profile)
     f = tp.rhs(y)
     if not np.all(np.isfinite(f)) or np.max(np.abs(f)) > 1e-5:
         return math.nan     # not an equilibrium of the physical-time problem: unknown
-    ab = tp.jacobian(y, f)
-    l, u = tp.bands
-    n = y.size
-    J = np.zeros((n, n))
-    for j in range(n):
-        lo, hi = max(0, j - u), min(n, j + l + 1)
-        J[lo:hi, j] = ab[u + np.arange(lo, hi) - j, j]
+    J = tp.linearisation(y)
     if not np.all(np.isfinite(J)):
         return math.nan     # the physical-time problem is not defined here: stability unknown
     return float(np.max(np.linalg.eigvals(J).real))

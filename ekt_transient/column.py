@@ -82,9 +82,11 @@ class Layout:
 STEADY = Layout(fields=("ln_p", "ln_T", "u"),
                 equations=("z-momentum (hydrostatic)", "fluctuation energy", "x-momentum"),
                 extras=("ln_T_h",), extra_equations=("top flux condition (3.14)",))
-#: physical time: ln nu, ln T, u per cell and the vertical velocity v at its upper face
+#: physical time: ln nu, ln T, u per cell and the vertical velocity v at its upper face;
+#: ln T_h with the top flux condition as an algebraic equation (a DAE of index 1)
 TRANSIENT = Layout(fields=("ln_nu", "ln_T", "u", "v"),
-                   equations=("mass", "fluctuation energy", "x-momentum", "z-momentum"))
+                   equations=("mass", "fluctuation energy", "x-momentum", "z-momentum"),
+                   extras=("ln_T_h",), extra_equations=("top flux condition (3.14)",))
 
 
 @dataclass(frozen=True)

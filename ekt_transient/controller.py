@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .case import Case, CaseError, case_from_dict, dump_toml
+from .column import TRANSIENT
 from .dynamics import TransientProblem
 from .history import DIAGNOSTICS, SNAPSHOT_FIELDS, History, output_times
 from .io import ResultFileError, atomic_write_bytes, load_npz, npz_bytes
@@ -61,10 +62,10 @@ class Run:
         self.checkpoints_written = 0
 
     # bdf2 observer: snapshots and checkpoints are both stopping points
-    def observe(self, t, y, dt, y_prev, dt_prev):
+    def observe(self, t, y, dt, y_prev, dt_prev, ydot):
         nxt = self.history.observe(t, y)
         if self.settings.checkpoint and t >= self.next_checkpoint * (1 - 1e-12):
-            self.write_checkpoint(t, y, dt, y_prev, dt_prev)
+            self.write_checkpoint(t, y, dt, y_prev, dt_prev, ydot)
             while self.next_checkpoint <= t * (1 + 1e-12):
                 self.next_checkpoint += self.settings.checkpoint_every
         stops = [s for s in (nxt, self.next_checkpoint) if s is not None and math.isfinite(s)]
@@ -76,14 +77,14 @@ class Run:
             t0 = 0.0
         else:
             y0, t0 = None, self.state[0]
-        y, t, (dt, y_prev, dt_prev), stats = bdf2(
+        y, t, _, stats = bdf2(
             self.problem, y0, t0, self.settings.t_end, self.options, observer=self.observe,
             progress=progress, state=self.state)
         self.final = (y, t, stats)
         return self.history
 
     # ------------------------------------------------------------ checkpoints
-    def write_checkpoint(self, t, y, dt, y_prev, dt_prev):
+    def write_checkpoint(self, t, y, dt, y_prev, dt_prev, ydot):
         h = self.history
         data = dict(
             kind=np.asarray("ekt_transient checkpoint"), case_toml=np.asarray(dump_toml(self.case)),
@@ -94,6 +95,7 @@ class Run:
             t=np.asarray(t), dt=np.asarray(dt), y=y,
             y_prev=y_prev if y_prev is not None else np.zeros(0),
             dt_prev=np.asarray(dt_prev if dt_prev is not None else math.nan),
+            ydot=ydot if ydot is not None else np.zeros(0),
             history_next=np.asarray(h._next), history_t=np.asarray(h.t),
         )
         for k in SNAPSHOT_FIELDS:
@@ -118,11 +120,15 @@ class Run:
         settings = RunSettings(float(data["t_end"]), data["output_times"],
                                checkpoint=checkpoint or str(path), checkpoint_every=every)
         run = cls(case, settings, cells=int(data["cells"]))
+        if data["y"].size != TRANSIENT.size(run.problem.N) or "ydot" not in data:
+            raise ResultFileError(f"checkpoint {path} was written by an older version"
+                                  " (without the top temperature unknown); run again")
         run.next_checkpoint = float(data["next_checkpoint"])
         y_prev = data["y_prev"] if data["y_prev"].size else None
+        ydot = data["ydot"] if data["ydot"].size else None
         dt_prev = float(data["dt_prev"])
         run.state = (float(data["t"]), float(data["dt"]), data["y"], y_prev,
-                     None if math.isnan(dt_prev) else dt_prev)
+                     None if math.isnan(dt_prev) else dt_prev, ydot)
         h = run.history
         h._next = int(data["history_next"])
         h.t = list(map(float, data["history_t"]))

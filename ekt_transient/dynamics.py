@@ -1,8 +1,10 @@
 """Physical time: the full unsteady balances of the Lagrangian column, marched by BDF2.
 
 Unknowns per cell (layout ``column.TRANSIENT``): ln nu, ln T, u and the vertical velocity
-v at the cell's upper face (v = 0 at the impermeable base).  Mass is conserved exactly:
-cells keep their mass and z follows from dz = dm / nu.
+v at the cell's upper face (v = 0 at the impermeable base); then ln T_h, whose equation,
+the top flux condition (3.14), is algebraic: the system is a DAE of index 1 (BDF2 treats
+rows of zero ``mass``).  Mass is conserved exactly: cells keep their mass and z follows
+from dz = dm / nu.
 """
 from __future__ import annotations
 
@@ -34,6 +36,9 @@ class TransientProblem(ColumnProblem):
 
     def __init__(self, case: Case, column: Column):
         super().__init__(case, column, eta_n_max=case.numerics.normal_viscosity_max)
+        # 1 for the differential rows, 0 for the algebraic one (the top flux condition)
+        self.mass = np.ones(TRANSIENT.size(self.N))
+        TRANSIENT.view(self.mass, "ln_T_h")[:] = 0.0
         self.set_time(0.0)
 
     @classmethod
@@ -52,21 +57,40 @@ class TransientProblem(ColumnProblem):
         kernels.dynamic_rhs(y, self.dm, self.mc, self.M, self.prm, f)
         return f
 
-    def jacobian(self, y, f):
-        """df/dy in band storage with ``bands``: exact (``jacobian.dynamic_rhs_jacobian``,
-        which evaluates f with it; ``f`` is not needed; ``kernels.dynamic_jacobian_fd`` is
-        the finite-difference oracle of tests/test_jacobian.py)."""
+    def rhs_and_jacobian(self, y):
+        """(f, df/dy): f bit-identical to :meth:`rhs`, df/dy exact in band storage with
+        ``bands``, from one call (``jacobian.dynamic_rhs_jacobian``;
+        ``kernels.dynamic_jacobian_fd`` is the finite-difference oracle of
+        tests/test_jacobian.py)."""
         l, u = self.bands
+        f = np.empty_like(y)
         ab = np.empty((l + u + 1, y.size))
-        jacobian.dynamic_rhs_jacobian(y, self.dm, self.mc, self.M, self.prm, np.empty_like(y), ab)
-        return ab
+        jacobian.dynamic_rhs_jacobian(y, self.dm, self.mc, self.M, self.prm, f, ab)
+        return f, ab
+
+    def linearisation(self, y) -> np.ndarray:
+        """The dense Jacobian of the dynamics at y with the algebraic row (the top flux
+        condition) eliminated, J_dd - J_da J_ad / J_aa: its eigenvalues are the growth
+        rates of small perturbations (NaN entries where the problem is undefined)."""
+        _, ab = self.rhs_and_jacobian(y)
+        l, u = self.bands
+        n = y.size
+        J = np.zeros((n, n))
+        for j in range(n):
+            lo, hi = max(0, j - u), min(n, j + l + 1)
+            J[lo:hi, j] = ab[u + np.arange(lo, hi) - j, j]
+        d = self.mass > 0.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return J[d][:, d] - np.outer(J[d][:, ~d], J[~d][:, d]) / J[~d][:, ~d][0, 0]
 
     def error_weights(self, y, rtol):
-        """ln nu, ln T: absolute (i.e. relative in nu, T); u, v: relative to the flow speed."""
+        """ln nu, ln T, ln T_h: absolute (i.e. relative in nu, T); u, v: relative to the
+        flow speed."""
         w = np.empty_like(y)
         L = TRANSIENT
         L.view(w, "ln_nu")[:] = 1.0 / rtol
         L.view(w, "ln_T")[:] = 1.0 / (10.0 * rtol)
+        L.view(w, "ln_T_h")[:] = 1.0 / (10.0 * rtol)
         u, v = L.view(y, "u"), L.view(y, "v")
         speed = max(1.0, float(np.max(np.abs(u))))
         L.view(w, "u")[:] = 1.0 / (rtol * (np.abs(u) + 1e-3 * speed))
@@ -74,9 +98,12 @@ class TransientProblem(ColumnProblem):
         return w
 
     def admissible(self, y):
+        """nu < 0.75, T within (1e-40, 1e6) and a collisional top, nu_h < nu_c."""
         nu = np.exp(TRANSIENT.view(y, "ln_nu"))
         T = np.exp(TRANSIENT.view(y, "ln_T"))
-        return bool(np.all(nu < 0.75) and np.all(T < 1e6) and np.all(T > 1e-40))
+        nu_h = kernels.top_state(self.top_temperature_of(y), self.prm)[0]
+        return bool(np.all(nu < 0.75) and np.all(T < 1e6) and np.all(T > 1e-40)
+                    and nu_h < self.prm[kernels.NUC])
 
     def describe(self, row):
         return TRANSIENT.describe(row, self.N)
@@ -88,30 +115,49 @@ class TransientProblem(ColumnProblem):
         return (np.exp(L.view(y, "ln_nu")), np.exp(L.view(y, "ln_T")), L.view(y, "u").copy(),
                 L.view(y, "v").copy())
 
+    @staticmethod
+    def top_temperature_of(y) -> float:
+        """T_h of a state vector."""
+        return float(np.exp(TRANSIENT.view(y, "ln_T_h")[0]))
+
+    def state_terms(self, y):
+        """Diagnostics of ``kernels.column_terms`` at a state vector: (cell, face, top)."""
+        nu, T, u, _ = self.cell_states(y)
+        return self.column_terms(nu, T, u, self.top_temperature_of(y))
+
+    def with_top_root(self, **cells):
+        """A state vector from cell values, T_h the falling root of the top flux condition
+        for them (the cell temperature of the top cell where there is none)."""
+        y = TRANSIENT.pack(self.N, ln_T_h=0.0, **cells)
+        nu, T, u, _ = self.cell_states(y)
+        T_h = self.top_temperature(nu, T, u)
+        TRANSIENT.view(y, "ln_T_h")[:] = math.log(T_h) if math.isfinite(T_h) else math.log(T[-1])
+        return y
+
     def loose_packing(self):
         """Uniform nu0 and T0, at rest: the packing released at t = 0."""
         ini = self.case.initial
-        return TRANSIENT.pack(self.N, ln_nu=math.log(ini.volume_fraction),
-                              ln_T=math.log(ini.temperature), u=0.0, v=0.0)
+        return self.with_top_root(ln_nu=math.log(ini.volume_fraction),
+                                  ln_T=math.log(ini.temperature), u=0.0, v=0.0)
 
     def from_profile(self, result: Profile):
         """Start from a steady profile (any N): nu, T, u interpolated in the mass
-        coordinate, at rest vertically."""
+        coordinate, at rest vertically, T_h the profile's."""
         return TRANSIENT.pack(
             self.N, ln_nu=np.log(np.interp(self.mc, result.m, result.nu)),
             ln_T=np.interp(self.mc, result.m, np.log(result.T)),
-            u=np.interp(self.mc, result.m, result.u), v=0.0)
+            u=np.interp(self.mc, result.m, result.u), v=0.0, ln_T_h=math.log(result.T[-1]))
 
     def steady_residual(self, y):
         """Max local relative residual of the steady equations at this state (the same
         measure as ``ekt steady`` converges on)."""
         nu, T, u, _ = self.cell_states(y)
         p = np.array([kernels.cell_pressure(a, b, self.prm) for a, b in zip(nu, T)])
-        return self.steady_residual_norm(p, T, u, self.top_temperature(nu, T, u))
+        return self.steady_residual_norm(p, T, u, self.top_temperature_of(y))
 
     def to_result(self, y, t, stats, label="") -> Profile:
         nu, T, u, _ = self.cell_states(y)
-        cell, face, top = self.column_terms(nu, T, u)
+        cell, face, top = self.state_terms(y)
         # base: pressure from the z-momentum of the lowest half cell
         p_base = cell[0, kernels.PCELL] + self.prm[kernels.COS] * 0.5 * self.dm[0]
         prof, h, delta = self.profiles(nu, T, u, cell, face, top, (nu[0], T[0], p_base))

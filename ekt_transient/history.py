@@ -28,7 +28,7 @@ def snapshot(problem, y):
     """Profiles and diagnostics of one state of a TransientProblem."""
     N = problem.N
     nu, T, u, v = problem.cell_states(y)
-    cell, face, top = problem.column_terms(nu, T, u)
+    cell, face, top = problem.state_terms(y)
     dz = cell[:, kernels.DZ]
     z = np.cumsum(dz) - 0.5 * dz
     v_centre = 0.5 * (v + np.concatenate([[0.0], v[:-1]]))

@@ -15,15 +15,14 @@ to the unknowns of the problem (``column.STEADY``: nu from the equation of state
 * colouring is still needed with one-direction duals (9 or 12 dual evaluations, each
   costlier than a residual), and multi-direction duals carry 9-12 derivatives through every
   operation: both cost far more than the ~1-2 residual evaluations of the local chain rule;
-* the residual contains iterations (the inversion of the equation of state, the Illinois
-  root of the top flux condition in physical time, the Newton steps of nu_s(T)).
+* the residual contains iterations (the inversion of the equation of state, the Newton
+  steps of nu_s(T)).
   Derivatives carried through bisection or secant-bisection steps are not derivatives of
   the root; here every implicit piece is differentiated by the implicit function theorem
   at its solution: dnu/dln p = p / P_nu and dnu/dln T = -T P_T / P_nu (on the branch of the
-  state, the bed branch being linear), dln T_h/dq = -F_q / F_lnTh for the top flux
-  mismatch F (physical time; in the steady problem ln T_h is an unknown of
-  ``column.STEADY.extras`` and F its equation, so F_q and F_lnTh are that row), and
-  dnu_s/dT = -G_s / (2 T G_nu(nu_s)).
+  state, the bed branch being linear) and dnu_s/dT = -G_s / (2 T G_nu(nu_s)).  ln T_h is
+  an unknown of both layouts (``extras``) with the top flux condition F as its equation, so
+  F_q and F_lnTh are a row of the Jacobian, not an implicit derivative.
 
 Numba's compile time (the cold start) grows with the number of branches and array stores
 far more than with arithmetic: the kernels use flat work arrays, one loop over a cell's two
@@ -86,30 +85,25 @@ from .kernels import (
     E,
 )
 
-# unknowns of the column as a whole after the cells (ln T_h of the steady problem)
-NS_EXTRA = getattr(k, "NS_EXTRA", 0)
 # the unknowns of a cell in the basis q = (ln nu, ln T, u) (and v) of the Jacobians
 SQ = (S_LNP, S_LNT, S_U)
 TQ = (T_LNNU, T_LNT, T_U, T_V)
 
 
 @njit(cache=True)
-def terms_jacobian(nu, T, u, dm, prm, cell_diag, face_diag, top, th_free, dE, dX, dP, dEta, dph,
-                   dtop):
+def terms_jacobian(nu, T, u, dm, prm, cell_diag, face_diag, top, dE, dX, dP, dEta, dtop):
     """Derivatives of ``kernels.column_terms`` (evaluated at nu, T, u with these
     diagnostics) in the basis q = (ln nu, ln T, u) of each cell.  All arrays are flat:
 
     dE[9 i + 3 k + v], dX[9 i + 3 k + v]: the energy balance E_i = -(Q_{i+1/2} - Q_{i-1/2})
     + PROD_i - GAMMA_i and the shear balance X_i = s_{i+1/2} - s_{i-1/2} - WALLF_i with
     respect to q_v of cell i - 1 + k; dP[3 i + v], dEta[3 i + v]: the cell pressure and
-    viscosity with respect to q_v of cell i (v = 2, u: 0); dph[2 s + v]: p_h with respect to
-    (ln nu, ln T) of cell N - 2 + s.
+    viscosity with respect to q_v of cell i (v = 2, u: 0).
 
-    The top temperature is either the root of the top flux condition F = 0 (``th_free``
-    False: physical time; T_h then depends on the two top cells, by the implicit function
-    theorem) or an unknown of its own (True: the steady problem with ln T_h in
-    ``column.STEADY.extras``).  dtop: dE_{N-1}, dX_{N-1}, p_h and F with respect to ln T_h,
-    then F with respect to (ln nu, ln T) of cells N-2, N-1 (dtop[4 + 2 s + v]).
+    The top temperature is an unknown of its own (ln T_h in the ``extras`` of both layouts,
+    the top flux condition F its equation).  dtop: dE_{N-1}, dX_{N-1}, p_h and F with
+    respect to ln T_h, then F with respect to (ln nu, ln T) of cells N-2, N-1
+    (dtop[4 + 2 s + v]).
 
     Compile time grows with the number of branches more than with arithmetic, so choices
     between values are written as arithmetic with 0/1 masks where both sides are finite."""
@@ -219,7 +213,6 @@ def terms_jacobian(nu, T, u, dm, prm, cell_diag, face_diag, top, th_free, dE, dX
              + K * (-lnGh / d2 ** 2 + lnG1 / g ** 2 - lnG2 * d1 * (2.0 * d2 - d1) / (d2 * g) ** 2))
     s_h = face_diag[N, SFACE]
     gu[N] = s_h / eta[N - 1]
-    solved = 1.0 - np.float64(th_free)
     for s in range(2):                # cells N-2 (s = 0, slope weight c2) and N-1 (c1)
         c = N - 2 + s
         sf = np.float64(s)
@@ -232,12 +225,8 @@ def terms_jacobian(nu, T, u, dm, prm, cell_diag, face_diag, top, th_free, dE, dX
                            - ((1.0 - sf) * F_d2 * 0.5 + sf * (0.5 * F_d1 + F_d2)) * dz[c])
         dtop[5 + 2 * s] = -kh * cw * T[c] - (1.0 - um) * K * cw * r * T[c] * dnus_c[c]
         for v in range(2):
-            dlnTh = -solved * dtop[4 + 2 * s + v] / F_lnTh
-            j = 6 * N + 3 * s + v
-            dph[2 * s + v] = T_h * dph_dT * dlnTh
-            fS[j] = tan * dph[2 * s + v]
-            fQ[j] = T_h * dQh_dT * dlnTh
-            fG[j] = fS[j] / eta[N - 1] - sf * s_h * dEta[3 * c + v] / eta[N - 1] ** 2
+            # the top face: s_h and Q_h depend on T_h alone, the shear rate s_h / eta_{N-1}
+            fG[6 * N + 3 * s + v] = -sf * s_h * dEta[3 * c + v] / eta[N - 1] ** 2
 
     # cell sources.  loc: d ugrad, d produced, the face parts of E and X (9 each), d phi
     # (3), the wall friction's partials (3), the cell's own dissipation partials (3)
@@ -332,14 +321,13 @@ def steady_residual_jacobian(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, 
     dX = np.empty(9 * N)
     dP = np.empty(3 * N)
     dEta = np.empty(3 * N)
-    dph = np.empty(4)
     dtop = np.empty(8)
     terms_jacobian(cell_diag[:, NUCELL].copy(), T, u, dm, prm, cell_diag, face_diag, top,
-                   NS_EXTRA > 0, dE, dX, dP, dEta, dph, dtop)
+                   dE, dX, dP, dEta, dtop)
     for c in range(N):
         a[c] = math.exp(x[NS * c + S_LNP]) / dP[3 * c]
         b[c] = -dP[3 * c + 1] / dP[3 * c]
-    jh = NS * N                         # ln T_h and the top flux condition, if unknowns
+    jh = NS * N                         # ln T_h and the top flux condition
     for i in range(N):
         r_z = NS * i + S_LNP
         ab[ku, r_z] = math.exp(x[r_z]) * (2.0 * np.float64(i == N - 1) - 1.0)
@@ -358,28 +346,25 @@ def steady_residual_jacobian(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, 
                                                      + dE[j + 2] * np.float64(v == 2))
                 ab[ku + NS * i + S_U - jc, jc] += (dX[j] * m0 + dX[j + 1] * np.float64(v == 1)
                                                    + dX[j + 2] * np.float64(v == 2))
-    # the top load p_h in the top z-momentum row and the top flux condition (cells N-2, N-1)
-    r_z = NS * (N - 1) + S_LNP
+    # the top flux condition in cells N-2, N-1
     for s in range(2):
         c = N - 2 + s
         for v in range(2):
             jc = NS * c + SQ[v]
             m0 = a[c] * np.float64(v == 0) + b[c] * np.float64(v == 1)
-            ab[ku + r_z - jc, jc] -= dph[2 * s] * m0 + dph[2 * s + 1] * np.float64(v == 1)
-            if NS_EXTRA > 0:
-                ab[ku + jh - jc, jc] += dtop[4 + 2 * s] * m0 + dtop[5 + 2 * s] * np.float64(v == 1)
-    if NS_EXTRA > 0:
-        # ln T_h in the energy, x- and z-momentum rows of the top cell and the condition
-        for q in range(4):
-            row = NS * (N - 1) + SQ[(1, 2, 0, 0)[q]] + NS * (q == 3)
-            ab[ku + row - jh, jh] = (dtop[0], dtop[1], -dtop[2], dtop[3])[q]
+            ab[ku + jh - jc, jc] += dtop[4 + 2 * s] * m0 + dtop[5 + 2 * s] * np.float64(v == 1)
+    # ln T_h in the energy, x- and z-momentum rows of the top cell and the condition
+    for q in range(4):
+        row = NS * (N - 1) + SQ[(1, 2, 0, 0)[q]] + NS * (q == 3)
+        ab[ku + row - jh, jh] = (dtop[0], dtop[1], -dtop[2], dtop[3])[q]
     return True
 
 
 @njit(cache=True)
 def dynamic_rhs_jacobian(y, dm, mc, M, prm, f, ab):
     """``kernels.dynamic_rhs`` (f, bit-identical) and df/dy in LAPACK band storage
-    (l, u) = (7, 7).  Returns False (f = NaN, ab = 0) for a state outside the domain."""
+    ``column.TRANSIENT.bands`` (l, u) = (8, 7).  Returns False (f = NaN, ab = 0) for a
+    state outside the domain."""
     N = dm.shape[0]
     ab[:, :] = 0.0
     # --- f by kernels.dynamic_terms, which keeps the states and diagnostics used below
@@ -398,10 +383,8 @@ def dynamic_rhs_jacobian(y, dm, mc, M, prm, f, ab):
     dX = np.empty(9 * N)
     dP = np.empty(3 * N)
     dEta = np.empty(3 * N)
-    dph = np.empty(4)
     dtop = np.empty(8)
-    terms_jacobian(nu, T, u, dm, prm, cell_diag, face_diag, top, False, dE, dX, dP, dEta,
-                   dph, dtop)
+    terms_jacobian(nu, T, u, dm, prm, cell_diag, face_diag, top, dE, dX, dP, dEta, dtop)
     ku = 2 * NT - 1
     csig = np.empty(N)             # sigma_i = csig_i (v_i - v_{i-1})
     dsig = np.empty(2 * N)         # sigma_i in (ln nu_i, ln T_i)
@@ -442,8 +425,6 @@ def dynamic_rhs_jacobian(y, dm, mc, M, prm, f, ab):
                     d = csig[i]
                 elif kk == 2:
                     d = -(dP[3 * c + v] - dsig[2 * c + v]) if v < 2 else (csig[c] if v == 3 else 0.0)
-                if i == N - 1 and v < 2:                    # the top load p_h
-                    d -= dph[2 * kk + v]
                 ab[ku + r_v - jc, jc] += d / dmf
             # mass and the compression work: v_{c} for c = i - 1, i
             if kk < 2:
@@ -452,5 +433,18 @@ def dynamic_rhs_jacobian(y, dm, mc, M, prm, f, ab):
                 ab[ku + r_n - jv, jv] += sgn * nu[i] / dm[i]
                 ab[ku + r_e - jv, jv] += sgn * (work - dv[i] * csig[i]) * de
         ab[ku, r_n] += f[r_n]
+    # ln T_h (after the cells): Q_h and s_h in the top cell's energy and x-momentum rows,
+    # the top load p_h in its z-momentum row; the top flux condition in (ln nu, ln T) of
+    # the two top cells and in ln T_h
+    jh = NT * N
+    top_cell = NT * (N - 1)
+    ab[ku + top_cell + T_LNT - jh, jh] = dtop[0] / (1.5 * dm[N - 1] * T[N - 1])
+    ab[ku + top_cell + T_U - jh, jh] = dtop[1] / dm[N - 1]
+    ab[ku + top_cell + T_V - jh, jh] = -dtop[2] / (0.5 * dm[N - 1])
+    ab[ku, jh] = dtop[3]
+    for s in range(2):
+        for v in range(2):
+            jc = NT * (N - 2 + s) + TQ[v]
+            ab[ku + jh - jc, jc] = dtop[4 + 2 * s + v]
     return True
 

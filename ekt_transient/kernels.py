@@ -30,8 +30,8 @@ from .column import STEADY, TRANSIENT
 
 # the kernel parameter vector: one record of names; the index constants below follow it
 PARAM_NAMES = ("e", "eps", "kn", "nu_c", "a_el", "mu", "C", "W", "sin", "cos", "c_s", "tan",
-               "eta_n_max", "top_hint")
-(E, EPS, KN, NUC, AEL, MU, CW, WALL, SIN, COS, CS, TAN, ETA_N_MAX, TOP_HINT) = range(len(PARAM_NAMES))
+               "eta_n_max")
+(E, EPS, KN, NUC, AEL, MU, CW, WALL, SIN, COS, CS, TAN, ETA_N_MAX) = range(len(PARAM_NAMES))
 NPARAM = len(PARAM_NAMES)
 # diagnostics per cell, per face and of the top, filled by column_terms
 CELL_DIAGNOSTICS = ("dz", "p", "gamma", "production", "phi", "wall_force", "nu", "eta")
@@ -48,6 +48,7 @@ NS = STEADY.n
 S_LNP, S_LNT, S_U = (STEADY.index(f) for f in ("ln_p", "ln_T", "u"))
 NS_EXTRA = len(STEADY.extras)         # ln T_h after the cells
 NT = TRANSIENT.n
+NT_EXTRA = len(TRANSIENT.extras)      # ln T_h after the cells
 T_LNNU, T_LNT, T_U, T_V = (TRANSIENT.index(f) for f in ("ln_nu", "ln_T", "u", "v"))
 # a state outside this range of ln T (or ln p, ln nu) is outside the closures' domain
 LN_LIMIT = 690.0
@@ -68,7 +69,6 @@ def make_params(material, theta: float, W: float, eta_n_max: float = 1e300) -> n
     prm[SIN], prm[COS], prm[TAN] = math.sin(theta), math.cos(theta), math.tan(theta)
     prm[CS] = cl.singular_constant(prm[E], prm[KN], prm[NUC])
     prm[ETA_N_MAX] = eta_n_max
-    prm[TOP_HINT] = math.nan
     return prm
 
 
@@ -163,25 +163,6 @@ def top_temperature(T1, T2, lnG1, lnG2, d1, d2, prm):
 
 
 @njit(cache=True)
-def top_temperature_near(ln_hint, T1, T2, lnG1, lnG2, d1, d2, prm):
-    """The root of the top flux condition nearest to a given ln T_h (prm[TOP_HINT]): for
-    linearising about a steady state whose T_h is not the root top_temperature would pick
-    (a dense top past the turn of the falling root, see column_terms); NaN without one."""
-    width = 1e-3
-    fh = top_flux_mismatch(ln_hint, T1, T2, lnG1, lnG2, d1, d2, prm)
-    for _ in range(12):
-        a, b = ln_hint - width, ln_hint + width
-        fa = top_flux_mismatch(a, T1, T2, lnG1, lnG2, d1, d2, prm)
-        fb = top_flux_mismatch(b, T1, T2, lnG1, lnG2, d1, d2, prm)
-        if fa * fh <= 0.0:
-            return math.exp(illinois(a, fa, ln_hint, fh, T1, T2, lnG1, lnG2, d1, d2, prm))
-        if fb * fh <= 0.0:
-            return math.exp(illinois(ln_hint, fh, b, fb, T1, T2, lnG1, lnG2, d1, d2, prm))
-        width *= 2.0
-    return math.nan
-
-
-@njit(cache=True)
 def illinois(a, fa, b, fb, T1, T2, lnG1, lnG2, d1, d2, prm):
     """Root in ln T_h of top_flux_mismatch on a bracket [a, b] (fa fb <= 0)."""
     side = 0
@@ -216,9 +197,9 @@ def column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, T_h_given=math.na
     """Fluxes and sources of the column for cell states (nu, T, u): the part of the
     residual shared by the steady and the physical-time problems.
 
-    The top temperature T_h is ``T_h_given`` (the steady problem carries ln T_h as an
-    unknown and the top flux condition as an equation: top[TOP_F] is its mismatch) or,
-    when that is NaN, the falling root of the top flux condition (physical time).
+    The top temperature T_h is ``T_h_given`` (both problems carry ln T_h as an unknown and
+    the top flux condition as an equation: top[TOP_F] is its mismatch) or, when that is
+    NaN, the falling root of the top flux condition (a start for T_h from cell states).
 
     cell_diag[i]: DZ, PCELL (P(nu, T)), GAMMA (dissipation in the cell), PROD (shear
     production, collisional fraction only), PHI, WALLF (sidewall friction force), NUCELL,
@@ -246,10 +227,7 @@ def column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, T_h_given=math.na
     d1 = 0.5 * dz[N - 1]
     d2 = dz[N - 1] + 0.5 * dz[N - 2]
     if math.isnan(T_h_given):
-        if math.isnan(prm[TOP_HINT]):
-            T_h = top_temperature(T1, T2, lnG1, lnG2, d1, d2, prm)
-        else:
-            T_h = top_temperature_near(math.log(prm[TOP_HINT]), T1, T2, lnG1, lnG2, d1, d2, prm)
+        T_h = top_temperature(T1, T2, lnG1, lnG2, d1, d2, prm)
         top[TOP_F] = 0.0
     else:
         T_h = T_h_given
@@ -347,14 +325,15 @@ def steady_state_in_domain(x):
 
 @njit(cache=True)
 def transient_state_in_domain(y):
-    """Explicit domain check of a physical-time state vector: every entry finite, ln nu
-    and ln T within +-LN_LIMIT."""
+    """Explicit domain check of a physical-time state vector: every entry finite, ln nu,
+    ln T and ln T_h within +-LN_LIMIT."""
+    cells = NT * ((y.shape[0] - NT_EXTRA) // NT)
     for k in range(y.shape[0]):
         v = y[k]
         if not math.isfinite(v):
             return False
         var = k % NT
-        if (var == T_LNNU or var == T_LNT) and abs(v) > LN_LIMIT:
+        if (k >= cells or var == T_LNNU or var == T_LNT) and abs(v) > LN_LIMIT:
             return False
     return True
 
@@ -420,12 +399,14 @@ def steady_residual(x, dm, mc, M, prm, R):
 def dynamic_rhs(y, dm, mc, M, prm, f):
     """Right-hand side f of dy/dt = f(y) for the full unsteady balances in the mass
     coordinate, y = (ln nu_i, ln T_i, u_i, v_{i+1/2}) per cell (layout column.TRANSIENT,
-    v at the upper face):
+    v at the upper face), then ln T_h:
 
         d ln nu / dt = -nu dv/dm
         (3/2) dm dT/dt = -dQ + P_s - (p - p_elastic - sigma) dv - Gamma dz
         dm du/dt = ds + dm sin(theta) - 2 mu_w p dz / W
         dm_f dv/dt = -d(p - sigma) - dm_f cos(theta)
+
+        0 = F(T_h; two top cells)   (the top flux condition (3.14), algebraic)
 
     with sigma = (4/3) eta_n dv/dz the viscous normal stress that damps the vertical motion
     (it vanishes at steady state); the top face carries the load p_h.  eta_n is the shear
@@ -458,7 +439,8 @@ def dynamic_terms(y, dm, prm, nu, T, u, dv, sig, cell_diag, face_diag, top, f):
         u[i] = y[NT * i + T_U]
         v_dn = y[NT * (i - 1) + T_V] if i > 0 else 0.0           # impermeable base
         dv[i] = y[NT * i + T_V] - v_dn
-    column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top)
+    column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, math.exp(y[NT * N]))
+    f[NT * N] = top[TOP_F]
     for i in range(N):
         eta = cell_diag[i, ETA]
         eta_n = eta / (1.0 + eta / prm[ETA_N_MAX])     # bounded: see the docstring
@@ -539,20 +521,28 @@ def steady_jacobian_fd(x, dm, mc, M, prm, R0, ab):
         fd_perturb(x, xp, colour, NS, 2, -1)          # ln p, ln T are logarithms
         steady_residual(xp, dm, mc, M, prm, R1)
         fd_scatter(x, xp, colour, NS, R0, R1, ab)
-    # ln T_h: the top cell's rows and the top condition
-    ku = 2 * NS - 1
     for j in range(NS * dm.shape[0], n):
-        h = 1e-7
-        xp[j] = x[j] + h
+        xp[j] = x[j] + 1e-7
         steady_residual(xp, dm, mc, M, prm, R1)
-        for i in range(NS * (dm.shape[0] - 1), n):
-            ab[ku + i - j, j] = (R1[i] - R0[i]) / h
-        xp[j] = x[j]
+        fd_scatter_extra(x, xp, j, NS, R0, R1, ab)
+
+
+@njit(cache=True)
+def fd_scatter_extra(x, xp, j, nvar, R0, R1, ab):
+    """Difference quotients of an unknown after the cells (ln T_h, perturbed in xp[j]):
+    it enters the top cell's rows and the rows after the cells; restores ``xp``."""
+    n = x.shape[0]
+    ku = 2 * nvar - 1
+    h = xp[j] - x[j]
+    for i in range(nvar * (n // nvar - 1), n):     # fewer extras than cell unknowns
+        ab[ku + i - j, j] = (R1[i] - R0[i]) / h
+    xp[j] = x[j]
 
 
 @njit(cache=True)
 def dynamic_jacobian_fd(y, dm, mc, M, prm, f0, ab):
-    """df/dy of :func:`dynamic_rhs` in LAPACK band storage (l = u = 2 NT - 1)."""
+    """df/dy of :func:`dynamic_rhs` in LAPACK band storage (l = 2 NT, u = 2 NT - 1: the
+    top condition after the cells reaches back two cells)."""
     ab[:, :] = 0.0
     f1 = np.empty(y.shape[0])
     yp = y.copy()
@@ -560,3 +550,7 @@ def dynamic_jacobian_fd(y, dm, mc, M, prm, f0, ab):
         fd_perturb(y, yp, colour, NT, 2, T_LNNU)      # ln nu, ln T are logarithms
         dynamic_rhs(yp, dm, mc, M, prm, f1)
         fd_scatter(y, yp, colour, NT, f0, f1, ab)
+    for j in range(NT * dm.shape[0], y.shape[0]):
+        yp[j] = y[j] + 1e-7
+        dynamic_rhs(yp, dm, mc, M, prm, f1)
+        fd_scatter_extra(y, yp, j, NT, f0, f1, ab)

@@ -48,12 +48,13 @@ class ColumnProblem:
         self._theta_deg = float(theta_deg)
         kernels.set_inclination(self.prm, theta_deg)
 
-    def column_terms(self, nu, T, u):
-        """Diagnostics of ``kernels.column_terms`` for cell states: (cell, face, top)."""
+    def column_terms(self, nu, T, u, T_h=math.nan):
+        """Diagnostics of ``kernels.column_terms`` for cell states and a top temperature
+        (NaN: the falling root of the top flux condition): (cell, face, top)."""
         cell = np.empty((self.N, kernels.NDIAG_CELL))
         face = np.empty((self.N + 1, kernels.NDIAG_FACE))
         top = np.empty(kernels.NTOP)
-        kernels.column_terms(nu, T, u, self.dm, self.prm, cell, face, top)
+        kernels.column_terms(nu, T, u, self.dm, self.prm, cell, face, top, T_h)
         return cell, face, top
 
     def top_temperature(self, nu, T, u) -> float:

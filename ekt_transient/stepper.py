@@ -16,6 +16,7 @@ from typing import Protocol
 
 import numpy as np
 from scipy.linalg import solve_banded
+from scipy.linalg.lapack import dgbtrf, dgbtrs
 
 
 class PseudoTimeProblem(Protocol):
@@ -52,9 +53,10 @@ class PseudoTimeProblem(Protocol):
 
 
 class TimeProblem(Protocol):
-    """What :func:`bdf2` needs of a physical-time problem dy/dt = f(y)."""
+    """What :func:`bdf2` needs of a physical-time problem  mass * dy/dt = f(y)."""
 
     bands: tuple[int, int]
+    mass: np.ndarray     # 1 for a differential row, 0 for an algebraic one (a DAE of index 1)
 
     def set_time(self, t: float) -> None:
         """Make time-dependent data (a slope schedule) current for time t."""
@@ -62,8 +64,9 @@ class TimeProblem(Protocol):
     def rhs(self, y: np.ndarray) -> np.ndarray:
         """f(y); NaN for a state outside the problem's domain."""
 
-    def jacobian(self, y: np.ndarray, f: np.ndarray) -> np.ndarray:
-        """df/dy in LAPACK band storage with ``bands`` (l, u)."""
+    def rhs_and_jacobian(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(f, df/dy): f as :meth:`rhs` gives it and df/dy in LAPACK band storage with
+        ``bands`` (l, u), from one call."""
 
     def error_weights(self, y: np.ndarray, rtol: float) -> np.ndarray:
         """Inverse error tolerance per unknown."""
@@ -266,6 +269,8 @@ class TimeOptions:
     max_newton: int = 12
     max_steps: int = 200000
     max_cuts: int = 20
+    jacobian_age: int = 1            # steps a Jacobian is kept while Newton converges with it
+    refactor: float = 0.3            # refactor the Newton matrix when beta dt changes by this
 
 
 @dataclass
@@ -273,95 +278,172 @@ class TimeStats:
     steps: int = 0
     rejected: int = 0
     newton_iterations: int = 0
+    jacobians: int = 0               # Jacobian evaluations
+    factorizations: int = 0          # LU factorizations of the Newton matrix
     wall_time: float = 0.0
+
+
+class BandedLU:
+    """LU factors of a band matrix (LAPACK gbtrf), for repeated solves with one matrix."""
+
+    def __init__(self, ab: np.ndarray, bands: tuple[int, int]):
+        l, u = bands
+        work = np.zeros((2 * l + u + 1, ab.shape[1]))
+        work[l:, :] = ab
+        self.bands = bands
+        self.lu, self.piv, info = dgbtrf(work, l, u, overwrite_ab=1)
+        self.ok = info == 0 and bool(np.all(np.isfinite(self.lu)))
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        return dgbtrs(self.lu, self.bands[0], self.bands[1], b, self.piv)[0]
+
+
+class NewtonMatrix:
+    """The Newton matrix  mass - gamma J  (gamma = beta dt) of the BDF corrector, factored,
+    with the Jacobian J reused across iterations and steps while Newton converges with it
+    (the modified Newton of CVODE and scipy's BDF): J is evaluated again when Newton fails
+    with an old one or after ``jacobian_age`` steps, the matrix refactored when gamma moves
+    by more than ``refactor``."""
+
+    def __init__(self, problem: TimeProblem, options: TimeOptions, stats: TimeStats):
+        self.problem, self.options, self.stats = problem, options, stats
+        self.J = None
+        self.fresh = False       # J evaluated at this step's start
+        self.age = 0             # accepted steps since J was evaluated
+        self.lu = None
+        self.gamma = math.nan
+
+    def update_jacobian(self, y) -> np.ndarray:
+        """Evaluate J at y; returns f(y), which comes with it."""
+        f, self.J = self.problem.rhs_and_jacobian(y)
+        self.stats.jacobians += 1
+        self.fresh, self.age, self.lu = True, 0, None
+        return f
+
+    def factor(self, gamma: float) -> bool:
+        """Factor mass - gamma J unless the factors of a close enough gamma exist."""
+        if self.lu is not None and abs(gamma / self.gamma - 1.0) <= self.options.refactor:
+            return self.lu.ok
+        ab = self.J * (-gamma)
+        ab[self.problem.bands[1], :] += self.problem.mass
+        self.lu, self.gamma = BandedLU(ab, self.problem.bands), gamma
+        self.stats.factorizations += 1
+        return self.lu.ok
+
+    def accepted(self) -> None:
+        self.fresh = False
+        self.age += 1
+
+
+def corrector(problem, newton, z, history, gamma, w, tol, options, stats):
+    """Modified Newton on  mass (z - history) - gamma f(z) = 0  from the predictor z.
+    Returns (converged, z, f(z)).  Gives up when an iteration does not contract (rate >=
+    0.9) or when the rate shows the tolerance will not be met in the iterations left."""
+    mass = problem.mass
+    if not newton.factor(gamma):
+        return False, z, None
+    previous = math.inf
+    rate = None
+    f = problem.rhs(z)
+    for it in range(options.max_newton):
+        G = mass * (z - history) - gamma * f
+        if not np.all(np.isfinite(G)):
+            return False, z, None
+        dz = newton.lu.solve(-G)
+        if not np.all(np.isfinite(dz)):
+            return False, z, None
+        with np.errstate(over="ignore"):   # a wild Newton update: size inf, fails below
+            size = float(np.sqrt(np.mean((dz * w) ** 2)))
+        if it > 0:
+            rate = size / previous
+            if rate >= 0.9 or rate ** (options.max_newton - it) / (1.0 - rate) * size > 1e3 * tol:
+                return False, z, None
+        z = z + dz
+        f = problem.rhs(z)
+        stats.newton_iterations += 1
+        previous = size
+        if size < tol or (rate is not None and rate / (1.0 - rate) * size < tol):
+            return True, z, f
+    return False, z, None
 
 
 def bdf2(problem: TimeProblem, y0, t0, t_end, options: TimeOptions, observer=None, progress=None,
          state=None):
-    """Integrate dy/dt = f(y) from t0 to t_end with variable-step BDF2 (first step
-    backward Euler), Newton on a banded Jacobian, and local-error control from the
-    difference between the corrector and a quadratic extrapolation (Milne's device).
+    """Integrate  mass * dy/dt = f(y)  (rows of zero mass are algebraic: a DAE of index 1)
+    from t0 to t_end with variable-step BDF2 (first step backward Euler), modified Newton
+    on a banded Jacobian (:class:`NewtonMatrix`), and local-error control from the
+    difference between the corrector and a quadratic extrapolation (Milne's device) over
+    the differential rows.
 
-    ``problem`` follows :class:`TimeProblem`.  ``observer(t, y)`` is called after every accepted step and may
-    return a time the next step must not pass (output cadence).  ``state`` resumes from a
-    checkpoint (``(t, dt, y, y_prev, dt_prev)``).  Raises ConvergenceError with time,
-    residual and the worst row when steps keep failing."""
+    The predictor's slope at t_n is the derivative of the BDF interpolant,
+    (y_n - history) / (beta dt), not f(y_n): in the stiffest rows (the creep of a cold bed,
+    rates ~1e8) f(y_n) carries the Newton error times the rate, and a predictor built on it
+    fails the error test on noise (it did on most rejected steps).
+
+    ``problem`` follows :class:`TimeProblem`.  ``observer(t, y, dt, y_prev, dt_prev,
+    ydot)`` is called after every accepted step and may return a time the next step must
+    not pass (output cadence).  ``state`` resumes from a checkpoint (``(t, dt, y, y_prev,
+    dt_prev, ydot)``, ydot None: f(y)).  Raises ConvergenceError with time, residual and
+    the worst row when steps keep failing."""
     start = time.perf_counter()
     stats = TimeStats()
-    l, u = problem.bands
+    algebraic = problem.mass == 0.0
     if state is not None:
-        t, dt, y, y_prev, dt_prev = state
+        t, dt, y, y_prev, dt_prev, ydot = state
         y = y.copy()
     else:
-        t, dt, y, y_prev, dt_prev = t0, options.dt0, y0.copy(), None, None
+        t, dt, y, y_prev, dt_prev, ydot = t0, options.dt0, y0.copy(), None, None, None
+    newton = NewtonMatrix(problem, options, stats)
     cuts = 0
     f_n = None
     stop_at = t_end
     if observer is not None:
-        nxt = observer(t, y, dt, y_prev, dt_prev)
+        nxt = observer(t, y, dt, y_prev, dt_prev, ydot)
         if nxt is not None:
             stop_at = min(t_end, nxt)
+    tol = options.newton_tol / options.rtol
     while t < t_end * (1 - 1e-14):
         if stats.steps >= options.max_steps:
             raise ConvergenceError(f"physical-time run stopped after {stats.steps} steps at t = {t:.6g}")
         dt = min(dt, options.dt_max, stop_at - t)
         if y_prev is None:
             # backward Euler: y - y_n = dt f(y)
-            a0, a1, a2, beta = 1.0, -1.0, 0.0, 1.0
-            omega = 0.0
+            a1, a2, beta = -1.0, 0.0, 1.0
         else:
             omega = dt / dt_prev
-            a0 = 1.0
             a1 = -(1.0 + omega) ** 2 / (1.0 + 2.0 * omega)
             a2 = omega ** 2 / (1.0 + 2.0 * omega)
             beta = (1.0 + omega) / (1.0 + 2.0 * omega)
         problem.set_time(t)  # f_n below is at t_n; the corrector at t_n + dt
         history = -a1 * y - (a2 * y_prev if y_prev is not None else 0.0)
-        # predictor: the quadratic through y_{n-1}, y_n with slope f_n at t_n (third order),
-        # or the explicit Euler step on the first step
-        f_n = problem.rhs(y) if f_n is None else f_n
+        if newton.J is None or newton.age >= options.jacobian_age:
+            f_n = newton.update_jacobian(y)
+        if ydot is None:
+            # the first step (or a resumed one without it): f(y), the algebraic rows held
+            ydot = (f_n if f_n is not None else problem.rhs(y)).copy()
+            ydot[algebraic] = 0.0
+        # predictor: the quadratic through y_{n-1}, y_n with slope ydot at t_n (third
+        # order), or the explicit Euler step on the first step
         if y_prev is None:
-            y_pred = y + dt * f_n
+            y_pred = y + dt * ydot
         else:
-            c2 = (y_prev - y + f_n * dt_prev) / dt_prev ** 2
-            y_pred = y + f_n * dt + c2 * dt ** 2
-        z = y_pred.copy()
+            c2 = (y_prev - y + ydot * dt_prev) / dt_prev ** 2
+            y_pred = y + ydot * dt + c2 * dt ** 2
         problem.set_time(t + dt)
         w = problem.error_weights(y, options.rtol)
-        ok = False
-        f = None
-        previous = math.inf
-        for it in range(options.max_newton):
-            f = problem.rhs(z)
-            G = a0 * z - history - beta * dt * f
-            if not np.all(np.isfinite(G)):
-                break
-            ab = problem.jacobian(z, f)
-            ab *= -beta * dt
-            ab[u, :] += a0
-            try:
-                dz = solve_banded((l, u), ab, -G, check_finite=False)
-            except (np.linalg.LinAlgError, ValueError):
-                break
-            if not np.all(np.isfinite(dz)):
-                break
-            with np.errstate(over="ignore"):   # a wild Newton update: size inf, damped below
-                size = np.sqrt(np.mean((dz * w) ** 2))
-            if it > 0 and size > previous:
-                # diverging across a kink of the closures (a cell changing regime):
-                # damp rather than give the step up at once
-                dz *= 0.5 * previous / size
-                size = 0.5 * previous
-            previous = size
-            z = z + dz
-            stats.newton_iterations += 1
-            if size < options.newton_tol / options.rtol:
-                ok = problem.admissible(z)
-                break
+        ok, z, f = corrector(problem, newton, y_pred, history, beta * dt, w, tol, options, stats)
+        if not ok and not newton.fresh:
+            # Newton failed with an old Jacobian: evaluate it at y_n and retry the step
+            problem.set_time(t)
+            newton.update_jacobian(y)
+            problem.set_time(t + dt)
+            ok, z, f = corrector(problem, newton, y_pred, history, beta * dt, w, tol, options,
+                                 stats)
+        ok = ok and problem.admissible(z)
         if ok:
             # BE: error ~ (1/2) dt^2 y'' ~ (1/2)(z - explicit Euler);
             # BDF2: error ~ (2/9) dt^3 y''' and corrector - predictor ~ (5/9) dt^3 y'''
-            gap = np.sqrt(np.mean(((z - y_pred) * w) ** 2))
+            gap = np.sqrt(np.mean(((z - y_pred) * w)[~algebraic] ** 2))
             err = 0.5 * gap if y_prev is None else 0.4 * gap
             ok = err <= 1.0
         else:
@@ -371,6 +453,7 @@ def bdf2(problem: TimeProblem, y0, t0, t_end, options: TimeOptions, observer=Non
             cuts += 1
             dt *= 0.25 if not np.isfinite(err) else max(0.2, 0.9 * err ** (-1.0 / 3.0))
             if cuts > options.max_cuts:
+                problem.set_time(t)
                 fz = problem.rhs(y)
                 row = int(np.nanargmax(np.abs(fz * w)))
                 equation, cell = problem.describe(row)
@@ -381,18 +464,20 @@ def bdf2(problem: TimeProblem, y0, t0, t_end, options: TimeOptions, observer=Non
             continue
         cuts = 0
         first = y_prev is None
+        ydot = (z - history) / (beta * dt)
         y_prev, dt_prev = y, dt
         y = z
         f_n = None
         t = t + dt
         stats.steps += 1
+        newton.accepted()
         factor = min(2.0, max(0.3, 0.9 * max(err, 1e-10) ** (-1.0 / (2.0 if first else 3.0))))
         dt = dt * factor
         if observer is not None:
-            nxt = observer(t, y, dt, y_prev, dt_prev)
+            nxt = observer(t, y, dt, y_prev, dt_prev, ydot)
             stop_at = t_end if nxt is None else min(t_end, nxt)
         if progress is not None:
-            norm = float(np.sqrt(np.mean((f * w) ** 2))) if f is not None else 0.0
+            norm = float(np.sqrt(np.mean((f * w) ** 2)))
             progress(stats.steps, t, dt, t_end, norm)
     stats.wall_time = time.perf_counter() - start
-    return y, t, (dt, y_prev, dt_prev), stats
+    return y, t, (dt, y_prev, dt_prev, ydot), stats

@@ -77,14 +77,7 @@ def test_bounded_normal_viscosity_removes_the_slow_consolidation_of_cold_beds():
         problem = TransientProblem.for_case(case, 60)
         problem.prm[kernels.ETA_N_MAX] = bound
         y = problem.from_profile(start)
-        ab = problem.jacobian(y, problem.rhs(y))
-        l, u = problem.bands
-        n = y.size
-        J = np.zeros((n, n))
-        for j in range(n):
-            for i in range(max(0, j - u), min(n, j + l + 1)):
-                J[i, j] = ab[u + i - j, j]
-        return -np.max(np.linalg.eigvals(J).real)
+        return -np.max(np.linalg.eigvals(problem.linearisation(y)).real)
 
     assert case.numerics.normal_viscosity_max == 1000.0
     unbounded, default, lower = slowest_rate(1e300), slowest_rate(1e3), slowest_rate(1e2)

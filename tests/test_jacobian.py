@@ -92,7 +92,7 @@ def as_transient(prob, x, v):
     with vertical velocities v."""
     nu = prob.diagnostics(x)[2][:, kernels.NUCELL]
     return TRANSIENT.pack(N, ln_nu=np.log(nu), ln_T=STEADY.view(x, "ln_T"),
-                          u=STEADY.view(x, "u"), v=v)
+                          u=STEADY.view(x, "u"), v=v, ln_T_h=STEADY.view(x, "ln_T_h"))
 
 
 @pytest.fixture(scope="module")
@@ -242,12 +242,12 @@ def test_physical_time_jacobian_matches_finite_differences(label, transient_stat
     assert jacobian.dynamic_rhs_jacobian(y, tp.dm, tp.mc, tp.M, tp.prm, f, ab)
     assert np.array_equal(f, tp.rhs(y))            # bit for bit kernels.dynamic_rhs
     nu, T, u, _ = tp.cell_states(y)
-    cell, _, top = tp.column_terms(nu, T, u)
+    cell, _, top = tp.state_terms(y)
     prm = tp.prm
     oracles = []
     for h in (1e-3, 1e-4):
         steps = np.empty(y.size)
-        for name in TRANSIENT.fields:
+        for name in TRANSIENT.fields + TRANSIENT.extras:
             TRANSIENT.view(steps, name)[:] = (h if name.startswith("ln_") else
                                               h * (np.abs(TRANSIENT.view(y, name)) + 1e-6))
         nus = np.array([cl.singular_volume_fraction(t, prm[kernels.KN], prm[kernels.NUC],
@@ -256,8 +256,11 @@ def test_physical_time_jacobian_matches_finite_differences(label, transient_stat
         TRANSIENT.view(steps, "ln_nu")[:] = np.minimum(h, 1e-2 * gap / nu)
         oracles.append(central(tp.rhs, y, steps))
     cells = regimes(nu, T, cell[:, kernels.PHI], prm, top[kernels.TOP_NUH])
+    ab_fd = np.empty_like(ab)
+    kernels.dynamic_jacobian_fd(y, tp.dm, tp.mc, tp.M, prm, f, ab_fd)
     check("physical time", label, dense(ab, TRANSIENT.bands, y.size), oracles, TRANSIENT.bands,
-          TRANSIENT.n, cells, dense(tp.jacobian(y, f), TRANSIENT.bands, y.size))
+          TRANSIENT.n, cells, dense(ab_fd, TRANSIENT.bands, y.size))
+    assert np.array_equal(tp.rhs_and_jacobian(y)[1], ab)
 
 
 def test_every_regime_was_checked():

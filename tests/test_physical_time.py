@@ -14,6 +14,7 @@ from ekt_transient.stepper import ConvergenceError, TimeOptions, bdf2
 class StiffLinear:
     """y' = A (y - g(t)) with t carried as a variable: stiff, known solution."""
     bands = (1, 1)
+    mass = np.ones(2)
 
     def __init__(self, lam=-50.0):
         self.lam = lam
@@ -23,13 +24,13 @@ class StiffLinear:
         t, x = y
         return np.array([1.0, self.lam * (x - math.cos(t)) - math.sin(t)])
 
-    def jacobian(self, y, f):
+    def rhs_and_jacobian(self, y):
         t, x = y
         ab = np.zeros((3, 2))
         ab[1, 0] = 0.0                                 # d t'/dt
         ab[1, 1] = self.lam                            # d x'/dx
         ab[2, 0] = self.lam * math.sin(t) - math.cos(t)  # d x'/dt (lower band)
-        return ab
+        return self.rhs(y), ab
 
     def set_time(self, t):
         pass
@@ -42,6 +43,47 @@ class StiffLinear:
 
     def describe(self, row):
         return ("t", "x")[row], 0
+
+
+class StiffLinearDAE(StiffLinear):
+    """The same with the forcing as an algebraic unknown: y = [t, x, g], t' = 1,
+    x' = lam (x - g) - sin t, 0 = g - cos t (a DAE of index 1, solution x = g = cos t)."""
+    bands = (2, 1)
+    mass = np.array([1.0, 1.0, 0.0])
+
+    def rhs(self, y):
+        t, x, g = y
+        return np.array([1.0, self.lam * (x - g) - math.sin(t), g - math.cos(t)])
+
+    def rhs_and_jacobian(self, y):
+        t, x, g = y
+        J = np.array([[0.0, 0.0, 0.0], [-math.cos(t), self.lam, -self.lam],
+                      [math.sin(t), 0.0, 1.0]])
+        ab = np.zeros((4, 3))
+        for j in range(3):
+            for i in range(max(0, j - 1), min(3, j + 3)):
+                ab[1 + i - j, j] = J[i, j]
+        return self.rhs(y), ab
+
+    def describe(self, row):
+        return ("t", "x", "g")[row], 0
+
+
+def test_bdf2_solves_an_index_1_dae_at_second_order():
+    """Rows of zero mass are algebraic: the algebraic unknown follows its constraint to
+    the Newton tolerance and the differential one converges at second order."""
+    out = []
+    for rtol in (1e-3, 1e-4, 1e-5, 1e-6):
+        y0 = np.array([0.0, 1.0, 1.0])
+        y, t, _, st = bdf2(StiffLinearDAE(-1.0), y0, 0.0, 3.0,
+                           TimeOptions(rtol=rtol, atol=1e-12, dt0=1e-3))
+        assert t == pytest.approx(3.0)
+        assert abs(y[2] - math.cos(3.0)) < 1e-7      # newton_tol 1e-8, relative
+        out.append((abs(y[1] - math.cos(3.0)), st.steps))
+    errors, steps = np.array(out).T
+    assert np.all(np.diff(errors) < 0)
+    slope = np.polyfit(np.log(steps), np.log(errors), 1)[0]
+    assert -2.6 < slope < -1.6, (slope, steps, errors)
 
 
 def run_linear(lam, rtol):

@@ -114,11 +114,9 @@ def test_branch_in_M_adds_bed_and_keeps_the_flowing_layer():
 
 def test_stability_is_computed_about_the_steady_state_itself():
     """The physical-time linearisation behind `stable` is taken about the steady state
-    (its own root of the top condition, also past the turn of the falling root): there the
+    (T_h is an unknown of both problems: the steady one is carried over): there the
     physical-time right-hand side vanishes, and the dilute-top flow at 30 deg is stable."""
-    from ekt_transient import kernels
     from ekt_transient.branch import rightmost_eigenvalue, state_of
-    from ekt_transient.column import STEADY
     from ekt_transient.dynamics import TransientProblem
     for theta in (30.0, 23.0):
         case = paper_case(25.0, theta, 30.0)
@@ -126,8 +124,7 @@ def test_stability_is_computed_about_the_steady_state_itself():
         problem = SteadyProblem(case, direct_column(case, 60), temperature_lag=100.0)
         x = state_of(r)
         tp = TransientProblem(case, problem.column)
-        tp.prm[kernels.TOP_HINT] = float(np.exp(STEADY.view(x, "ln_T_h")[0]))
-        f = tp.rhs(tp.from_profile(r))
+        f = tp.rhs(tp.from_profile(r))     # T_h is the steady state's (an unknown of both)
         assert np.max(np.abs(f)) < 1e-5, theta            # an equilibrium of physical time
         lam = rightmost_eigenvalue(case, problem, x)
         assert math.isfinite(lam)
