@@ -235,6 +235,7 @@ NEAR_STEPS = 80          # pseudo-steps allowed to a continuation step (from a c
 TRIAL_STEPS = 200        # ... and to a regime trial (steady.relax)
 TRIAL_STALL = 50
 FINE_STALL = 100         # stall window on the finer grid levels (they start close)
+FINE_TRUST = 1e3         # ... and the pseudo-step up to which a rising residual is taken
 NEAR_STALL = 40
 
 
@@ -523,8 +524,12 @@ def sequence(case, problem, x, levels, opts, total, start, progress, temperature
     for n in levels[1:]:
         fine = SteadyProblem.for_case(case, n, temperature_lag)
         # already close: start with a long pseudo-step
+        # already close: start with a long pseudo-step, and let the residual rise on the
+        # way up to a longer one (FINE_TRUST) while the bed surface moves to its cell on
+        # this column (the only far part of the prolonged state)
         x = relax(fine, prolong(problem, x, fine),
-                  replace(opts, dtau0=opts.dtau_refined, stall_steps=FINE_STALL), total, progress)
+                  replace(opts, dtau0=opts.dtau_refined, stall_steps=FINE_STALL,
+                          dtau_trust=max(opts.dtau_trust, FINE_TRUST)), total, progress)
         problem = fine
     if deposition:
         x = deposition_branch(problem, x, opts, total)
