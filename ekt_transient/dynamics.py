@@ -162,7 +162,8 @@ class TransientProblem(ColumnProblem):
         p_base = cell[0, kernels.PCELL] + self.prm[kernels.COS] * 0.5 * self.dm[0]
         prof, h, delta = self.profiles(nu, T, u, cell, face, top, (nu[0], T[0], p_base))
         st = dict(cells=self.N, t=float(t), steps=stats.steps, rejected_steps=stats.rejected,
-                  newton_iterations=stats.newton_iterations, wall_time=stats.wall_time,
+                  newton_iterations=stats.newton_iterations, jacobians=stats.jacobians,
+                  factorizations=stats.factorizations, wall_time=stats.wall_time,
                   mass=float(np.sum(nu * cell[:, kernels.DZ])),
                   steady_residual=self.steady_residual(y))
         st["residual"] = st["steady_residual"]

@@ -129,22 +129,19 @@ def scaled_norms(R, scale, groups, floor=1e-3):
     uses the RMS of R_i / max(scale_i, floor * mean scale of that equation); ``groups``
     gives the equation of every row."""
     scaled = np.abs(R) / np.maximum(scale, 1e-300)
-    total = np.empty_like(R)
-    for k in np.unique(groups):
-        rows = groups == k
-        total[rows] = np.maximum(scale[rows], floor * float(np.mean(scale[rows])) + 1e-300)
+    means = np.bincount(groups, weights=scale) / np.bincount(groups)
+    total = np.maximum(scale, floor * means[groups] + 1e-300)
     return float(np.max(scaled)), float(np.sqrt(np.mean((R / total) ** 2)))
 
 
 def scale_rows(ab, bands, weight):
-    """Multiply row i of the band-stored matrix ``ab`` by weight[i], in place."""
+    """Multiply row i of the band-stored matrix ``ab`` by weight[i], in place: entry
+    ab[k, j] is in row j + k - u, so ab is multiplied by the windows of the weights padded
+    with u zeros before and l after (outside the matrix ab holds nothing)."""
     l, u = bands
     n = ab.shape[1]
-    j = np.arange(n)
-    for k in range(l + u + 1):
-        i = j + k - u
-        valid = (i >= 0) & (i < n)
-        ab[k, valid] *= weight[i[valid]]
+    padded = np.concatenate([np.zeros(u), weight, np.zeros(l)])
+    ab *= np.lib.stride_tricks.sliding_window_view(padded, n)
 
 
 def worst_report(problem, R, scale, x):
