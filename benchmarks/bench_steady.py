@@ -86,11 +86,10 @@ def newton_iteration_split(case, N, repeat=40):
     from scipy.linalg import solve_banded
 
     from ekt_transient import jacobian, kernels
-    from ekt_transient.stepper import scaled_norms
+    from ekt_transient.stepper import scale_rows, scaled_norms
 
     prob, x = steady_problem_and_state(case, N)
     l, u = prob.bands
-    nvar = prob.layout.n
     R, scale = prob.residual(x)
     cell = np.empty((N, kernels.NDIAG_CELL))
     face = np.empty((N + 1, kernels.NDIAG_FACE))
@@ -99,16 +98,18 @@ def newton_iteration_split(case, N, repeat=40):
     Rw, sw = np.empty_like(R), np.empty_like(R)
 
     def one_iteration():
-        abi = prob.jacobian(x, R)
+        # as stepper.pseudo_transient: the fused call of the trial state gives the next
+        # iteration's Jacobian, so an iteration is one fused call, one solve and the rest
+        R_new, scale_new, abi = prob.residual_and_jacobian(x)
         d = prob.mass(x)
         abi = -abi
         abi[u, :] += d / 1.0
-        dx = solve_banded((l, u), abi, R, check_finite=False)
+        weight = 1.0 / np.maximum(scale_new, 1e-300)
+        scale_rows(abi, (l, u), weight)
+        dx = solve_banded((l, u), abi, R * weight, check_finite=False)
         dx = prob.limit(x, dx, 1.0)
-        x_new = x + 1e-12 * dx
-        R_new, scale_new = prob.residual(x_new)
-        scaled_norms(R_new, scale_new, nvar)
-        prob.admissible(x_new)
+        scaled_norms(R_new, scale_new, prob.row_groups)
+        prob.admissible(x + 1e-12 * dx)
 
     t_res = median_time(lambda: prob.residual(x), repeat)
     t_jac = median_time(lambda: prob.jacobian(x, R), repeat)
@@ -121,7 +122,7 @@ def newton_iteration_split(case, N, repeat=40):
     t_fd = median_time(lambda: kernels.steady_jacobian_fd(x, prob.dm, prob.mc, prob.M, prob.prm,
                                                           R, ab), max(5, repeat // 4))
     return dict(iteration=t_iter, jacobian=t_jac, residual=t_res, solve=t_solve,
-                overhead=t_iter - t_jac - t_res - t_solve,
+                overhead=t_iter - t_jac - t_solve,
                 exact_cost=(t_fused - t_kernel) / t_kernel, fd_cost=t_fd / t_kernel)
 
 
@@ -170,9 +171,10 @@ def main(argv=None):
         print(f"{N:>6} {med:>9.3f} {min(times):>8.3f} {last.stats['steps']:>6} {newton:>7} "
               f"{1e3 * med / newton:>14.3f} {1e3 * sp['iteration']:>11.3f} "
               f"{1e6 * sp['iteration'] / N:>8.2f}")
-    print(f"\none Newton iteration at N (ms; {args.jacobian} Jacobian); Jacobian cost in residual "
-          "evaluations, exact and finite-difference")
-    print(f"{'N':>6} {'iteration':>9} {'Jacobian':>9} {'residual':>9} {'solve':>7} {'rest':>7} "
+    print(f"\none Newton iteration at N (ms; {args.jacobian} Jacobian): the fused residual + "
+          "Jacobian call, the banded solve, the rest (Python); the residual alone for scale; "
+          "Jacobian cost in residual evaluations, exact and finite-difference")
+    print(f"{'N':>6} {'iteration':>9} {'R+J':>9} {'R alone':>9} {'solve':>7} {'rest':>7} "
           f"{'exact J/R':>9} {'FD J/R':>7}")
     for N, sp in splits.items():
         print(f"{N:>6} {1e3 * sp['iteration']:>9.3f} {1e3 * sp['jacobian']:>9.3f} "
