@@ -523,7 +523,6 @@ def sequence(case, problem, x, levels, opts, total, start, progress, temperature
     rule, and make the result."""
     for n in levels[1:]:
         fine = SteadyProblem.for_case(case, n, temperature_lag)
-        # already close: start with a long pseudo-step
         # already close: start with a long pseudo-step, and let the residual rise on the
         # way up to a longer one (FINE_TRUST) while the bed surface moves to its cell on
         # this column (the only far part of the prolonged state)

@@ -310,12 +310,12 @@ class NewtonMatrix:
         self.lu = None
         self.gamma = math.nan
 
-    def update_jacobian(self, y) -> np.ndarray:
-        """Evaluate J at y; returns f(y), which comes with it."""
-        f, self.J = self.problem.rhs_and_jacobian(y)
+    def update_jacobian(self, y) -> None:
+        """Evaluate J at y (its f(y) is not needed: the corrector starts from the
+        predictor)."""
+        self.J = self.problem.rhs_and_jacobian(y)[1]
         self.stats.jacobians += 1
         self.fresh, self.age, self.lu = True, 0, None
-        return f
 
     def factor(self, gamma: float) -> bool:
         """Factor mass - gamma J unless the factors of a close enough gamma exist."""
@@ -392,7 +392,6 @@ def bdf2(problem: TimeProblem, y0, t0, t_end, options: TimeOptions, observer=Non
         t, dt, y, y_prev, dt_prev, ydot = t0, options.dt0, y0.copy(), None, None, None
     newton = NewtonMatrix(problem, options, stats)
     cuts = 0
-    f_n = None
     stop_at = t_end
     if observer is not None:
         nxt = observer(t, y, dt, y_prev, dt_prev, ydot)
@@ -411,13 +410,13 @@ def bdf2(problem: TimeProblem, y0, t0, t_end, options: TimeOptions, observer=Non
             a1 = -(1.0 + omega) ** 2 / (1.0 + 2.0 * omega)
             a2 = omega ** 2 / (1.0 + 2.0 * omega)
             beta = (1.0 + omega) / (1.0 + 2.0 * omega)
-        problem.set_time(t)  # f_n below is at t_n; the corrector at t_n + dt
+        problem.set_time(t)  # J and ydot below are at t_n; the corrector at t_n + dt
         history = -a1 * y - (a2 * y_prev if y_prev is not None else 0.0)
         if newton.J is None or newton.age >= options.jacobian_age:
-            f_n = newton.update_jacobian(y)
+            newton.update_jacobian(y)
         if ydot is None:
             # the first step (or a resumed one without it): f(y), the algebraic rows held
-            ydot = (f_n if f_n is not None else problem.rhs(y)).copy()
+            ydot = problem.rhs(y)
             ydot[algebraic] = 0.0
         # predictor: the quadratic through y_{n-1}, y_n with slope ydot at t_n (third
         # order), or the explicit Euler step on the first step
@@ -464,7 +463,6 @@ def bdf2(problem: TimeProblem, y0, t0, t_end, options: TimeOptions, observer=Non
         ydot = (z - history) / (beta * dt)
         y_prev, dt_prev = y, dt
         y = z
-        f_n = None
         t = t + dt
         stats.steps += 1
         newton.accepted()
