@@ -5,8 +5,9 @@ Newton iterations (all grid levels), the average time per Newton iteration over 
 (grid sequencing puts most iterations on the coarse levels), the median cost of one Newton
 iteration at N itself and that per cell; then the split of one Newton iteration at N as
 the stepper does it (the Jacobian, which evaluates the residual with it; the residual of
-the line-search trial; the banded solve, ``scipy.linalg.solve_banded``; the rest, Python
-overhead: pseudo-time masses, the step limit, the norms), the cost of the exact Jacobian in
+the line-search trial; the banded solve, ``banded.solve_band``, with LAPACK's
+``scipy.linalg.solve_banded`` on the same matrix beside it; the rest, Python overhead:
+pseudo-time masses, the step limit, the norms), the cost of the exact Jacobian in
 residual evaluations ((fused call - residual) / residual) and, for comparison, of the
 coloured finite-difference one; and once the cold-start time of the CLI with an empty Numba
 cache.  ``--jacobian fd`` runs the solves with the finite-difference Jacobian instead (the
@@ -86,6 +87,7 @@ def newton_iteration_split(case, N, repeat=40):
     from scipy.linalg import solve_banded
 
     from ekt_transient import jacobian, kernels
+    from ekt_transient.banded import solve_band
     from ekt_transient.stepper import scale_rows, scaled_norms
 
     prob, x = steady_problem_and_state(case, N)
@@ -106,14 +108,15 @@ def newton_iteration_split(case, N, repeat=40):
         abi[u, :] += d / 1.0
         weight = 1.0 / np.maximum(scale_new, 1e-300)
         scale_rows(abi, (l, u), weight)
-        dx = solve_banded((l, u), abi, R * weight, check_finite=False)
+        dx = solve_band(abi, (l, u), R * weight)
         dx = prob.limit(x, dx, 1.0)
         scaled_norms(R_new, scale_new, prob.row_groups)
         prob.admissible(x + 1e-12 * dx)
 
     t_res = median_time(lambda: prob.residual(x), repeat)
     t_jac = median_time(lambda: prob.jacobian(x, R), repeat)
-    t_solve = median_time(lambda: solve_banded((l, u), -ab, R, check_finite=False), repeat)
+    t_solve = median_time(lambda: solve_band(-ab, (l, u), R), repeat)
+    t_lapack = median_time(lambda: solve_banded((l, u), -ab, R, check_finite=False), repeat)
     t_iter = median_time(one_iteration, repeat)
     t_kernel = median_time(lambda: kernels.evaluate(x, prob.dm, prob.mc, prob.M, prob.prm, Rw, sw,
                                                     cell, face, top), repeat)
@@ -121,7 +124,7 @@ def newton_iteration_split(case, N, repeat=40):
         x, prob.dm, prob.mc, prob.M, prob.prm, Rw, sw, cell, face, top, ab), repeat)
     t_fd = median_time(lambda: kernels.steady_jacobian_fd(x, prob.dm, prob.mc, prob.M, prob.prm,
                                                           R, ab), max(5, repeat // 4))
-    return dict(iteration=t_iter, jacobian=t_jac, residual=t_res, solve=t_solve,
+    return dict(iteration=t_iter, jacobian=t_jac, residual=t_res, solve=t_solve, lapack=t_lapack,
                 overhead=t_iter - t_jac - t_solve,
                 exact_cost=(t_fused - t_kernel) / t_kernel, fd_cost=t_fd / t_kernel)
 
@@ -172,13 +175,15 @@ def main(argv=None):
               f"{1e3 * med / newton:>14.3f} {1e3 * sp['iteration']:>11.3f} "
               f"{1e6 * sp['iteration'] / N:>8.2f}")
     print(f"\none Newton iteration at N (ms; {args.jacobian} Jacobian): the fused residual + "
-          "Jacobian call, the banded solve, the rest (Python); the residual alone for scale; "
-          "Jacobian cost in residual evaluations, exact and finite-difference")
-    print(f"{'N':>6} {'iteration':>9} {'R+J':>9} {'R alone':>9} {'solve':>7} {'rest':>7} "
-          f"{'exact J/R':>9} {'FD J/R':>7}")
+          "Jacobian call, the banded solve (LAPACK's solve_banded beside it), the rest (Python); "
+          "the residual alone for scale; Jacobian cost in residual evaluations, exact and "
+          "finite-difference")
+    print(f"{'N':>6} {'iteration':>9} {'R+J':>9} {'R alone':>9} {'solve':>7} {'LAPACK':>7} "
+          f"{'rest':>7} {'exact J/R':>9} {'FD J/R':>7}")
     for N, sp in splits.items():
         print(f"{N:>6} {1e3 * sp['iteration']:>9.3f} {1e3 * sp['jacobian']:>9.3f} "
-              f"{1e3 * sp['residual']:>9.3f} {1e3 * sp['solve']:>7.3f} {1e3 * sp['overhead']:>7.3f} "
+              f"{1e3 * sp['residual']:>9.3f} {1e3 * sp['solve']:>7.3f} {1e3 * sp['lapack']:>7.3f} "
+              f"{1e3 * sp['overhead']:>7.3f} "
               f"{sp['exact_cost']:>9.2f} {sp['fd_cost']:>7.2f}")
     if not args.no_bvp:
         alone, total = bvp_time(case, args.repeat)

@@ -19,6 +19,9 @@ from .io import Profile
 from .problem import ColumnProblem
 from .stepper import TimeOptions, bdf2
 
+LN_NU_MAX = math.log(0.75)                      # admissible states (TransientProblem)
+LN_T_MIN, LN_T_MAX = math.log(1e-40), math.log(1e6)
+
 
 class TransientProblem(ColumnProblem):
     """The unsteady column: dy/dt = f(y) for y in the layout ``column.TRANSIENT``.
@@ -98,12 +101,15 @@ class TransientProblem(ColumnProblem):
         return w
 
     def admissible(self, y):
-        """nu < 0.75, T within (1e-40, 1e6) and a collisional top, nu_h < nu_c."""
-        nu = np.exp(TRANSIENT.view(y, "ln_nu"))
-        T = np.exp(TRANSIENT.view(y, "ln_T"))
-        nu_h = kernels.top_state(self.top_temperature_of(y), self.prm)[0]
-        return bool(np.all(nu < 0.75) and np.all(T < 1e6) and np.all(T > 1e-40)
-                    and nu_h < self.prm[kernels.NUC])
+        """nu < 0.75, T within (1e-40, 1e6) and a collisional top, nu_h < nu_c (any
+        finite y: the bounds are tested in logarithms first)."""
+        ln_nu, ln_T = TRANSIENT.view(y, "ln_nu"), TRANSIENT.view(y, "ln_T")
+        ln_T_h = float(TRANSIENT.view(y, "ln_T_h")[0])
+        if not (np.max(ln_nu) < LN_NU_MAX and np.max(ln_T) < LN_T_MAX
+                and np.min(ln_T) > LN_T_MIN and LN_T_MIN < ln_T_h < LN_T_MAX):
+            return False
+        nu_h = kernels.top_state(math.exp(ln_T_h), self.prm)[0]
+        return bool(nu_h < self.prm[kernels.NUC])
 
     def describe(self, row):
         return TRANSIENT.describe(row, self.N)

@@ -236,6 +236,7 @@ TRIAL_STEPS = 200        # ... and to a regime trial (steady.relax)
 TRIAL_STALL = 50
 FINE_STALL = 100         # stall window on the finer grid levels (they start close)
 FINE_TRUST = 1e3         # ... and the pseudo-step up to which a rising residual is taken
+FINE_GROWTH = 2.0        # ... and the growth of the pseudo-step while the residual holds
 NEAR_STALL = 40
 
 
@@ -528,7 +529,8 @@ def sequence(case, problem, x, levels, opts, total, start, progress, temperature
         # this column (the only far part of the prolonged state)
         x = relax(fine, prolong(problem, x, fine),
                   replace(opts, dtau0=opts.dtau_refined, stall_steps=FINE_STALL,
-                          dtau_trust=max(opts.dtau_trust, FINE_TRUST)), total, progress)
+                          dtau_trust=max(opts.dtau_trust, FINE_TRUST),
+                          min_growth=max(opts.min_growth, FINE_GROWTH)), total, progress)
         problem = fine
     if deposition:
         x = deposition_branch(problem, x, opts, total)

@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
-from scipy.linalg import solve_banded
-from scipy.linalg.lapack import dgbtrf, dgbtrs
+
+from .banded import BandedLU, solve_band
 
 
 class PseudoTimeProblem(Protocol):
@@ -94,7 +94,8 @@ class StallError(ConvergenceError):
 @dataclass
 class ContinuationOptions:
     tolerance: float = 1e-8          # max |R| / scale over all rows
-    dtau0: float = 1e-3
+    dtau0: float = 0.1               # first pseudo-step from a fresh start (the loose packing:
+                                     # 1e-3 only spent ~20 steps climbing to it)
     dtau_refined: float = 1.0        # first step after grid refinement (grid sequencing)
     dtau_max: float = 1e30
     growth: float = 4.0              # max growth of dtau per step
@@ -196,11 +197,8 @@ def pseudo_transient(problem: PseudoTimeProblem, x0, options: ContinuationOption
         # unscaled pivoting would lose the energy equation in round-off
         weight = 1.0 / np.maximum(scale, 1e-300)
         scale_rows(ab, (l, u), weight)
-        try:
-            dx = solve_banded((l, u), ab, R * weight, check_finite=False)
-        except (np.linalg.LinAlgError, ValueError):
-            dx = None
-        ok = dx is not None and np.all(np.isfinite(dx))
+        dx = solve_band(ab, (l, u), R * weight)
+        ok = dx is not None and bool(np.all(np.isfinite(dx)))
         if ok:
             dx = problem.limit(x, dx, options.max_update)
             # backtracking on the global norm: at kinks of the closures (regime switch,
@@ -268,6 +266,7 @@ class TimeOptions:
     max_cuts: int = 20
     jacobian_age: int = 1            # steps a Jacobian is kept while Newton converges with it
     refactor: float = 0.3            # refactor the Newton matrix when beta dt changes by this
+    newton_restart: bool = True      # on a failed chord iteration, one restart with J there
 
 
 @dataclass
@@ -277,22 +276,9 @@ class TimeStats:
     newton_iterations: int = 0
     jacobians: int = 0               # Jacobian evaluations
     factorizations: int = 0          # LU factorizations of the Newton matrix
+    newton_failures: int = 0         # rejected steps whose corrector failed (the rest
+                                     # failed the error test)
     wall_time: float = 0.0
-
-
-class BandedLU:
-    """LU factors of a band matrix (LAPACK gbtrf), for repeated solves with one matrix."""
-
-    def __init__(self, ab: np.ndarray, bands: tuple[int, int]):
-        l, u = bands
-        work = np.zeros((2 * l + u + 1, ab.shape[1]))
-        work[l:, :] = ab
-        self.bands = bands
-        self.lu, self.piv, info = dgbtrf(work, l, u, overwrite_ab=1)
-        self.ok = info == 0 and bool(np.all(np.isfinite(self.lu)))
-
-    def solve(self, b: np.ndarray) -> np.ndarray:
-        return dgbtrs(self.lu, self.bands[0], self.bands[1], b, self.piv)[0]
 
 
 class NewtonMatrix:
@@ -334,29 +320,25 @@ class NewtonMatrix:
 
 def corrector(problem, newton, z, history, gamma, w, tol, options, stats):
     """Modified Newton on  mass (z - history) - gamma f(z) = 0  from the predictor z.
-    Returns (converged, z, f(z)).  Gives up when an iteration does not contract (rate >=
-    0.9) or when the rate shows the tolerance will not be met in the iterations left."""
+    Returns (converged, z, f at the last iterate but one): f(z) itself is not evaluated
+    once the update shows convergence.  Gives up when an iteration does not contract
+    (rate >= 0.9) or when the rate shows the tolerance will not be met in the iterations
+    left; z is then the last finite iterate."""
     mass = problem.mass
     if not newton.factor(gamma):
         return False, z, None
     previous = math.inf
     rate = None
-    f = problem.rhs(z)
     for it in range(options.max_newton):
-        G = mass * (z - history) - gamma * f
-        if not np.all(np.isfinite(G)):
+        f = problem.rhs(z)
+        dz, size = newton.lu.chord_update(mass, z, history, gamma, f, w)
+        if not math.isfinite(size):
             return False, z, None
-        dz = newton.lu.solve(-G)
-        if not np.all(np.isfinite(dz)):
-            return False, z, None
-        with np.errstate(over="ignore"):   # a wild Newton update: size inf, fails below
-            size = float(np.sqrt(np.mean((dz * w) ** 2)))
         if it > 0:
             rate = size / previous
             if rate >= 0.9 or rate ** (options.max_newton - it) / (1.0 - rate) * size > 1e3 * tol:
                 return False, z, None
         z = z + dz
-        f = problem.rhs(z)
         stats.newton_iterations += 1
         previous = size
         if size < tol or (rate is not None and rate / (1.0 - rate) * size < tol):
@@ -435,6 +417,13 @@ def bdf2(problem: TimeProblem, y0, t0, t_end, options: TimeOptions, observer=Non
             problem.set_time(t + dt)
             ok, z, f = corrector(problem, newton, y_pred, history, beta * dt, w, tol, options,
                                  stats)
+        if not ok and options.newton_restart and z is not None and problem.admissible(z):
+            # the chord iteration stalled with the Jacobian of y_n (a cell whose rates
+            # change fast along the step, e.g. across the regime switch): Newton again
+            # from where it stopped, with the Jacobian there, before cutting dt
+            newton.update_jacobian(z)
+            newton.fresh = False        # not y_n's: the next step evaluates its own
+            ok, z, f = corrector(problem, newton, z, history, beta * dt, w, tol, options, stats)
         ok = ok and problem.admissible(z)
         if ok:
             # BE: error ~ (1/2) dt^2 y'' ~ (1/2)(z - explicit Euler);
@@ -443,6 +432,7 @@ def bdf2(problem: TimeProblem, y0, t0, t_end, options: TimeOptions, observer=Non
             err = 0.5 * gap if y_prev is None else 0.4 * gap
             ok = err <= 1.0
         else:
+            stats.newton_failures += 1
             err = math.inf
         if not ok:
             stats.rejected += 1

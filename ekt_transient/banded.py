@@ -1,0 +1,138 @@
+"""Banded LU with partial pivoting, compiled: the linear algebra of every implicit step.
+
+The matrices are small (a few hundred to a few thousand unknowns, 7 + 8 bands), and
+LAPACK through scipy spends most of its time outside the arithmetic (``dgbtrf`` ~160 us
+and ``solve_banded`` ~340 us at n = 800, against ~30 us and ~60 us here, measured in
+``benchmarks/bench_steady.py``): the steady and physical-time loops factor once per
+step.  The algorithm and the storage are LAPACK's ``dgbtf2`` / ``dgbtrs``: row
+i, column j of A at ``l + u + i - j`` of column j, with l extra diagonals above for the
+fill-in of the row interchanges, but each column contiguous in memory.
+"""
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+
+@nb.njit(cache=True, boundscheck=False)
+def band_factor(ab, l, u):
+    """LU factors of the band matrix in ``ab`` (diagonal ordered, shape (l + u + 1, n),
+    A[i, j] = ab[u + i - j, j]), with partial pivoting.  Returns (lu, pivots, info): info
+    is 0, or 1 + a column with a zero pivot or a non-finite entry (the factors are then
+    unusable).  ``lu`` is stored by columns, A[i, j] at lu[j, l + u + i - j], so that the
+    elimination runs along contiguous memory."""
+    n = ab.shape[1]
+    kv = l + u
+    lu = np.zeros((n, 2 * l + u + 1))
+    piv = np.zeros(n, dtype=np.int64)
+    for k in range(ab.shape[0]):
+        for j in range(n):
+            a = ab[k, j]
+            if not np.isfinite(a):
+                return lu, piv, j + 1
+            lu[j, l + k] = a
+    ju = 0                      # last column touched by the row interchanges so far
+    for j in range(n):
+        km = min(l, n - 1 - j)
+        # pivot: the largest |A[i, j]|, i = j .. j + km
+        jp = 0
+        big = abs(lu[j, kv])
+        for i in range(1, km + 1):
+            a = abs(lu[j, kv + i])
+            if a > big:
+                big, jp = a, i
+        piv[j] = j + jp
+        if lu[j, kv + jp] == 0.0:
+            return lu, piv, j + 1
+        ju = max(ju, min(j + u + jp, n - 1))
+        if jp != 0:
+            # swap rows j and j + jp over columns j .. ju
+            for c in range(j, ju + 1):
+                a = lu[c, kv + jp + j - c]
+                lu[c, kv + jp + j - c] = lu[c, kv + j - c]
+                lu[c, kv + j - c] = a
+        inv = 1.0 / lu[j, kv]
+        for i in range(1, km + 1):
+            lu[j, kv + i] *= inv
+        # rank-1 update of rows j+1 .. j+km, columns j+1 .. ju (indexing, not row views:
+        # a view costs a reference count in the innermost loop)
+        for c in range(j + 1, ju + 1):
+            a = lu[c, kv + j - c]
+            if a != 0.0:
+                for i in range(1, km + 1):
+                    lu[c, kv + j + i - c] -= lu[j, kv + i] * a
+    return lu, piv, 0
+
+
+@nb.njit(cache=True, boundscheck=False)
+def band_solve(lu, piv, l, u, b):
+    """Solve A x = b with the factors of :func:`band_factor` (a new array)."""
+    n = lu.shape[0]
+    kv = l + u
+    x = b.copy()
+    for j in range(n - 1):
+        p = piv[j]
+        if p != j:
+            a = x[p]
+            x[p] = x[j]
+            x[j] = a
+        xj = x[j]
+        if xj != 0.0:
+            for i in range(1, min(l, n - 1 - j) + 1):
+                x[j + i] -= lu[j, kv + i] * xj
+    for j in range(n - 1, -1, -1):
+        x[j] /= lu[j, kv]
+        xj = x[j]
+        if xj != 0.0:
+            for i in range(max(0, j - kv), j):
+                x[i] -= lu[j, kv + i - j] * xj
+    return x
+
+
+@nb.njit(cache=True)
+def chord_update(lu, piv, l, u, mass, z, history, gamma, f, w):
+    """One Newton update of the implicit step  mass (z - history) - gamma f(z) = 0  with
+    the factors of its matrix: dz = -A^-1 G and the RMS of dz * w (inf when G or dz is not
+    finite), in one compiled pass instead of six array operations and a solve."""
+    n = z.shape[0]
+    G = np.empty(n)
+    for k in range(n):
+        G[k] = gamma * f[k] - mass[k] * (z[k] - history[k])
+        if not np.isfinite(G[k]):
+            return G, np.inf
+    dz = band_solve(lu, piv, l, u, G)
+    total = 0.0
+    for k in range(n):
+        a = dz[k] * w[k]
+        total += a * a
+    size = np.sqrt(total / n)
+    if not np.isfinite(size):
+        return dz, np.inf
+    return dz, size
+
+
+class BandedLU:
+    """LU factors of a band matrix, for repeated solves with one matrix.  ``ok`` is False
+    when a pivot vanished or was not finite."""
+
+    def __init__(self, ab: np.ndarray, bands: tuple[int, int]):
+        self.bands = bands
+        self.lu, self.piv, info = band_factor(np.ascontiguousarray(ab, dtype=np.float64),
+                                              bands[0], bands[1])
+        self.ok = info == 0
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        return band_solve(self.lu, self.piv, self.bands[0], self.bands[1],
+                          np.ascontiguousarray(b, dtype=np.float64))
+
+    def chord_update(self, mass, z, history, gamma, f, w) -> tuple[np.ndarray, float]:
+        """:func:`chord_update` with these factors."""
+        return chord_update(self.lu, self.piv, self.bands[0], self.bands[1], mass, z,
+                            history, gamma, f, w)
+
+
+def solve_band(ab: np.ndarray, bands: tuple[int, int], b: np.ndarray) -> np.ndarray | None:
+    """x with A x = b for the band matrix ``ab`` (diagonal ordered, as
+    ``scipy.linalg.solve_banded``), or None when A is singular to working precision."""
+    lu = BandedLU(ab, bands)
+    return lu.solve(b) if lu.ok else None

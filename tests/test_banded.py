@@ -1,0 +1,104 @@
+"""The compiled banded LU (``ekt_transient.banded``) against LAPACK through scipy, on
+random band matrices that need row interchanges, and on the Newton matrices of the column
+problems; singular and non-finite matrices are reported, not solved."""
+import numpy as np
+import pytest
+from scipy.linalg import solve_banded
+
+from ekt_transient import paper_case
+from ekt_transient.banded import BandedLU, solve_band
+from ekt_transient.dynamics import TransientProblem
+from ekt_transient.steady import SteadyProblem
+from ekt_transient.stepper import scale_rows
+
+
+def random_band(rng, n, l, u):
+    """A band matrix in diagonal-ordered storage with zeros outside the matrix, and no
+    diagonal dominance (partial pivoting has to swap rows)."""
+    ab = rng.standard_normal((l + u + 1, n))
+    j = np.arange(n)
+    for k in range(l + u + 1):
+        i = j + k - u
+        ab[k, (i < 0) | (i >= n)] = 0.0
+    return ab
+
+
+def dense(ab, l, u):
+    n = ab.shape[1]
+    A = np.zeros((n, n))
+    for k in range(l + u + 1):
+        for j in range(n):
+            i = j + k - u
+            if 0 <= i < n:
+                A[i, j] = ab[k, j]
+    return A
+
+
+@pytest.mark.parametrize("n, l, u", [(1, 2, 2), (2, 1, 1), (5, 2, 1), (7, 1, 3), (40, 3, 3),
+                                     (801, 8, 7)])
+def test_band_lu_solves_as_lapack(n, l, u):
+    rng = np.random.default_rng(n + 10 * l + 100 * u)
+    ab = random_band(rng, n, l, u)
+    b = rng.standard_normal(n)
+    x = solve_band(ab, (l, u), b)
+    x_lapack = solve_banded((l, u), ab, b)
+    residual = dense(ab, l, u) @ x - b
+    assert np.max(np.abs(residual)) < 1e-10 * (1.0 + np.max(np.abs(x)))
+    assert np.allclose(x, x_lapack, rtol=1e-8, atol=1e-10 * np.max(np.abs(x_lapack)))
+    lu = BandedLU(ab, (l, u))
+    assert lu.ok
+    # one factorization, many right-hand sides
+    B = rng.standard_normal((3, n))
+    for rhs in B:
+        assert np.allclose(lu.solve(rhs), solve_banded((l, u), ab, rhs), rtol=1e-8,
+                           atol=1e-10 * np.max(np.abs(x_lapack)))
+
+
+def test_row_interchanges_happen_and_entries_outside_the_matrix_are_ignored():
+    rng = np.random.default_rng(3)
+    n, l, u = 60, 3, 2
+    ab = random_band(rng, n, l, u)
+    lu = BandedLU(ab, (l, u))
+    assert np.sum(lu.piv != np.arange(n)) > n // 4
+    garbage = ab.copy()
+    for k in range(l + u + 1):
+        j = np.arange(n)
+        i = j + k - u
+        garbage[k, (i < 0) | (i >= n)] = 1e300
+    b = rng.standard_normal(n)
+    assert np.array_equal(solve_band(garbage, (l, u), b), solve_band(ab, (l, u), b))
+
+
+def test_singular_and_non_finite_matrices_are_refused():
+    n, l, u = 10, 1, 1
+    ab = np.zeros((3, n))
+    ab[1] = 1.0
+    ab[1, 4] = 0.0                      # a zero column: singular
+    assert solve_band(ab, (l, u), np.ones(n)) is None
+    ab[1, 4] = np.nan
+    assert not BandedLU(ab, (l, u)).ok
+
+
+@pytest.mark.parametrize("kind", ["steady", "transient"])
+def test_newton_matrices_of_the_column_problems(kind):
+    """The matrices the steppers factor: mass / dtau - J, row-scaled, of the loose
+    packing (steady) and mass - gamma J (physical time)."""
+    case = paper_case(25.0, 30.0, 30.0)
+    if kind == "steady":
+        p = SteadyProblem.for_case(case, 60)
+        x = p.loose_packing()
+        R, scale, J = p.residual_and_jacobian(x)
+        ab = -J
+        ab[p.bands[1]] += p.mass(x) / 0.1
+        scale_rows(ab, p.bands, 1.0 / scale)        # as pseudo_transient does
+        b = R / scale
+    else:
+        p = TransientProblem.for_case(case, 60)
+        x = p.loose_packing()
+        b, J = p.rhs_and_jacobian(x)
+        ab = -0.05 * J
+        ab[p.bands[1]] += p.mass
+    l, u = p.bands
+    x_band = solve_band(ab, (l, u), b)
+    x_lapack = solve_banded((l, u), ab, b)
+    assert np.allclose(x_band, x_lapack, rtol=1e-9, atol=1e-12 * np.max(np.abs(x_lapack)))
