@@ -11,6 +11,7 @@ Names ending in ``_nu`` are analytic derivatives with respect to ``nu``.
 """
 from __future__ import annotations
 
+import functools
 import math
 
 from numba import njit
@@ -391,10 +392,12 @@ def volume_fraction_of_pressure(p, T, e, kn, nu_c, a_el):
 SINGULAR_GAP_MIN = 1e-15   # ~9 ulps of nu near nu_c
 
 
+@functools.lru_cache(maxsize=256)
 def singular_constant(e, kn, nu_c, T_ref=1e-3):
     """c_s = (12/5) G w / kn^1/2 at the point just below nu_c where the (3.4) denominator
     changes sign (about 61.96 for the paper's material; nearly independent of T, since G w
-    is fixed there).  Returns 1e300 (no cap) when the material has no such point."""
+    is fixed there).  Returns 1e300 (no cap) when the material has no such point.  Cached
+    per material: a bisection of ~200 compiled calls, once per problem built otherwise."""
     lo, hi = 1e-14, 1e-2
     if not (nu_slope_denominator(nu_c - lo, T_ref, e, kn, nu_c) < 0.0
             < nu_slope_denominator(nu_c - hi, T_ref, e, kn, nu_c)):

@@ -462,8 +462,9 @@ def _history_limits(history):
 
 
 def animation_figure(history, title=None):
-    """The animation's figure and its ``draw(k)`` (frame k); every frame's title names
-    the case, M, theta(t), W, the time and the interface."""
+    """The animation's figure and its ``draw(k)`` (frame k, returning the artists it
+    changed besides the title); every frame's title names the case, M, theta(t), W, the
+    time and the interface."""
     t = history["t"]
     name, nu_c, M, W = _history_text(history)
     name = title if title is not None else name
@@ -504,17 +505,56 @@ def animation_figure(history, title=None):
         bed = f"δ = {d:.2f}" if np.isfinite(d) else "no bed"
         theta = float(history["theta_deg"][k])
         text.set_text(f"{head}M = {M:g}, θ = {theta:.4g}°, W = {W:g}\n"
-                      f"t = {t[k]:.2f} (d/g)$^{{1/2}}$,   {bed},   h = {history['h'][k]:.2f}")
-        return [line for line, _, _ in lines]
+                      f"t = {t[k]:.2f} √(d/g),   {bed},   h = {history['h'][k]:.2f}")
+        return [artist for line, _, iface in lines for artist in (line, iface)]
 
     return fig, draw
+
+
+def animation_frames(history, title=None, dpi=100, palette=None):
+    """The frames of :func:`animation_figure` as PIL images, blitted: the axes, ticks,
+    grid and key are drawn once, and each frame restores that background and draws only
+    what changes (profiles, interface lines, title).  A full draw of this figure costs
+    ~0.3 s (the log-scale ticks), the blit a tenth of that; the frames are the same pixels.
+    ``palette`` "first": every frame quantised to the 128-colour palette of the first (for
+    GIF: the frames differ only in where the lines are); None: RGB frames."""
+    from PIL import Image
+
+    fig, draw = animation_figure(history, title=title)
+    try:
+        fig.set_dpi(dpi)
+        changing = draw(0) + [fig._suptitle]
+        for artist in changing:
+            artist.set_animated(True)
+        canvas = fig.canvas
+        canvas.draw()
+        background = canvas.copy_from_bbox(fig.bbox)
+        frames, shared = [], None
+        for k in range(len(history["t"])):
+            draw(k)
+            canvas.restore_region(background)
+            for artist in changing:
+                fig.draw_artist(artist)
+            # convert copies the pixels out of the canvas, which the next frame overwrites
+            rgb = Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba(),
+                                   "raw", "RGBA", 0, 1).convert("RGB")
+            if palette == "first":
+                shared = shared or rgb.quantize(colors=128)
+                rgb = rgb.quantize(palette=shared, dither=Image.Dither.NONE)
+            frames.append(rgb)
+        return frames
+    finally:
+        plt.close(fig)
 
 
 def animate_history(history, path, fps=12, title=None):
     """nu, u (log), T (log) against z, side by side, with the interface delta(t) dashed
     and nu_c dotted (a key below), the case, M, theta(t), W, the time and delta in every
-    frame's title; axes fixed across frames.  GIF via Pillow; MP4 via ffmpeg
-    (imageio-ffmpeg's binary if installed).  Returns the number of frames."""
+    frame's title; axes fixed across frames.  GIF via Pillow (blitted frames,
+    :func:`animation_frames`); MP4 via ffmpeg (imageio-ffmpeg's binary if installed)
+    through matplotlib's writer, which draws every frame in full.  Returns the number of
+    frames."""
+    import io
     import os
     import tempfile
 
@@ -522,23 +562,28 @@ def animate_history(history, path, fps=12, title=None):
 
     path = Path(path)
     suffix = path.suffix.lower()
-    if suffix == ".mp4":
-        ffmpeg = None
-        try:
-            import imageio_ffmpeg
+    if suffix != ".mp4":
+        # one palette for all frames: no per-frame colour search, no flicker
+        frames = animation_frames(history, title=title, palette="first")
+        buffer = io.BytesIO()
+        frames[0].save(buffer, format="GIF", save_all=True, append_images=frames[1:],
+                       duration=int(1000 / fps), loop=0)
+        atomic_write_bytes(path, buffer.getvalue())
+        return len(frames)
+    ffmpeg = None
+    try:
+        import imageio_ffmpeg
 
-            ffmpeg = imageio_ffmpeg.get_ffmpeg_exe()
-        except Exception:
-            import shutil
+        ffmpeg = imageio_ffmpeg.get_ffmpeg_exe()
+    except Exception:
+        import shutil
 
-            ffmpeg = shutil.which("ffmpeg")
-        if ffmpeg is None:
-            raise PlotError("MP4 needs ffmpeg: pip install imageio-ffmpeg (or install ffmpeg),"
-                            " or write a .gif")
-        matplotlib.rcParams["animation.ffmpeg_path"] = ffmpeg
-        writer = animation.FFMpegWriter(fps=fps)
-    else:
-        writer = animation.PillowWriter(fps=fps)
+        ffmpeg = shutil.which("ffmpeg")
+    if ffmpeg is None:
+        raise PlotError("MP4 needs ffmpeg: pip install imageio-ffmpeg (or install ffmpeg),"
+                        " or write a .gif")
+    matplotlib.rcParams["animation.ffmpeg_path"] = ffmpeg
+    writer = animation.FFMpegWriter(fps=fps)
     fig, draw = animation_figure(history, title=title)
     anim = animation.FuncAnimation(fig, draw, frames=len(history["t"]), blit=False)
     fd, tmp = tempfile.mkstemp(suffix=suffix, dir=path.parent if str(path.parent) else ".")

@@ -19,6 +19,7 @@ from .problem import ColumnProblem
 from .stepper import ContinuationOptions, ContinuationStats, ConvergenceError, StallError, pseudo_transient
 
 T_FLOOR = 1e-250   # deep cold beds reach T ~ 1e-30 and below (T falls e-fold per ~1.4 d)
+LN_T_FLOOR, LN_T_MAX = math.log(T_FLOOR), math.log(1e6)
 
 
 class SteadyProblem(ColumnProblem):
@@ -90,9 +91,9 @@ class SteadyProblem(ColumnProblem):
 
     def limit(self, x, dx, cap):
         """Keep ln p and ln T steps bounded (positivity is by construction)."""
-        logs = np.abs(np.concatenate([STEADY.view(dx, "ln_p"), STEADY.view(dx, "ln_T"),
-                                      STEADY.view(dx, "ln_T_h")]))
-        biggest = logs.max() if logs.size else 0.0
+        biggest = max(np.max(np.abs(STEADY.view(dx, "ln_p"))),
+                      np.max(np.abs(STEADY.view(dx, "ln_T"))),
+                      abs(float(STEADY.view(dx, "ln_T_h")[0])))
         if biggest > cap:
             dx = dx * (cap / biggest)
         return dx
@@ -100,10 +101,11 @@ class SteadyProblem(ColumnProblem):
     def admissible(self, x):
         """T within (T_FLOOR, 1e6) in every cell, and a collisional top: nu_h < nu_c by the
         top condition (3.12) (a top at nu_c is where the flowing branch ends)."""
-        T = np.exp(STEADY.view(x, "ln_T"))
+        ln_T = STEADY.view(x, "ln_T")
+        if not (np.max(ln_T) < LN_T_MAX and np.min(ln_T) > LN_T_FLOOR):
+            return False
         T_h = float(np.exp(STEADY.view(x, "ln_T_h")[0]))
-        nu_h = kernels.top_state(T_h, self.prm)[0]
-        return bool(np.all(T < 1e6) and np.all(T > T_FLOOR) and nu_h < self.prm[kernels.NUC])
+        return bool(kernels.top_state(T_h, self.prm)[0] < self.prm[kernels.NUC])
 
     def describe(self, row):
         return STEADY.describe(row, self.N)

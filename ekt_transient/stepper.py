@@ -14,6 +14,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Protocol
 
+import numba as nb
 import numpy as np
 
 from .banded import BandedLU, solve_band
@@ -121,6 +122,7 @@ class ContinuationStats:
     regime_trials: int = 0           # cells moved across a regime kink (steady.relax)
 
 
+@nb.njit(cache=True)
 def scaled_norms(R, scale, groups, floor=1e-3):
     """(max local relative residual, step-control norm).
 
@@ -128,21 +130,37 @@ def scaled_norms(R, scale, groups, floor=1e-3):
     convergence test.  It saturates at ~1 while the state is far from steady (rows whose
     terms are all tiny, deep in the cold bed, are as loud as any), so the step control
     uses the RMS of R_i / max(scale_i, floor * mean scale of that equation); ``groups``
-    gives the equation of every row."""
-    scaled = np.abs(R) / np.maximum(scale, 1e-300)
-    means = np.bincount(groups, weights=scale) / np.bincount(groups)
-    total = np.maximum(scale, floor * means[groups] + 1e-300)
-    return float(np.max(scaled)), float(np.sqrt(np.mean((R / total) ** 2)))
+    gives the equation of every row.  NaN in R gives NaN norms (compiled: a step costs
+    ~50 us of numpy calls otherwise)."""
+    n = R.shape[0]
+    ngroups = 0
+    for i in range(n):
+        ngroups = max(ngroups, groups[i] + 1)
+    sums = np.zeros(ngroups)
+    counts = np.zeros(ngroups)
+    for i in range(n):
+        sums[groups[i]] += scale[i]
+        counts[groups[i]] += 1.0
+    biggest = 0.0
+    total = 0.0
+    for i in range(n):
+        local = abs(R[i]) / max(scale[i], 1e-300)
+        if local > biggest or local != local:
+            biggest = local
+        weight = max(scale[i], floor * sums[groups[i]] / counts[groups[i]] + 1e-300)
+        total += (R[i] / weight) ** 2
+    return biggest, np.sqrt(total / n)
 
 
+@nb.njit(cache=True)
 def scale_rows(ab, bands, weight):
-    """Multiply row i of the band-stored matrix ``ab`` by weight[i], in place: entry
-    ab[k, j] is in row j + k - u, so ab is multiplied by the windows of the weights padded
-    with u zeros before and l after (outside the matrix ab holds nothing)."""
+    """Multiply row i of the band-stored matrix ``ab`` by weight[i], in place (entry
+    ab[k, j] is in row j + k - u; entries outside the matrix are left alone)."""
     l, u = bands
     n = ab.shape[1]
-    padded = np.concatenate([np.zeros(u), weight, np.zeros(l)])
-    ab *= np.lib.stride_tricks.sliding_window_view(padded, n)
+    for k in range(l + u + 1):
+        for j in range(max(0, u - k), min(n, n + u - k)):
+            ab[k, j] *= weight[j + k - u]
 
 
 def worst_report(problem, R, scale, x):

@@ -102,3 +102,26 @@ def test_newton_matrices_of_the_column_problems(kind):
     x_band = solve_band(ab, (l, u), b)
     x_lapack = solve_banded((l, u), ab, b)
     assert np.allclose(x_band, x_lapack, rtol=1e-9, atol=1e-12 * np.max(np.abs(x_lapack)))
+
+
+def test_row_scaling_and_step_norms_of_the_pseudo_time_stepper():
+    """stepper.scale_rows is the product diag(w) A in band storage; scaled_norms the max
+    local residual and the floored RMS of its docstring (NaN propagates)."""
+    from ekt_transient.stepper import scaled_norms
+    rng = np.random.default_rng(5)
+    n, l, u = 30, 3, 2
+    ab = random_band(rng, n, l, u)
+    w = rng.uniform(0.1, 10.0, n)
+    scaled = ab.copy()
+    scale_rows(scaled, (l, u), w)
+    assert np.allclose(dense(scaled, l, u), np.diag(w) @ dense(ab, l, u), rtol=1e-14, atol=0)
+    R = rng.standard_normal(n)
+    scale = rng.uniform(1e-6, 1.0, n)
+    groups = np.arange(n) % 3
+    means = np.array([scale[groups == g].mean() for g in range(3)])
+    expected_rms = np.sqrt(np.mean((R / np.maximum(scale, 1e-3 * means[groups])) ** 2))
+    rmax, rnorm = scaled_norms(R, scale, groups)
+    assert rmax == pytest.approx(np.max(np.abs(R) / scale), rel=1e-14)
+    assert rnorm == pytest.approx(expected_rms, rel=1e-12)
+    R[7] = np.nan
+    assert all(np.isnan(v) for v in scaled_norms(R, scale, groups))

@@ -226,6 +226,27 @@ def test_every_animation_frame_names_the_case(tiny_history):
         assert f"t = {history['t'][k]:.2f}" in title
 
 
+def test_blitted_animation_frames_are_the_full_drawings(tiny_history):
+    """animation_frames draws the static parts once and blits the profiles and the title:
+    each frame must look like the figure drawn in full at that frame (antialiasing where a
+    moving line crosses a spine aside)."""
+    from ekt_transient.plotting import animation_frames
+    history = with_a_bed(read_history(tiny_history))
+    frames = animation_frames(history)
+    for k in range(len(history["t"])):
+        fig, draw = animation_figure(history)
+        fig.set_dpi(100)
+        draw(k)
+        fig.canvas.draw()
+        full = np.asarray(fig.canvas.buffer_rgba())[..., :3]
+        plt.close(fig)
+        blitted = np.asarray(frames[k])
+        assert blitted.shape == full.shape
+        assert np.mean(np.any(blitted != full, axis=2)) < 1e-3
+    # consecutive frames differ (the profiles and the title move)
+    assert np.any(np.asarray(frames[0]) != np.asarray(frames[-1]))
+
+
 @pytest.mark.parametrize("command, output", [("plot", "f.png"), ("spacetime", "st.png"),
                                              ("animate", "a.gif")])
 def test_missing_output_folder_is_one_line(tmp_path, capsys, tiny_history, command, output):
