@@ -429,9 +429,19 @@ def singular_volume_fraction(T, kn, nu_c, c_s):
 
 
 @njit(cache=True)
+def below_singular_point(nu, T, kn, nu_c, c_s):
+    """nu < nu_s(T), without solving for nu_s: G increases up to nu_c, so nu is below
+    exactly where G(nu) < G_s(T) (and below the floor of the gap, SINGULAR_GAP_MIN).  Most
+    cells and faces are; the Newton solve for nu_s was ~45% of a residual."""
+    return nu < nu_c - SINGULAR_GAP_MIN and G_of(nu, nu_c) < c_s * math.sqrt(kn) / (2.4 * math.sqrt(T))
+
+
+@njit(cache=True)
 def capped_volume_fraction(nu, T, kn, nu_c, c_s):
     """min(nu, nu_s(T)): the volume fraction at which G is evaluated in the nu'-flux and
     the collisional dissipation, capped at the singular point."""
+    if below_singular_point(nu, T, kn, nu_c, c_s):
+        return nu
     return min(nu, singular_volume_fraction(T, kn, nu_c, c_s))
 
 

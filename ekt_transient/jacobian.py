@@ -119,8 +119,11 @@ def terms_jacobian(nu, T, u, dm, prm, cell_diag, face_diag, top, dE, dX, dP, dEt
         dP[3 * i], dP[3 * i + 1], dP[3 * i + 2] = nu[i] * tr[1], T[i] * tr[2], 0.0
         dEta[3 * i], dEta[3 * i + 1], dEta[3 * i + 2] = nu[i] * tr[4], T[i] * tr[5], 0.0
         dk[3 * i], dk[3 * i + 1], dk[3 * i + 2] = nu[i] * tr[7], T[i] * tr[8], 0.0
-        nus_c[i] = cl.singular_volume_fraction(T[i], kn, nu_c, c_s)
-        dnus_c[i] = cl.singular_volume_fraction_T(nus_c[i], T[i], kn, nu_c, c_s)
+        if cl.below_singular_point(nu[i], T[i], kn, nu_c, c_s):
+            nus_c[i], dnus_c[i] = nu_c, 0.0      # uncapped: only min(nu, nus) and masks read it
+        else:
+            nus_c[i] = cl.singular_volume_fraction(T[i], kn, nu_c, c_s)
+            dnus_c[i] = cl.singular_volume_fraction_T(nus_c[i], T[i], kn, nu_c, c_s)
     dz = cell_diag[:, DZ]
     eta = cell_diag[:, ETA]
     # face f, side s (cells f-1, f; the top face: N-2, N-1), q_v at [6 f + 3 s + v]:
@@ -150,12 +153,16 @@ def terms_jacobian(nu, T, u, dm, prm, cell_diag, face_diag, top, dE, dX, dP, dEt
         # nu'-part K (ln G)' with G capped at nu_s(T_face).  The residual skips it where
         # nua == nub (it is 0 there); its derivative vanishes only where both are capped
         T_face = math.sqrt(T[a] * T[b])
-        nus = cl.singular_volume_fraction(T_face, kn, nu_c, c_s)
+        if (cl.below_singular_point(nu[a], T_face, kn, nu_c, c_s)
+                and cl.below_singular_point(nu[b], T_face, kn, nu_c, c_s)):
+            nus, dnus = nu_c, 0.0                # neither side capped
+        else:
+            nus = cl.singular_volume_fraction(T_face, kn, nu_c, c_s)
+            dnus = cl.singular_volume_fraction_T(nus, T_face, kn, nu_c, c_s) * 0.5 * T_face
         nua, nub = min(nu[a], nus), min(nu[b], nus)
         live = np.float64((nu[a] <= nus) | (nu[b] <= nus))
         K, K_nu, K_T = cl.nu_flux_coefficient_derivatives(0.5 * (nua + nub), T_face, e, kn, nu_c)
         dlnG = live * (math.log(cl.G_of(nub, nu_c)) - math.log(cl.G_of(nua, nu_c)))
-        dnus = cl.singular_volume_fraction_T(nus, T_face, kn, nu_c, c_s) * 0.5 * T_face
         q12 = -(Hk * dT + K * dlnG) / dzc            # the flux q1 + q2 of the face
         for s in range(2):
             c = a + s
