@@ -370,6 +370,8 @@ def volume_fraction_of_pressure(p, T, e, kn, nu_c, a_el):
     for _ in range(200):
         nu = nu_c / (1.0 + math.exp(-y))
         f = p_coll(nu, T, e, kn, nu_c) - p
+        if f == 0.0:
+            break               # the root itself (bisecting away from it cost ~40 steps)
         if f > 0.0:
             hi = y
         else:
@@ -378,6 +380,9 @@ def volume_fraction_of_pressure(p, T, e, kn, nu_c, a_el):
         df = dp_dnu_coll(nu, T, e, kn, nu_c) * dnu_dy
         step = f / df if df > 0.0 else 0.0
         y_new = y - step
+        if df > 0.0 and abs(step) < 1e-13 * (1.0 + abs(y)):
+            y = y_new           # converged; the step may land on the end of the bracket
+            break
         if not (lo < y_new < hi) or df <= 0.0:
             y_new = 0.5 * (lo + hi)
         y_new = min(hi, max(lo, y_new))
