@@ -19,9 +19,6 @@ from .io import Profile
 from .problem import ColumnProblem
 from .stepper import TimeOptions, bdf2
 
-LN_NU_MAX = math.log(0.75)                      # admissible states (TransientProblem)
-LN_T_MIN, LN_T_MAX = math.log(1e-40), math.log(1e6)
-
 
 class TransientProblem(ColumnProblem):
     """The unsteady column: dy/dt = f(y) for y in the layout ``column.TRANSIENT``.
@@ -88,28 +85,15 @@ class TransientProblem(ColumnProblem):
 
     def error_weights(self, y, rtol):
         """ln nu, ln T, ln T_h: absolute (i.e. relative in nu, T); u, v: relative to the
-        flow speed."""
+        flow speed (``kernels.transient_error_weights``)."""
         w = np.empty_like(y)
-        L = TRANSIENT
-        L.view(w, "ln_nu")[:] = 1.0 / rtol
-        L.view(w, "ln_T")[:] = 1.0 / (10.0 * rtol)
-        L.view(w, "ln_T_h")[:] = 1.0 / (10.0 * rtol)
-        u, v = L.view(y, "u"), L.view(y, "v")
-        speed = max(1.0, float(np.max(np.abs(u))))
-        L.view(w, "u")[:] = 1.0 / (rtol * (np.abs(u) + 1e-3 * speed))
-        L.view(w, "v")[:] = 1.0 / (rtol * (np.abs(v) + 1e-3 * speed))
+        kernels.transient_error_weights(y, rtol, w)
         return w
 
     def admissible(self, y):
-        """nu < 0.75, T within (1e-40, 1e6) and a collisional top, nu_h < nu_c (any
-        finite y: the bounds are tested in logarithms first)."""
-        ln_nu, ln_T = TRANSIENT.view(y, "ln_nu"), TRANSIENT.view(y, "ln_T")
-        ln_T_h = float(TRANSIENT.view(y, "ln_T_h")[0])
-        if not (np.max(ln_nu) < LN_NU_MAX and np.max(ln_T) < LN_T_MAX
-                and np.min(ln_T) > LN_T_MIN and LN_T_MIN < ln_T_h < LN_T_MAX):
-            return False
-        nu_h = kernels.top_state(math.exp(ln_T_h), self.prm)[0]
-        return bool(nu_h < self.prm[kernels.NUC])
+        """nu < 0.75, T within (1e-40, 1e6) and a collisional top, nu_h < nu_c
+        (``kernels.transient_admissible``: any finite y)."""
+        return bool(kernels.transient_admissible(y, self.prm))
 
     def describe(self, row):
         return TRANSIENT.describe(row, self.N)

@@ -338,6 +338,43 @@ def transient_state_in_domain(y):
     return True
 
 
+# admissible physical-time states: nu < 0.75, T and T_h within (1e-40, 1e6)
+LN_NU_MAX = math.log(0.75)
+LN_T_MIN, LN_T_MAX = math.log(1e-40), math.log(1e6)
+
+
+@njit(cache=True)
+def transient_admissible(y, prm):
+    """The state bounds of :data:`LN_NU_MAX` etc. and a collisional top, nu_h < nu_c,
+    tested in logarithms (any y; NaN is not admissible)."""
+    cells = (y.shape[0] - NT_EXTRA) // NT
+    for i in range(cells):
+        if not (y[NT * i + T_LNNU] < LN_NU_MAX and LN_T_MIN < y[NT * i + T_LNT] < LN_T_MAX):
+            return False
+    ln_T_h = y[NT * cells]
+    if not (LN_T_MIN < ln_T_h < LN_T_MAX):
+        return False
+    return top_state(math.exp(ln_T_h), prm)[0] < prm[NUC]
+
+
+@njit(cache=True)
+def transient_error_weights(y, rtol, w):
+    """Weights of the local-error norm of physical time, into w: ln nu absolute (relative
+    in nu), ln T and ln T_h absolute at 10 rtol, u and v relative to |u|, |v| with a floor
+    of 1e-3 of the flow speed max(1, max |u|)."""
+    cells = (y.shape[0] - NT_EXTRA) // NT
+    speed = 1.0
+    for i in range(cells):
+        speed = max(speed, abs(y[NT * i + T_U]))
+    for i in range(cells):
+        w[NT * i + T_LNNU] = 1.0 / rtol
+        w[NT * i + T_LNT] = 1.0 / (10.0 * rtol)
+        w[NT * i + T_U] = 1.0 / (rtol * (abs(y[NT * i + T_U]) + 1e-3 * speed))
+        w[NT * i + T_V] = 1.0 / (rtol * (abs(y[NT * i + T_V]) + 1e-3 * speed))
+    for k in range(NT * cells, y.shape[0]):
+        w[k] = 1.0 / (10.0 * rtol)
+
+
 @njit(cache=True)
 def evaluate(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, top):
     """Steady residual R for x = (ln p, ln T, u) per cell and ln T_h (layout
