@@ -282,7 +282,8 @@ class TimeOptions:
     max_newton: int = 12
     max_steps: int = 200000
     max_cuts: int = 20
-    jacobian_age: int = 1            # steps a Jacobian is kept while Newton converges with it
+    jacobian_age: int = 2            # steps a Jacobian is kept while Newton converges with it
+                                     # (2: ~10% faster DEM runs than 1; 3 and more: no faster)
     refactor: float = 0.3            # refactor the Newton matrix when beta dt changes by this
     newton_restart: bool = True      # on a failed chord iteration, one restart with J there
 
