@@ -1,11 +1,12 @@
 """Banded LU with partial pivoting, compiled: the linear algebra of every implicit step.
 
-The matrices are small (a few hundred to a few thousand unknowns, 7 + 8 bands), and
-LAPACK through scipy spends most of its time outside the arithmetic (``dgbtrf`` ~160 us
-and ``solve_banded`` ~340 us at n = 800, against ~30 us and ~60 us here, measured in
-``benchmarks/bench_steady.py``): the steady and physical-time loops factor once per
-step.  The algorithm and the storage are LAPACK's ``dgbtf2`` / ``dgbtrs``: row
-i, column j of A at ``l + u + i - j`` of column j, with l extra diagonals above for the
+The matrices are small (a few hundred to a few thousand unknowns, 7 + 8 bands), and at
+these sizes LAPACK through scipy spends much of its time outside the arithmetic: at
+n = 800, ``solve_banded`` (factor and solve) takes ~0.22 ms against ~0.15 ms here
+(``benchmarks/bench_steady.py``), and a factorisation by ``dgbtrf`` ~0.16-0.27 ms against
+~0.19 ms; the physical-time corrector also fuses its update into one call here
+(:func:`chord_update`).  The algorithm is LAPACK's ``dgbtf2`` / ``dgbtrs``, row i,
+column j of A at ``l + u + i - j`` of column j, with l extra diagonals above for the
 fill-in of the row interchanges, but each column contiguous in memory.
 """
 from __future__ import annotations
