@@ -62,10 +62,10 @@ class Run:
         self.checkpoints_written = 0
 
     # bdf2 observer: snapshots and checkpoints are both stopping points
-    def observe(self, t, y, dt, y_prev, dt_prev, ydot):
+    def observe(self, t, y, dt, y_prev, dt_prev, ydot, err_prev=None):
         nxt = self.history.observe(t, y)
         if self.settings.checkpoint and t >= self.next_checkpoint * (1 - 1e-12):
-            self.write_checkpoint(t, y, dt, y_prev, dt_prev, ydot)
+            self.write_checkpoint(t, y, dt, y_prev, dt_prev, ydot, err_prev)
             while self.next_checkpoint <= t * (1 + 1e-12):
                 self.next_checkpoint += self.settings.checkpoint_every
         stops = [s for s in (nxt, self.next_checkpoint) if s is not None and math.isfinite(s)]
@@ -84,7 +84,7 @@ class Run:
         return self.history
 
     # ------------------------------------------------------------ checkpoints
-    def write_checkpoint(self, t, y, dt, y_prev, dt_prev, ydot):
+    def write_checkpoint(self, t, y, dt, y_prev, dt_prev, ydot, err_prev=None):
         h = self.history
         data = dict(
             kind=np.asarray("ekt_transient checkpoint"), case_toml=np.asarray(dump_toml(self.case)),
@@ -96,6 +96,7 @@ class Run:
             y_prev=y_prev if y_prev is not None else np.zeros(0),
             dt_prev=np.asarray(dt_prev if dt_prev is not None else math.nan),
             ydot=ydot if ydot is not None else np.zeros(0),
+            err_prev=np.asarray(err_prev if err_prev is not None else math.nan),
             history_next=np.asarray(h._next), history_t=np.asarray(h.t),
         )
         for k in SNAPSHOT_FIELDS:
@@ -127,8 +128,12 @@ class Run:
         y_prev = data["y_prev"] if data["y_prev"].size else None
         ydot = data["ydot"] if data["ydot"].size else None
         dt_prev = float(data["dt_prev"])
+        # err_prev, the PI step control's memory, is missing from older checkpoints: the
+        # first step then takes the elementary controller
+        err_prev = float(data["err_prev"]) if "err_prev" in data else math.nan
         run.state = (float(data["t"]), float(data["dt"]), data["y"], y_prev,
-                     None if math.isnan(dt_prev) else dt_prev, ydot)
+                     None if math.isnan(dt_prev) else dt_prev, ydot,
+                     None if math.isnan(err_prev) else err_prev)
         h = run.history
         h._next = int(data["history_next"])
         h.t = list(map(float, data["history_t"]))
