@@ -176,6 +176,35 @@ def test_restart_refuses_bad_checkpoints(tmp_path, ekt):
     assert proc.returncode == 2 and "--restart takes the case" in proc.stderr
 
 
+def test_checkpoint_carries_the_step_control_and_older_ones_still_resume(tmp_path):
+    """The PI step control's memory (the last accepted error estimate) is in the
+    checkpoint and resumes with it: the resumed run is the uninterrupted one.  A
+    checkpoint without it (written before PI control) resumes too, with the elementary
+    controller for one step: the same history to the integrator's tolerance."""
+    case = paper_case(25.0, 30.0, 30.0)
+    times = np.asarray(output_times(3.0, 7))
+    ckpt = tmp_path / "c.npz"
+    full = Run(case, RunSettings(3.0, times), cells=30).run()
+    first = Run(case, RunSettings(1.5, times[times <= 1.5], checkpoint=str(ckpt),
+                                  checkpoint_every=1.5), cells=30)
+    first.run()
+    with np.load(ckpt) as data:
+        arrays = dict(data)
+    assert np.isfinite(arrays["err_prev"]) and arrays["err_prev"] > 0
+    older = tmp_path / "older.npz"
+    np.savez(older, **{k: v for k, v in arrays.items() if k != "err_prev"})
+    for path, tol in ((ckpt, 1e-10), (older, 1e-3)):
+        run = Run.restart(path)
+        run.settings.t_end = 3.0
+        run.settings.output_times = times
+        run.history.times = times
+        resumed = run.run()
+        for key in ("nu", "u", "T"):
+            a = np.asarray(full.profiles[key][-1])
+            b = np.asarray(resumed.profiles[key][-1])
+            assert np.max(np.abs(a - b)) <= tol * np.max(np.abs(a)), (path.name, key)
+
+
 def test_schedule_validation_through_the_cli(tmp_path, ekt):
     f = tmp_path / "s.toml"
     f.write_text(CASE30.read_text().replace("inclination_deg = 30.0", "inclination_deg = [[0, 30], [0, 25]]"))
