@@ -4,10 +4,10 @@ The matrices are small (a few hundred to a few thousand unknowns, 7 + 8 bands), 
 these sizes LAPACK through scipy spends much of its time outside the arithmetic: at
 n = 800, ``solve_banded`` (factor and solve) takes ~0.22 ms against ~0.15 ms here
 (``benchmarks/bench_steady.py``), and a factorisation by ``dgbtrf`` ~0.16-0.27 ms against
-~0.19 ms; the physical-time corrector also fuses its update into one call here
-(:func:`chord_update`).  The algorithm is LAPACK's ``dgbtf2`` / ``dgbtrs``, row i,
-column j of A at ``l + u + i - j`` of column j, with l extra diagonals above for the
-fill-in of the row interchanges, but each column contiguous in memory.
+~0.19 ms; and :func:`band_solve` can be called from compiled code (the BDF corrector's
+update, ``stepper.chord_update``).  The algorithm is LAPACK's ``dgbtf2`` / ``dgbtrs``:
+row i, column j of A at ``l + u + i - j`` of column j, with l extra diagonals above for
+the fill-in of the row interchanges, but each column contiguous in memory.
 """
 from __future__ import annotations
 
@@ -90,28 +90,6 @@ def band_solve(lu, piv, l, u, b):
     return x
 
 
-@nb.njit(cache=True)
-def chord_update(lu, piv, l, u, mass, z, history, gamma, f, w):
-    """One Newton update of the implicit step  mass (z - history) - gamma f(z) = 0  with
-    the factors of its matrix: dz = -A^-1 G and the RMS of dz * w (inf when G or dz is not
-    finite), in one compiled pass instead of six array operations and a solve."""
-    n = z.shape[0]
-    G = np.empty(n)
-    for k in range(n):
-        G[k] = gamma * f[k] - mass[k] * (z[k] - history[k])
-        if not np.isfinite(G[k]):
-            return G, np.inf
-    dz = band_solve(lu, piv, l, u, G)
-    total = 0.0
-    for k in range(n):
-        a = dz[k] * w[k]
-        total += a * a
-    size = np.sqrt(total / n)
-    if not np.isfinite(size):
-        return dz, np.inf
-    return dz, size
-
-
 class BandedLU:
     """LU factors of a band matrix, for repeated solves with one matrix.  ``ok`` is False
     when a pivot vanished or was not finite."""
@@ -125,11 +103,6 @@ class BandedLU:
     def solve(self, b: np.ndarray) -> np.ndarray:
         return band_solve(self.lu, self.piv, self.bands[0], self.bands[1],
                           np.ascontiguousarray(b, dtype=np.float64))
-
-    def chord_update(self, mass, z, history, gamma, f, w) -> tuple[np.ndarray, float]:
-        """:func:`chord_update` with these factors."""
-        return chord_update(self.lu, self.piv, self.bands[0], self.bands[1], mass, z,
-                            history, gamma, f, w)
 
 
 def solve_band(ab: np.ndarray, bands: tuple[int, int], b: np.ndarray) -> np.ndarray | None:

@@ -418,9 +418,15 @@ def singular_constant(e, kn, nu_c, T_ref=1e-3):
 
 
 @njit(cache=True)
+def singular_G(T, kn, c_s):
+    """G_s(T) = c_s kn^1/2 / (2.4 w), the value of G at the singular point."""
+    return c_s * math.sqrt(kn) / (2.4 * math.sqrt(T))
+
+
+@njit(cache=True)
 def singular_volume_fraction(T, kn, nu_c, c_s):
-    """nu_s(T) < nu_c where G reaches the singular-point value G_s(T) = c_s kn^1/2 / (2.4 w)."""
-    G_s = c_s * math.sqrt(kn) / (2.4 * math.sqrt(T))
+    """nu_s(T) < nu_c where G reaches the singular-point value G_s(T) (:func:`singular_G`)."""
+    G_s = singular_G(T, kn, c_s)
     # near nu_c, G ~ 2 nu_c / (nu_c - nu): invert once, then Newton corrections.  In a cold
     # bed (T < ~1e-21) the gap 2 nu_c / G_s falls below the resolution of nu near nu_c;
     # the cap then stays SINGULAR_GAP_MIN below nu_c, where G is finite in double precision
@@ -438,7 +444,7 @@ def below_singular_point(nu, T, kn, nu_c, c_s):
     """nu < nu_s(T), without solving for nu_s: G increases up to nu_c, so nu is below
     exactly where G(nu) < G_s(T) (and below the floor of the gap, SINGULAR_GAP_MIN).  Most
     cells and faces are; the Newton solve for nu_s was ~45% of a residual."""
-    return nu < nu_c - SINGULAR_GAP_MIN and G_of(nu, nu_c) < c_s * math.sqrt(kn) / (2.4 * math.sqrt(T))
+    return nu < nu_c - SINGULAR_GAP_MIN and G_of(nu, nu_c) < singular_G(T, kn, c_s)
 
 
 @njit(cache=True)
@@ -562,8 +568,7 @@ def singular_volume_fraction_T(nu_s, T, kn, nu_c, c_s):
     nu_c - SINGULAR_GAP_MIN (a cold bed)."""
     if nu_s >= nu_c - SINGULAR_GAP_MIN:
         return 0.0
-    G_s = c_s * math.sqrt(kn) / (2.4 * math.sqrt(T))
-    return -0.5 * G_s / (T * G_nu(nu_s, nu_c))
+    return -0.5 * singular_G(T, kn, c_s) / (T * G_nu(nu_s, nu_c))
 
 
 @njit(cache=True)

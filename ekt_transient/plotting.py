@@ -463,8 +463,8 @@ def _history_limits(history):
 
 def animation_figure(history, title=None):
     """The animation's figure and its ``draw(k)`` (frame k, returning the artists it
-    changed besides the title); every frame's title names the case, M, theta(t), W, the
-    time and the interface."""
+    changed); every frame's title names the case, M, theta(t), W, the time and the
+    interface."""
     t = history["t"]
     name, nu_c, M, W = _history_text(history)
     name = title if title is not None else name
@@ -506,7 +506,7 @@ def animation_figure(history, title=None):
         theta = float(history["theta_deg"][k])
         text.set_text(f"{head}M = {M:g}, θ = {theta:.4g}°, W = {W:g}\n"
                       f"t = {t[k]:.2f} √(d/g),   {bed},   h = {history['h'][k]:.2f}")
-        return [artist for line, _, iface in lines for artist in (line, iface)]
+        return [artist for line, _, iface in lines for artist in (line, iface)] + [text]
 
     return fig, draw
 
@@ -523,7 +523,7 @@ def animation_frames(history, title=None, dpi=100, palette=None):
     fig, draw = animation_figure(history, title=title)
     try:
         fig.set_dpi(dpi)
-        changing = draw(0) + [fig._suptitle]
+        changing = draw(0)
         for artist in changing:
             artist.set_animated(True)
         canvas = fig.canvas

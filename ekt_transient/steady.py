@@ -19,7 +19,7 @@ from .problem import ColumnProblem
 from .stepper import ContinuationOptions, ContinuationStats, ConvergenceError, StallError, pseudo_transient
 
 T_FLOOR = 1e-250   # deep cold beds reach T ~ 1e-30 and below (T falls e-fold per ~1.4 d)
-LN_T_FLOOR, LN_T_MAX = math.log(T_FLOOR), math.log(1e6)
+LN_T_FLOOR = math.log(T_FLOOR)
 
 
 class SteadyProblem(ColumnProblem):
@@ -102,7 +102,7 @@ class SteadyProblem(ColumnProblem):
         """T within (T_FLOOR, 1e6) in every cell, and a collisional top: nu_h < nu_c by the
         top condition (3.12) (a top at nu_c is where the flowing branch ends)."""
         ln_T = STEADY.view(x, "ln_T")
-        if not (np.max(ln_T) < LN_T_MAX and np.min(ln_T) > LN_T_FLOOR):
+        if not (np.max(ln_T) < kernels.LN_T_MAX and np.min(ln_T) > LN_T_FLOOR):
             return False
         T_h = float(np.exp(STEADY.view(x, "ln_T_h")[0]))
         return bool(kernels.top_state(T_h, self.prm)[0] < self.prm[kernels.NUC])

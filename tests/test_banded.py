@@ -12,14 +12,18 @@ from ekt_transient.steady import SteadyProblem
 from ekt_transient.stepper import scale_rows
 
 
+def outside(n, l, u):
+    """Mask of the diagonal-ordered storage entries that lie outside the n x n matrix."""
+    k, j = np.mgrid[0:l + u + 1, 0:n]
+    i = j + k - u
+    return (i < 0) | (i >= n)
+
+
 def random_band(rng, n, l, u):
     """A band matrix in diagonal-ordered storage with zeros outside the matrix, and no
     diagonal dominance (partial pivoting has to swap rows)."""
     ab = rng.standard_normal((l + u + 1, n))
-    j = np.arange(n)
-    for k in range(l + u + 1):
-        i = j + k - u
-        ab[k, (i < 0) | (i >= n)] = 0.0
+    ab[outside(n, l, u)] = 0.0
     return ab
 
 
@@ -61,10 +65,7 @@ def test_row_interchanges_happen_and_entries_outside_the_matrix_are_ignored():
     lu = BandedLU(ab, (l, u))
     assert np.sum(lu.piv != np.arange(n)) > n // 4
     garbage = ab.copy()
-    for k in range(l + u + 1):
-        j = np.arange(n)
-        i = j + k - u
-        garbage[k, (i < 0) | (i >= n)] = 1e300
+    garbage[outside(n, l, u)] = 1e300
     b = rng.standard_normal(n)
     assert np.array_equal(solve_band(garbage, (l, u), b), solve_band(ab, (l, u), b))
 
