@@ -11,11 +11,12 @@ the fill-in of the row interchanges, but each column contiguous in memory.
 """
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 
+from ._numba import jit
 
-@nb.njit(cache=True, boundscheck=False)
+
+@jit
 def band_factor(ab, l, u):
     """LU factors of the band matrix in ``ab`` (diagonal ordered, shape (l + u + 1, n),
     A[i, j] = ab[u + i - j, j]), with partial pivoting.  Returns (lu, pivots, info): info
@@ -65,7 +66,7 @@ def band_factor(ab, l, u):
     return lu, piv, 0
 
 
-@nb.njit(cache=True, boundscheck=False)
+@jit
 def band_solve(lu, piv, l, u, b):
     """Solve A x = b with the factors of :func:`band_factor` (a new array)."""
     n = lu.shape[0]

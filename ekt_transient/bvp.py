@@ -22,10 +22,10 @@ import math
 import time
 
 import numpy as np
-from numba import njit
 from scipy.integrate import solve_bvp
 
 from . import closures as cl
+from ._numba import jit
 from .case import Case, dump_toml
 from .io import Profile
 from .kernels import AEL, COS, CS, CW, EPS, KN, MU, NUC, SIN, WALL, E, make_params
@@ -39,7 +39,7 @@ class BVPError(RuntimeError):
     """solve_bvp did not converge; the message says why."""
 
 
-@njit(cache=True)
+@jit
 def rhs_coll(Y, prm, out):
     """d/dz of (nu, s, u, Q/T, ln T, m) in the collisional flow, (3.4)-(3.11)."""
     e, eps, kn, nu_c = prm[E], prm[EPS], prm[KN], prm[NUC]
@@ -75,7 +75,7 @@ def rhs_coll(Y, prm, out):
         out[MASS, j] = nu
 
 
-@njit(cache=True)
+@jit
 def rhs_bed(Y, prm, out):
     """d/dz of (nu, s, u, Q/T, ln T, m) in the erodible bed, (3.17)-(3.22)."""
     e, eps, kn, nu_c, a_el = prm[E], prm[EPS], prm[KN], prm[NUC], prm[AEL]
@@ -111,7 +111,7 @@ def singular_gap(T, prm):
     return prm[NUC] - cl.singular_volume_fraction(T, prm[KN], prm[NUC], prm[CS])
 
 
-@njit(cache=True)
+@jit
 def in_domain(Y):
     """Explicit domain check of a solve_bvp trial: T a positive normal number (ln T above
     -700) and nu nonzero, so that no closure divides by zero.  (NaN entries propagate as

@@ -49,10 +49,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from . import closures as cl
 from . import kernels as k
+from ._numba import jit
 from .kernels import (
     AEL,
     CS,
@@ -90,7 +90,7 @@ SQ = (S_LNP, S_LNT, S_U)
 TQ = (T_LNNU, T_LNT, T_U, T_V)
 
 
-@njit(cache=True)
+@jit
 def terms_jacobian(nu, T, u, dm, prm, cell_diag, face_diag, top, dE, dX, dP, dEta, dtop):
     """Derivatives of ``kernels.column_terms`` (evaluated at nu, T, u with these
     diagnostics) in the basis q = (ln nu, ln T, u) of each cell.  All arrays are flat:
@@ -152,7 +152,7 @@ def terms_jacobian(nu, T, u, dm, prm, cell_diag, face_diag, top, dE, dX, dP, dEt
         dT = T[b] - T[a]
         # nu'-part K (ln G)' with G capped at nu_s(T_face).  The residual skips it where
         # nua == nub (it is 0 there); its derivative vanishes only where both are capped
-        T_face = math.sqrt(T[a] * T[b])
+        T_face = math.sqrt(T[a]) * math.sqrt(T[b])     # as kernels.column_terms
         if (cl.below_singular_point(nu[a], T_face, kn, nu_c, c_s)
                 and cl.below_singular_point(nu[b], T_face, kn, nu_c, c_s)):
             nus, dnus = nu_c, 0.0                # neither side capped
@@ -306,7 +306,7 @@ def terms_jacobian(nu, T, u, dm, prm, cell_diag, face_diag, top, dE, dX, dP, dEt
     dtop[0] = -T_h * dQh_dT - dz[N - 1] * phi * g_du * 0.5 * dtop[1] / eta[N - 1]
 
 
-@njit(cache=True)
+@jit
 def steady_residual_jacobian(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, top, ab):
     """``kernels.evaluate`` (R, scale, diagnostics: bit-identical) and dR/dx in LAPACK band
     storage with ``column.STEADY.bands`` (l, u), ab[u + i - j, j] = J[i, j].  Returns
@@ -367,7 +367,7 @@ def steady_residual_jacobian(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, 
     return True
 
 
-@njit(cache=True)
+@jit
 def dynamic_rhs_jacobian(y, dm, mc, M, prm, f, ab):
     """``kernels.dynamic_rhs`` (f, bit-identical) and df/dy in LAPACK band storage
     ``column.TRANSIENT.bands`` (l, u) = (8, 7).  Returns False (f = NaN, ab = 0) for a

@@ -23,9 +23,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from . import closures as cl
+from ._numba import jit
 from .column import STEADY, TRANSIENT
 
 # the kernel parameter vector: one record of names; the index constants below follow it
@@ -80,50 +80,50 @@ def set_inclination(prm: np.ndarray, theta_deg: float) -> None:
 
 
 # ---------------------------------------------- closures with the parameter vector
-@njit(cache=True)
+@jit
 def cell_pressure(nu, T, prm):
     return cl.pressure(nu, T, prm[E], prm[KN], prm[NUC], prm[AEL])
 
 
-@njit(cache=True)
+@jit
 def nu_of_pressure(p, T, prm):
     return cl.volume_fraction_of_pressure(p, T, prm[E], prm[KN], prm[NUC], prm[AEL])
 
 
-@njit(cache=True)
+@jit
 def capped_nu(nu, T, prm):
     return cl.capped_volume_fraction(nu, T, prm[KN], prm[NUC], prm[CS])
 
 
-@njit(cache=True)
+@jit
 def viscosity(nu, T, prm):
     return cl.shear_viscosity(nu, T, prm[E], prm[KN], prm[NUC], prm[AEL])
 
 
-@njit(cache=True)
+@jit
 def conductivity(nu, T, prm):
     return cl.conductivity(nu, T, prm[E], prm[KN], prm[NUC])
 
 
-@njit(cache=True)
+@jit
 def nu_flux_coefficient(nu, T, prm):
     return cl.nu_flux_coefficient(nu, T, prm[E], prm[KN], prm[NUC])
 
 
-@njit(cache=True)
+@jit
 def top_state(T_h, prm):
     """Top of the collisional layer: nu_h from (3.12) and p_h from (2.1)."""
     nu_h = cl.top_volume_fraction(T_h)
     return nu_h, cell_pressure(nu_h, T_h, prm)
 
 
-@njit(cache=True)
+@jit
 def one_sided_slope(v0, v1, v2, d1, d2):
     """Derivative at the boundary of the quadratic through (0, v0), (-d1, v1), (-d2, v2)."""
     return v0 * (1.0 / d1 + 1.0 / d2) - v1 * d2 / (d1 * (d2 - d1)) + v2 * d1 / (d2 * (d2 - d1))
 
 
-@njit(cache=True)
+@jit
 def top_flux_mismatch(lnTh, T1, T2, lnG1, lnG2, d1, d2, prm):
     """Q at the top face from the constitutive law (2.7), second-order one-sided in the
     two top cells, minus the flux Q_h(T_h) of (3.14)."""
@@ -137,7 +137,7 @@ def top_flux_mismatch(lnTh, T1, T2, lnG1, lnG2, d1, d2, prm):
     return Q - cl.top_energy_flux(p_h, T_h, prm[TAN])
 
 
-@njit(cache=True)
+@jit
 def top_temperature(T1, T2, lnG1, lnG2, d1, d2, prm):
     """Solve the top flux condition for T_h: bracket in ln T_h around the top cell, then
     secant-bisection (Illinois).  The conducted flux grows like T_h^3/2 and the fed flux
@@ -162,7 +162,7 @@ def top_temperature(T1, T2, lnG1, lnG2, d1, d2, prm):
     return math.exp(illinois(a, fa, b, fb, T1, T2, lnG1, lnG2, d1, d2, prm))
 
 
-@njit(cache=True)
+@jit
 def illinois(a, fa, b, fb, T1, T2, lnG1, lnG2, d1, d2, prm):
     """Root in ln T_h of top_flux_mismatch on a bracket [a, b] (fa fb <= 0)."""
     side = 0
@@ -187,12 +187,12 @@ def illinois(a, fa, b, fb, T1, T2, lnG1, lnG2, d1, d2, prm):
     return 0.5 * (a + b)
 
 
-@njit(cache=True)
+@jit
 def harmonic(a, b):
     return 2.0 * a * b / (a + b)
 
 
-@njit(cache=True)
+@jit
 def column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, T_h_given=math.nan):
     """Fluxes and sources of the column for cell states (nu, T, u): the part of the
     residual shared by the steady and the physical-time problems.
@@ -255,7 +255,9 @@ def column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, T_h_given=math.na
         grad_u[f] = du
         face_diag[f, SFACE] = sf
         face_diag[f, WORK] = sf * (u[b] - u[a])
-        T_face = math.sqrt(T[a] * T[b])
+        # the geometric mean as a product of roots: T[a] * T[b] underflows to 0 for two
+        # cells below T ~ 1e-162 (a Newton iterate can go there)
+        T_face = math.sqrt(T[a]) * math.sqrt(T[b])
         q = -harmonic(kT[a], kT[b]) * (T[b] - T[a]) / dzc
         # nu'-part of the collisional flux, K (ln G)', G capped at the singular point
         nua = capped_nu(nu[a], T_face, prm)
@@ -309,7 +311,7 @@ def column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, T_h_given=math.na
         cell_diag[i, ETA] = eta[i]
 
 
-@njit(cache=True)
+@jit
 def steady_state_in_domain(x):
     """Explicit domain check of a steady state vector: ln p and ln T finite and within
     +-LN_LIMIT (so p, T are positive normal numbers and no closure divides by zero), u
@@ -323,7 +325,7 @@ def steady_state_in_domain(x):
     return True
 
 
-@njit(cache=True)
+@jit
 def transient_state_in_domain(y):
     """Explicit domain check of a physical-time state vector: every entry finite, ln nu,
     ln T and ln T_h within +-LN_LIMIT."""
@@ -343,7 +345,7 @@ LN_NU_MAX = math.log(0.75)
 LN_T_MIN, LN_T_MAX = math.log(1e-40), math.log(1e6)
 
 
-@njit(cache=True)
+@jit
 def transient_admissible(y, prm):
     """The state bounds of :data:`LN_NU_MAX` etc. and a collisional top, nu_h < nu_c,
     tested in logarithms (any y; NaN is not admissible)."""
@@ -357,7 +359,7 @@ def transient_admissible(y, prm):
     return top_state(math.exp(ln_T_h), prm)[0] < prm[NUC]
 
 
-@njit(cache=True)
+@jit
 def transient_error_weights(y, rtol, w):
     """Weights of the local-error norm of physical time, into w: ln nu absolute (relative
     in nu), ln T and ln T_h absolute at 10 rtol, u and v relative to |u|, |v| with a floor
@@ -375,7 +377,7 @@ def transient_error_weights(y, rtol, w):
         w[k] = 1.0 / (10.0 * rtol)
 
 
-@njit(cache=True)
+@jit
 def evaluate(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, top):
     """Steady residual R for x = (ln p, ln T, u) per cell and ln T_h (layout
     column.STEADY), a magnitude ``scale`` per row for the convergence test, and the
@@ -421,7 +423,7 @@ def evaluate(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, top):
     return True
 
 
-@njit(cache=True)
+@jit
 def steady_residual(x, dm, mc, M, prm, R):
     """The steady residual alone (what the finite-difference Jacobian differentiates)."""
     N = dm.shape[0]
@@ -432,7 +434,7 @@ def steady_residual(x, dm, mc, M, prm, R):
     evaluate(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, top)
 
 
-@njit(cache=True)
+@jit
 def dynamic_rhs(y, dm, mc, M, prm, f):
     """Right-hand side f of dy/dt = f(y) for the full unsteady balances in the mass
     coordinate, y = (ln nu_i, ln T_i, u_i, v_{i+1/2}) per cell (layout column.TRANSIENT,
@@ -461,7 +463,7 @@ def dynamic_rhs(y, dm, mc, M, prm, f):
                          np.empty(NTOP), f)
 
 
-@njit(cache=True)
+@jit
 def dynamic_terms(y, dm, prm, nu, T, u, dv, sig, cell_diag, face_diag, top, f):
     """:func:`dynamic_rhs` into given arrays, which keep the cell states (nu, T, u), the
     face velocity jumps dv, the viscous normal stresses sig and the diagnostics of
@@ -505,7 +507,7 @@ def dynamic_terms(y, dm, prm, nu, T, u, dv, sig, cell_diag, face_diag, top, f):
 # Cells j, j+3, j+6, ... never share a row of a three-cell stencil, so 3 n colours give
 # the whole band with 3 n residual evaluations: O(N) work, no Python loop.
 
-@njit(cache=True)
+@jit
 def fd_step(xj, var, is_log, fine_log):
     """Finite-difference increment: absolute for ln variables (``fine_log`` for ln nu of
     the transient: the near-singular zone below nu_c is ~2e-7 wide in nu), relative for
@@ -515,7 +517,7 @@ def fd_step(xj, var, is_log, fine_log):
     return 1e-9 if fine_log else 1e-7
 
 
-@njit(cache=True)
+@jit
 def fd_perturb(x, xp, colour, nvar, log_vars, fine_var):
     """Perturb every unknown of one colour; returns the variable index of the colour."""
     cell0, var = colour // nvar, colour % nvar
@@ -526,7 +528,7 @@ def fd_perturb(x, xp, colour, nvar, log_vars, fine_var):
     return var
 
 
-@njit(cache=True)
+@jit
 def fd_scatter(x, xp, colour, nvar, R0, R1, ab):
     """Difference quotients of one colour into band storage; restores ``xp``.  Rows after
     the cells (the top condition) depend on the two top cells."""
@@ -546,7 +548,7 @@ def fd_scatter(x, xp, colour, nvar, R0, R1, ab):
         xp[j] = x[j]
 
 
-@njit(cache=True)
+@jit
 def steady_jacobian_fd(x, dm, mc, M, prm, R0, ab):
     """dR/dx of :func:`steady_residual` in LAPACK band storage (l = 2 NS, u = 2 NS - 1:
     the top condition after the cells reaches back two cells)."""
@@ -564,7 +566,7 @@ def steady_jacobian_fd(x, dm, mc, M, prm, R0, ab):
         fd_scatter_extra(x, xp, j, NS, R0, R1, ab)
 
 
-@njit(cache=True)
+@jit
 def fd_scatter_extra(x, xp, j, nvar, R0, R1, ab):
     """Difference quotients of an unknown after the cells (ln T_h, perturbed in xp[j]):
     it enters the top cell's rows and the rows after the cells; restores ``xp``."""
@@ -576,7 +578,7 @@ def fd_scatter_extra(x, xp, j, nvar, R0, R1, ab):
     xp[j] = x[j]
 
 
-@njit(cache=True)
+@jit
 def dynamic_jacobian_fd(y, dm, mc, M, prm, f0, ab):
     """df/dy of :func:`dynamic_rhs` in LAPACK band storage (l = 2 NT, u = 2 NT - 1: the
     top condition after the cells reaches back two cells)."""

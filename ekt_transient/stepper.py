@@ -14,9 +14,9 @@ import time
 from dataclasses import dataclass, field
 from typing import Protocol
 
-import numba as nb
 import numpy as np
 
+from ._numba import jit
 from .banded import BandedLU, band_solve, solve_band
 
 
@@ -122,7 +122,7 @@ class ContinuationStats:
     regime_trials: int = 0           # cells moved across a regime kink (steady.relax)
 
 
-@nb.njit(cache=True)
+@jit
 def scaled_norms(R, scale, groups, floor=1e-3):
     """(max local relative residual, step-control norm).
 
@@ -152,7 +152,7 @@ def scaled_norms(R, scale, groups, floor=1e-3):
     return biggest, np.sqrt(total / n)
 
 
-@nb.njit(cache=True)
+@jit
 def scale_rows(ab, bands, weight):
     """Multiply row i of the band-stored matrix ``ab`` by weight[i], in place (entry
     ab[k, j] is in row j + k - u; entries outside the matrix are left alone)."""
@@ -339,7 +339,7 @@ class NewtonMatrix:
         self.age += 1
 
 
-@nb.njit(cache=True)
+@jit
 def chord_update(lu, piv, l, u, mass, z, history, gamma, f, w):
     """One Newton update of the implicit step  mass (z - history) - gamma f(z) = 0  with
     the factors of its matrix: dz = -A^-1 G and the RMS of dz * w (inf when G or dz is not

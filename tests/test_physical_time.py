@@ -164,3 +164,22 @@ def test_step_failure_reports_time_and_cell():
     case = paper_case(25.0, 30.0, 30.0)
     with pytest.raises(ConvergenceError, match=r"at t = .*worst .* at cell \d+"):
         run_physical(case, 1.0, cells=20, options=TimeOptions(dt0=1.0, max_cuts=1, max_newton=1))
+
+
+def test_a_far_newton_iterate_gives_numbers_not_an_exception():
+    """Two adjacent cells at T ~ 1e-167 (a Newton iterate of a DEM run at (37, 28, 20) went
+    there): T[a] * T[b] underflowed to 0 in the face temperature and the kernel raised
+    ZeroDivisionError out of the corrector.  Now f and J are finite there, and a division
+    by zero in a kernel gives inf as in numpy (the step is then cut), never an exception."""
+    from ekt_transient import closures
+    from ekt_transient.column import TRANSIENT
+    from ekt_transient.dynamics import TransientProblem
+
+    problem = TransientProblem.for_case(paper_case(37.0, 28.0, 20.0), 40)
+    y = problem.loose_packing()
+    TRANSIENT.view(y, "ln_T")[10:20] = -384.0
+    f = problem.rhs(y)
+    f2, ab = problem.rhs_and_jacobian(y)
+    assert np.all(np.isfinite(f)) and np.array_equal(f, f2)
+    assert np.all(np.isfinite(ab))
+    assert closures.singular_G(0.0, 1e5, 1.0) == math.inf
