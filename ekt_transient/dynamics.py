@@ -49,7 +49,9 @@ class TransientProblem(ColumnProblem):
     def set_time(self, t: float) -> None:
         """Slope schedules: the kernels see theta(t) of the case."""
         if self.case.control.schedule is not None:
-            self.set_inclination(self.case.control.inclination_at(t))
+            theta = self.case.control.inclination_at(t)
+            if theta != self.theta_deg:      # twice a step; constant past the schedule
+                self.set_inclination(theta)
 
     def rhs(self, y):
         """f(y); NaN for a state outside the closures' domain (the integrator cuts dt)."""

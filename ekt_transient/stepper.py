@@ -278,7 +278,9 @@ class TimeOptions:
     atol: np.ndarray | float = 1e-6  # absolute floor per unknown
     dt0: float = 1e-4
     dt_max: float = math.inf
-    newton_tol: float = 1e-8         # on the scaled Newton update
+    newton_tol: float = 1e-5         # on the Newton update, relative: the corrector stops at
+                                     # newton_tol / rtol = 0.1 in the error norm, CVODE's
+                                     # test (1e-8: 50% more iterations, the same histories)
     max_newton: int = 12
     max_steps: int = 200000
     max_cuts: int = 20
@@ -288,6 +290,7 @@ class TimeOptions:
     newton_restart: bool = True      # on a failed chord iteration, one restart with J there
     pi_control: bool = True          # PI step-size control (else the elementary controller)
     pi_gains: tuple[float, float] = (1.0, 0.7)   # (a, b): dt *= 0.9 err^(-a/3) err_prev^(b/3)
+    error_filter: bool = True        # the error estimate through (mass - gamma J)^-1 mass
 
 
 @dataclass
@@ -396,8 +399,8 @@ def bdf2(problem: TimeProblem, y0, t0, t_end, options: TimeOptions, observer=Non
     """Integrate  mass * dy/dt = f(y)  (rows of zero mass are algebraic: a DAE of index 1)
     from t0 to t_end with variable-step BDF2 (first step backward Euler), modified Newton
     on a banded Jacobian (:class:`NewtonMatrix`), and local-error control from the
-    difference between the corrector and a quadratic extrapolation (Milne's device) over
-    the differential rows.
+    difference between the corrector and a quadratic extrapolation (Milne's device), filtered
+    by the Newton matrix (``TimeOptions.error_filter``), over the differential rows.
 
     The predictor's slope at t_n is the derivative of the BDF interpolant,
     (y_n - history) / (beta dt), not f(y_n): in the stiffest rows (the creep of a cold bed,
@@ -479,7 +482,15 @@ def bdf2(problem: TimeProblem, y0, t0, t_end, options: TimeOptions, observer=Non
         if ok:
             # BE: error ~ (1/2) dt^2 y'' ~ (1/2)(z - explicit Euler);
             # BDF2: error ~ (2/9) dt^3 y''' and corrector - predictor ~ (5/9) dt^3 y'''
-            gap = np.sqrt(np.mean(((z - y_pred) * w)[~algebraic] ** 2))
+            d = z - y_pred
+            if options.error_filter:
+                # Shampine's filter (Hairer & Wanner IV.8, as RADAU5): a component that
+                # relaxes within the step (gamma |lambda| >> 1) has its estimate divided by
+                # gamma |lambda|.  Unfiltered, v near a cell crossing a kink jumped to its
+                # new quasi-equilibrium at any dt, the estimate did not fall as dt was cut,
+                # and 21 cuts ended a run (25, 24, 30) with jacobian_age 3
+                d = newton.lu.solve(problem.mass * d)
+            gap = np.sqrt(np.mean((d * w)[~algebraic] ** 2))
             err = 0.5 * gap if y_prev is None else 0.4 * gap
             ok = err <= 1.0
         else:

@@ -76,7 +76,7 @@ def test_bdf2_solves_an_index_1_dae_at_second_order():
     for rtol in (1e-3, 1e-4, 1e-5, 1e-6):
         y0 = np.array([0.0, 1.0, 1.0])
         y, t, _, st = bdf2(StiffLinearDAE(-1.0), y0, 0.0, 3.0,
-                           TimeOptions(rtol=rtol, atol=1e-12, dt0=1e-3))
+                           TimeOptions(rtol=rtol, atol=1e-12, dt0=1e-3, newton_tol=1e-8))
         assert t == pytest.approx(3.0)
         assert abs(y[2] - math.cos(3.0)) < 1e-7      # newton_tol 1e-8, relative
         out.append((abs(y[1] - math.cos(3.0)), st.steps))
