@@ -24,14 +24,29 @@ def band_factor(ab, l, u):
     unusable).  ``lu`` is stored by columns, A[i, j] at lu[j, l + u + i - j], so that the
     elimination runs along contiguous memory."""
     n = ab.shape[1]
+    lu = np.empty((n, 2 * l + u + 1))
+    piv = np.empty(n, dtype=np.int64)
+    info = band_factor_into(ab, 1.0, np.zeros(n), l, u, lu, piv)
+    return lu, piv, info
+
+
+@jit
+def band_factor_into(ab, scale, diag, l, u, lu, piv):
+    """:func:`band_factor` of diag(diag) + scale A, A in ``ab``, into given arrays ``lu`` (n, 2 l +
+    u + 1) and ``piv`` (n): the Newton matrix  mass - gamma J  of every implicit step is
+    built and factored in one pass, with no temporary matrix and no new factor arrays (the
+    allocations and copies were a third of a factorisation).  Returns info."""
+    n = ab.shape[1]
     kv = l + u
-    lu = np.zeros((n, 2 * l + u + 1))
-    piv = np.zeros(n, dtype=np.int64)
-    for k in range(ab.shape[0]):
-        for j in range(n):
-            a = ab[k, j]
+    for j in range(n):
+        for k in range(l):
+            lu[j, k] = 0.0                      # the fill-in of the row interchanges
+        for k in range(l + u + 1):
+            a = scale * ab[k, j]
+            if k == u:
+                a += diag[j]
             if not np.isfinite(a):
-                return lu, piv, j + 1
+                return j + 1
             lu[j, l + k] = a
     ju = 0                      # last column touched by the row interchanges so far
     for j in range(n):
@@ -45,7 +60,7 @@ def band_factor(ab, l, u):
                 big, jp = a, i
         piv[j] = j + jp
         if lu[j, kv + jp] == 0.0:
-            return lu, piv, j + 1
+            return j + 1
         ju = max(ju, min(j + u + jp, n - 1))
         if jp != 0:
             # swap rows j and j + jp over columns j .. ju
@@ -63,7 +78,7 @@ def band_factor(ab, l, u):
             if a != 0.0:
                 for i in range(1, km + 1):
                     lu[c, kv + j + i - c] -= lu[j, kv + i] * a
-    return lu, piv, 0
+    return 0
 
 
 @jit
@@ -93,13 +108,25 @@ def band_solve(lu, piv, l, u, b):
 
 class BandedLU:
     """LU factors of a band matrix, for repeated solves with one matrix.  ``ok`` is False
-    when a pivot vanished or was not finite."""
+    when a pivot vanished or was not finite.  The matrix is diag(d) + c A for A in ``ab``
+    (A itself by default); :meth:`refactor` factors another into the same arrays."""
 
-    def __init__(self, ab: np.ndarray, bands: tuple[int, int]):
+    def __init__(self, ab: np.ndarray, bands: tuple[int, int], c: float = 1.0,
+                 d: np.ndarray | None = None):
+        l, u = bands
+        n = ab.shape[1]
         self.bands = bands
-        self.lu, self.piv, info = band_factor(np.ascontiguousarray(ab, dtype=np.float64),
-                                              bands[0], bands[1])
+        self.lu = np.empty((n, 2 * l + u + 1))
+        self.piv = np.empty(n, dtype=np.int64)
+        self.refactor(ab, c, np.zeros(n) if d is None else d)
+
+    def refactor(self, ab: np.ndarray, c: float, d: np.ndarray) -> bool:
+        """Factor diag(d) + c A (A in ``ab``, of this size and bands) in place."""
+        info = band_factor_into(np.ascontiguousarray(ab, dtype=np.float64), float(c),
+                                np.ascontiguousarray(d, dtype=np.float64), self.bands[0],
+                                self.bands[1], self.lu, self.piv)
         self.ok = info == 0
+        return self.ok
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         return band_solve(self.lu, self.piv, self.bands[0], self.bands[1],

@@ -317,7 +317,8 @@ class NewtonMatrix:
         self.J = None
         self.fresh = False       # J evaluated at this step's start
         self.age = 0             # accepted steps since J was evaluated
-        self.lu = None
+        self.lu = None           # BandedLU, its arrays reused by every factorisation
+        self.factored = False    # lu holds the factors of this J
         self.gamma = math.nan
 
     def update_jacobian(self, y) -> None:
@@ -325,15 +326,17 @@ class NewtonMatrix:
         predictor)."""
         self.J = self.problem.rhs_and_jacobian(y)[1]
         self.stats.jacobians += 1
-        self.fresh, self.age, self.lu = True, 0, None
+        self.fresh, self.age, self.factored = True, 0, False
 
     def factor(self, gamma: float) -> bool:
         """Factor mass - gamma J unless the factors of a close enough gamma exist."""
-        if self.lu is not None and abs(gamma / self.gamma - 1.0) <= self.options.refactor:
+        if self.factored and abs(gamma / self.gamma - 1.0) <= self.options.refactor:
             return self.lu.ok
-        ab = self.J * (-gamma)
-        ab[self.problem.bands[1], :] += self.problem.mass
-        self.lu, self.gamma = BandedLU(ab, self.problem.bands), gamma
+        if self.lu is None:
+            self.lu = BandedLU(self.J, self.problem.bands, -gamma, self.problem.mass)
+        else:
+            self.lu.refactor(self.J, -gamma, self.problem.mass)
+        self.factored, self.gamma = True, gamma
         self.stats.factorizations += 1
         return self.lu.ok
 
