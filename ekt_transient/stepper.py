@@ -348,14 +348,15 @@ class NewtonMatrix:
 @jit
 def chord_update(lu, piv, l, u, mass, z, history, gamma, f, w):
     """One Newton update of the implicit step  mass (z - history) - gamma f(z) = 0  with
-    the factors of its matrix: dz = -A^-1 G and the RMS of dz * w (inf when G or dz is not
-    finite), in one compiled pass instead of six array operations and a solve."""
+    the factors of its matrix: z - A^-1 G and the RMS of the update times w (inf when G
+    or the update is not finite), in one compiled pass instead of seven array operations
+    and a solve."""
     n = z.shape[0]
     G = np.empty(n)
     for k in range(n):
         G[k] = gamma * f[k] - mass[k] * (z[k] - history[k])
         if not np.isfinite(G[k]):
-            return G, np.inf
+            return z, np.inf
     dz = band_solve(lu, piv, l, u, G)
     total = 0.0
     for k in range(n):
@@ -363,8 +364,51 @@ def chord_update(lu, piv, l, u, mass, z, history, gamma, f, w):
         total += a * a
     size = np.sqrt(total / n)
     if not np.isfinite(size):
-        return dz, np.inf
+        return z, np.inf
+    for k in range(n):
+        dz[k] += z[k]
     return dz, size
+
+
+@jit
+def bdf2_history_and_predictor(y, y_prev, ydot, dt, dt_prev, a1, a2, first):
+    """The history  -a1 y - a2 y_prev  of a BDF2 step and its predictor, the quadratic
+    through y_prev and y with slope ydot at y (first step: backward Euler's history y and
+    the explicit Euler predictor; y_prev is not read), in one pass."""
+    n = y.shape[0]
+    history = np.empty(n)
+    predictor = np.empty(n)
+    for k in range(n):
+        if first:
+            history[k] = y[k]
+            predictor[k] = y[k] + dt * ydot[k]
+        else:
+            history[k] = -a1 * y[k] - a2 * y_prev[k]
+            c2 = (y_prev[k] - y[k] + ydot[k] * dt_prev) / dt_prev ** 2
+            predictor[k] = y[k] + ydot[k] * dt + c2 * dt ** 2
+    return history, predictor
+
+
+@jit
+def step_error_norm(lu, piv, l, u, mass, z, predictor, w, filtered):
+    """RMS over the differential rows (mass != 0) of (z - predictor) w, the difference
+    first filtered by the Newton matrix, A^-1 mass (z - predictor), when ``filtered``."""
+    n = z.shape[0]
+    d = np.empty(n)
+    for k in range(n):
+        d[k] = z[k] - predictor[k]
+    if filtered:
+        for k in range(n):
+            d[k] *= mass[k]
+        d = band_solve(lu, piv, l, u, d)
+    total = 0.0
+    count = 0
+    for k in range(n):
+        if mass[k] != 0.0:
+            a = d[k] * w[k]
+            total += a * a
+            count += 1
+    return np.sqrt(total / max(count, 1))
 
 
 def corrector(problem, newton, z, history, gamma, w, tol, options, stats):
@@ -381,15 +425,15 @@ def corrector(problem, newton, z, history, gamma, w, tol, options, stats):
     for it in range(options.max_newton):
         f = problem.rhs(z)
         lu = newton.lu
-        dz, size = chord_update(lu.lu, lu.piv, lu.bands[0], lu.bands[1], mass, z, history,
-                                gamma, f, w)
+        z_new, size = chord_update(lu.lu, lu.piv, lu.bands[0], lu.bands[1], mass, z,
+                                   history, gamma, f, w)
         if not math.isfinite(size):
             return False, z, None
         if it > 0:
             rate = size / previous
             if rate >= 0.9 or rate ** (options.max_newton - it) / (1.0 - rate) * size > 1e3 * tol:
                 return False, z, None
-        z = z + dz
+        z = z_new
         stats.newton_iterations += 1
         previous = size
         if size < tol or (rate is not None and rate / (1.0 - rate) * size < tol):
@@ -450,7 +494,6 @@ def bdf2(problem: TimeProblem, y0, t0, t_end, options: TimeOptions, observer=Non
             a2 = omega ** 2 / (1.0 + 2.0 * omega)
             beta = (1.0 + omega) / (1.0 + 2.0 * omega)
         problem.set_time(t)  # J and ydot below are at t_n; the corrector at t_n + dt
-        history = -a1 * y - (a2 * y_prev if y_prev is not None else 0.0)
         if newton.J is None or newton.age >= options.jacobian_age:
             newton.update_jacobian(y)
         if ydot is None:
@@ -459,11 +502,9 @@ def bdf2(problem: TimeProblem, y0, t0, t_end, options: TimeOptions, observer=Non
             ydot[algebraic] = 0.0
         # predictor: the quadratic through y_{n-1}, y_n with slope ydot at t_n (third
         # order), or the explicit Euler step on the first step
-        if y_prev is None:
-            y_pred = y + dt * ydot
-        else:
-            c2 = (y_prev - y + ydot * dt_prev) / dt_prev ** 2
-            y_pred = y + ydot * dt + c2 * dt ** 2
+        first = y_prev is None
+        history, y_pred = bdf2_history_and_predictor(y, y if first else y_prev, ydot, dt,
+                                                     1.0 if first else dt_prev, a1, a2, first)
         problem.set_time(t + dt)
         w = problem.error_weights(y, options.rtol)
         ok, z, f = corrector(problem, newton, y_pred, history, beta * dt, w, tol, options, stats)
@@ -485,16 +526,15 @@ def bdf2(problem: TimeProblem, y0, t0, t_end, options: TimeOptions, observer=Non
         if ok:
             # BE: error ~ (1/2) dt^2 y'' ~ (1/2)(z - explicit Euler);
             # BDF2: error ~ (2/9) dt^3 y''' and corrector - predictor ~ (5/9) dt^3 y'''
-            d = z - y_pred
-            if options.error_filter:
-                # Shampine's filter (Hairer & Wanner IV.8, as RADAU5): a component that
-                # relaxes within the step (gamma |lambda| >> 1) has its estimate divided by
-                # gamma |lambda|.  Unfiltered, v near a cell crossing a kink jumped to its
-                # new quasi-equilibrium at any dt, the estimate did not fall as dt was cut,
-                # and 21 cuts ended a run (25, 24, 30) with jacobian_age 3
-                d = newton.lu.solve(problem.mass * d)
-            gap = np.sqrt(np.mean((d * w)[~algebraic] ** 2))
-            err = 0.5 * gap if y_prev is None else 0.4 * gap
+            # Shampine's filter (Hairer & Wanner IV.8, as RADAU5), options.error_filter: a
+            # component that relaxes within the step (gamma |lambda| >> 1) has its estimate
+            # divided by gamma |lambda|.  Unfiltered, v near a cell crossing a kink jumped
+            # to its new quasi-equilibrium at any dt, the estimate did not fall as dt was
+            # cut, and 21 cuts ended a run (25, 24, 30) with jacobian_age 3
+            lu = newton.lu
+            gap = step_error_norm(lu.lu, lu.piv, lu.bands[0], lu.bands[1], problem.mass, z,
+                                  y_pred, w, options.error_filter)
+            err = 0.5 * gap if first else 0.4 * gap
             ok = err <= 1.0
         else:
             stats.newton_failures += 1
@@ -514,7 +554,6 @@ def bdf2(problem: TimeProblem, y0, t0, t_end, options: TimeOptions, observer=Non
                                                        state=y.copy()))
             continue
         cuts = 0
-        first = y_prev is None
         ydot = (z - history) / (beta * dt)
         y_prev, dt_prev = y, dt
         y = z
