@@ -320,6 +320,7 @@ class NewtonMatrix:
         self.lu = None           # BandedLU, its arrays reused by every factorisation
         self.factored = False    # lu holds the factors of this J
         self.gamma = math.nan
+        self.rate = None         # contraction rate of the chord iteration with these factors
 
     def update_jacobian(self, y) -> None:
         """Evaluate J at y (its f(y) is not needed: the corrector starts from the
@@ -336,7 +337,7 @@ class NewtonMatrix:
             self.lu = BandedLU(self.J, self.problem.bands, -gamma, self.problem.mass)
         else:
             self.lu.refactor(self.J, -gamma, self.problem.mass)
-        self.factored, self.gamma = True, gamma
+        self.factored, self.gamma, self.rate = True, gamma, None
         self.stats.factorizations += 1
         return self.lu.ok
 
@@ -433,6 +434,11 @@ def corrector(problem, newton, z, history, gamma, w, tol, options, stats):
             rate = size / previous
             if rate >= 0.9 or rate ** (options.max_newton - it) / (1.0 - rate) * size > 1e3 * tol:
                 return False, z, None
+            newton.rate = rate if newton.rate is None else max(0.3 * newton.rate, rate)
+        elif newton.rate is not None:
+            # the rate seen with these factors on earlier steps (CVODE's crate, damped as
+            # there): a first update that small has converged (a fifth fewer iterations)
+            rate = newton.rate
         z = z_new
         stats.newton_iterations += 1
         previous = size
