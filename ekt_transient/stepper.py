@@ -79,6 +79,12 @@ class TimeProblem(Protocol):
         """(equation name, cell index) of a row."""
 
 
+# floor of the chord iteration's contraction rate carried to the next step: a smaller
+# measured rate is the round-off of an iteration that had converged (1e-13 on a linear
+# problem), not the contraction, and carried it passed a first update 50x too large
+RATE_FLOOR = 0.05
+
+
 class ConvergenceError(RuntimeError):
     """The solver gave up; the message says when, where and why."""
 
@@ -345,6 +351,10 @@ class NewtonMatrix:
         self.fresh = False
         self.age += 1
 
+    def forget(self) -> None:
+        """Drop J, its factors and the carried rate (the state of a fresh start)."""
+        self.J, self.factored, self.rate = None, False, None
+
 
 @jit
 def chord_update(lu, piv, l, u, mass, z, history, gamma, f, w):
@@ -434,7 +444,8 @@ def corrector(problem, newton, z, history, gamma, w, tol, options, stats):
             rate = size / previous
             if rate >= 0.9 or rate ** (options.max_newton - it) / (1.0 - rate) * size > 1e3 * tol:
                 return False, z, None
-            newton.rate = rate if newton.rate is None else max(0.3 * newton.rate, rate)
+            carried = rate if newton.rate is None else max(0.3 * newton.rate, rate)
+            newton.rate = max(RATE_FLOOR, carried)
         elif newton.rate is not None:
             # the rate seen with these factors on earlier steps (CVODE's crate, damped as
             # there): a first update that small has converged (a fifth fewer iterations)
@@ -581,6 +592,11 @@ def bdf2(problem: TimeProblem, y0, t0, t_end, options: TimeOptions, observer=Non
         err_prev = e
         dt = dt * factor
         if observer is not None:
+            if t >= stop_at * (1 - 1e-14):
+                # a stopping point (output, checkpoint): the next step starts as a run
+                # resumed here does, with a Jacobian of its own and no carried Newton
+                # rate, so that a restart from a checkpoint is the uninterrupted run
+                newton.forget()
             nxt = observer(t, y, dt, y_prev, dt_prev, ydot, err_prev)
             stop_at = t_end if nxt is None else min(t_end, nxt)
         if progress is not None:
