@@ -495,7 +495,12 @@ def animation_figure(history, title=None):
                Line2D([], [], color="0.35", ls=NU_C_LS, lw=1.3, label=f"ν$_c$ = {nu_c:g}")]
         fig.legend(handles=key, loc="lower center", ncol=3, frameon=False, fontsize=10,
                    bbox_to_anchor=(0.5, 0.0))
-        text = fig.suptitle("", fontsize=12)
+        # the title in two texts: the case line changes only while the slope does, and
+        # animation_frames reuses its pixels (text is most of a blitted frame's cost)
+        case_line = fig.text(0.5, 0.98, "", fontsize=12, ha="center", va="top",
+                             gid="case_line")
+        time_line = fig.text(0.5, 0.944, "", fontsize=12, ha="center", va="top",
+                             gid="time_line")
 
     def draw(k):
         d = history["delta"][k]
@@ -504,9 +509,10 @@ def animation_figure(history, title=None):
             iface.set_ydata([d, d] if np.isfinite(d) else [np.nan, np.nan])
         bed = f"δ = {d:.2f}" if np.isfinite(d) else "no bed"
         theta = float(history["theta_deg"][k])
-        text.set_text(f"{head}M = {M:g}, θ = {theta:.4g}°, W = {W:g}\n"
-                      f"t = {t[k]:.2f} √(d/g),   {bed},   h = {history['h'][k]:.2f}")
-        return [artist for line, _, iface in lines for artist in (line, iface)] + [text]
+        case_line.set_text(f"{head}M = {M:g}, θ = {theta:.4g}°, W = {W:g}")
+        time_line.set_text(f"t = {t[k]:.2f} √(d/g),   {bed},   h = {history['h'][k]:.2f}")
+        return ([artist for line, _, iface in lines for artist in (line, iface)]
+                + [case_line, time_line])
 
     return fig, draw
 
@@ -514,8 +520,9 @@ def animation_figure(history, title=None):
 def animation_frames(history, title=None, dpi=100, palette=None):
     """The frames of :func:`animation_figure` as PIL images, blitted: the axes, ticks,
     grid and key are drawn once, and each frame restores that background and draws only
-    what changes (profiles, interface lines, title).  A full draw of this figure costs
-    ~0.3 s (the log-scale ticks), the blit a tenth of that; the frames are the same pixels.
+    what changes (profiles, interface lines, title; the case line of the title only when
+    it changes, its pixels reused otherwise).  A full draw of this figure costs ~0.3 s (the
+    log-scale ticks), the blit a tenth of that; the frames are the same pixels.
     ``palette`` "first": every frame quantised to the 128-colour palette of the first (for
     GIF: the frames differ only in where the lines are); None: RGB frames."""
     from PIL import Image
@@ -529,12 +536,23 @@ def animation_frames(history, title=None, dpi=100, palette=None):
         canvas = fig.canvas
         canvas.draw()
         background = canvas.copy_from_bbox(fig.bbox)
+        case_line = next(a for a in changing if a.get_gid() == "case_line")
+        renderer = canvas.get_renderer()
+        case_pixels = {}            # case line text -> its pixels over the background
         frames, shared = [], None
         for k in range(len(history["t"])):
             draw(k)
             canvas.restore_region(background)
+            key = case_line.get_text()
+            if key in case_pixels:
+                canvas.restore_region(case_pixels[key])
+            else:
+                fig.draw_artist(case_line)
+                box = case_line.get_window_extent(renderer).expanded(1.0, 1.0).padded(3)
+                case_pixels[key] = canvas.copy_from_bbox(box)
             for artist in changing:
-                fig.draw_artist(artist)
+                if artist is not case_line:
+                    fig.draw_artist(artist)
             # convert copies the pixels out of the canvas, which the next frame overwrites
             rgb = Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba(),
                                    "raw", "RGBA", 0, 1).convert("RGB")

@@ -221,7 +221,7 @@ def test_every_animation_frame_names_the_case(tiny_history):
     assert any("interface δ" in t for t in texts) and any("ν$_c$ = 0.587" in t for t in texts)
     for k in range(3):
         draw(k)
-        title = fig._suptitle.get_text()
+        title = "\n".join(t.get_text() for t in fig.texts)
         assert "paper_M25_theta30_W30" in title and "M = 25, θ = 30°, W = 30" in title
         assert f"t = {history['t'][k]:.2f}" in title
 
