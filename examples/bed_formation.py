@@ -1,6 +1,6 @@
 """Watch an erodible bed form: the paper's DEM preparation (a loose packing flowing at 70
 deg until fully mobile, then the slope lowered to 30 deg) run to the flowing steady state,
-with an animation and a space-time diagram.  About 15 s on a 2-core machine (Numba cache
+with an animation and a space-time diagram.  About 13 s on a 2-core machine (Numba cache
 warm; the first run compiles for ~25 s more).
 
     python examples/bed_formation.py [--out bed_formation] [--cells 100] [--t-end 600]
