@@ -183,3 +183,22 @@ def test_a_far_newton_iterate_gives_numbers_not_an_exception():
     assert np.all(np.isfinite(f)) and np.array_equal(f, f2)
     assert np.all(np.isfinite(ab))
     assert closures.singular_G(0.0, 1e5, 1.0) == math.inf
+
+
+@pytest.mark.slow
+def test_dem_protocol_at_a_low_slope_and_wide_walls_does_not_stall():
+    """(50, 24 deg, 50) with the Newton tolerance at 1e-8 took 52 000 steps, a fifth of
+    them rejected: at that tolerance the chord iteration's contraction could not reach it
+    in max_newton iterations, Newton failed and dt was cut by 4, over and over.  At the
+    default (0.1 of the error tolerance, CVODE's) it takes ~7 600 steps; the end state is
+    the steady state of the steady solver."""
+    from ekt_transient.controller import dem_protocol
+
+    case = paper_case(50.0, 24.0, 50.0)
+    result, _, _ = run_physical(dem_protocol(case), 3000.0, cells=200)
+    st = result.stats
+    assert st["t"] == pytest.approx(3000.0)
+    assert st["steps"] < 15000 and st["rejected_steps"] < 0.15 * st["steps"], st
+    steady = solve_steady(case, cells=200)
+    assert result.delta == pytest.approx(steady.delta, abs=0.01)
+    assert result.flux == pytest.approx(steady.flux, rel=1e-4)
