@@ -17,25 +17,15 @@ from ._numba import jit
 
 
 @jit
-def band_factor(ab, l, u):
-    """LU factors of the band matrix in ``ab`` (diagonal ordered, shape (l + u + 1, n),
-    A[i, j] = ab[u + i - j, j]), with partial pivoting.  Returns (lu, pivots, info): info
-    is 0, or 1 + a column with a zero pivot or a non-finite entry (the factors are then
-    unusable).  ``lu`` is stored by columns, A[i, j] at lu[j, l + u + i - j], so that the
-    elimination runs along contiguous memory."""
-    n = ab.shape[1]
-    lu = np.empty((n, 2 * l + u + 1))
-    piv = np.empty(n, dtype=np.int64)
-    info = band_factor_into(ab, 1.0, np.zeros(n), l, u, lu, piv)
-    return lu, piv, info
-
-
-@jit
 def band_factor_into(ab, scale, diag, l, u, lu, piv):
-    """:func:`band_factor` of diag(diag) + scale A, A in ``ab``, into given arrays ``lu`` (n, 2 l +
-    u + 1) and ``piv`` (n): the Newton matrix  mass - gamma J  of every implicit step is
-    built and factored in one pass, with no temporary matrix and no new factor arrays (the
-    allocations and copies were a third of a factorisation).  Returns info."""
+    """LU factors, with partial pivoting, of diag(diag) + scale A for the band matrix A in
+    ``ab`` (diagonal ordered, shape (l + u + 1, n), A[i, j] = ab[u + i - j, j]), into given
+    arrays ``lu`` (n, 2 l + u + 1) and ``piv`` (n): the Newton matrix  mass - gamma J  of
+    every implicit step is built and factored in one pass, with no temporary matrix and no
+    new factor arrays (the allocations and copies were a third of a factorisation).
+    ``lu`` is stored by columns, A[i, j] at lu[j, l + u + i - j], so that the elimination
+    runs along contiguous memory.  Returns info: 0, or 1 + a column with a zero pivot or a
+    non-finite entry (the factors are then unusable)."""
     n = ab.shape[1]
     kv = l + u
     for j in range(n):
@@ -87,7 +77,7 @@ def band_factor_into(ab, scale, diag, l, u, lu, piv):
 
 @jit
 def band_solve(lu, piv, l, u, b):
-    """Solve A x = b with the factors of :func:`band_factor` (a new array)."""
+    """Solve A x = b with the factors of :func:`band_factor_into` (a new array)."""
     n = lu.shape[0]
     kv = l + u
     x = b.copy()
