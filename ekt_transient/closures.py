@@ -1,8 +1,9 @@
 """EKT constitutive relations (Berzi, Jenkins & Richard), as Numba scalar kernels.
 
 Every function here is a pure scalar function of the local state and the material
-constants; none knows about grids.  They are compiled (``_numba.jit``) so that the
-residual kernels can call them, and they are equally callable from Python.
+constants; none knows about grids.  They are ``_numba.subroutine``: compiled into the
+residual and Jacobian kernels that call them, and plain Python when called from Python
+(the same double-precision arithmetic, except that a division by zero raises there).
 
 Notation follows ``docs/model.md``: ``nu`` volume fraction, ``T`` granular temperature,
 ``w = sqrt(T)``, ``du`` = du/dz, ``G = nu chi0``; ``e`` is e_n, ``eps`` the effective
@@ -14,7 +15,7 @@ from __future__ import annotations
 import functools
 import math
 
-from ._numba import jit
+from ._numba import subroutine
 
 SQRT_PI = math.sqrt(math.pi)
 # Radial distribution blends Carnahan-Starling into the nu_c singularity from here on.
@@ -22,18 +23,18 @@ NU_BLEND = 0.4
 
 
 # --------------------------------------------------------------------- chi0 and G
-@jit
+@subroutine
 def chi0_cs(nu):
     """Carnahan-Starling radial distribution (2.3)."""
     return (2.0 - nu) / (2.0 * (1.0 - nu) ** 3)
 
 
-@jit
+@subroutine
 def chi0_cs_nu(nu):
     return (5.0 - 2.0 * nu) / (2.0 * (1.0 - nu) ** 4)
 
 
-@jit
+@subroutine
 def chi0(nu, nu_c):
     """Radial distribution at contact, (2.3) below 0.4 and the C1 blend (2.5) above."""
     if nu < NU_BLEND:
@@ -42,7 +43,7 @@ def chi0(nu, nu_c):
     return (1.0 - x * x) * chi0_cs(nu) + x * x * 2.0 / (nu_c - nu)
 
 
-@jit
+@subroutine
 def chi0_nu(nu, nu_c):
     if nu < NU_BLEND:
         return chi0_cs_nu(nu)
@@ -53,20 +54,20 @@ def chi0_nu(nu, nu_c):
             + 4.0 * x / span / gap + 2.0 * x * x / (gap * gap))
 
 
-@jit
+@subroutine
 def G_of(nu, nu_c):
     """G = nu chi0."""
     return nu * chi0(nu, nu_c)
 
 
-@jit
+@subroutine
 def G_nu(nu, nu_c):
     """dG/dnu, analytic."""
     return chi0(nu, nu_c) + nu * chi0_nu(nu, nu_c)
 
 
 # -------------------------------------------------------- Table 1 coefficients
-@jit
+@subroutine
 def J_of(G, e):
     den = 24.0 - 6.0 * (1.0 - e) ** 2 - 5.0 * (1.0 - e * e)
     return (1.0 + e) / 2.0 + (math.pi / 32.0) * (
@@ -74,13 +75,13 @@ def J_of(G, e):
     ) / (den * G * G)
 
 
-@jit
+@subroutine
 def J_inf(e):
     den = 24.0 - 6.0 * (1.0 - e) ** 2 - 5.0 * (1.0 - e * e)
     return (1.0 + e) / 2.0 + (math.pi / 4.0) * (1.0 + e) ** 2 * (3.0 * e - 1.0) / den
 
 
-@jit
+@subroutine
 def Mcond_of(G, e):
     """Conductivity coefficient "M" of Table 1 (not the mass hold-up)."""
     return (1.0 + e) / 2.0 + 9.0 * math.pi / (144.0 * (1.0 + e) * G * G) * (
@@ -88,13 +89,13 @@ def Mcond_of(G, e):
     ) / (16.0 - 7.0 * (1.0 - e))
 
 
-@jit
+@subroutine
 def Mcond_inf(e):
     return (1.0 + e) / 2.0 + 9.0 * math.pi / (8.0 * (1.0 + e)) * (
         (2.0 * e - 1.0) * (1.0 + e) ** 3) / (16.0 - 7.0 * (1.0 - e))
 
 
-@jit
+@subroutine
 def N_of(nu, G, Gn, e):
     """Coefficient N of Table 1 (Gn = dG/dnu)."""
     pref = 96.0 * nu * (1.0 - e) / (25.0 * G * (1.0 + e)) * (
@@ -105,70 +106,70 @@ def N_of(nu, G, Gn, e):
     return pref * brace
 
 
-@jit
+@subroutine
 def f1_of(nu, G, e):
     return nu * (1.0 + 2.0 * (1.0 + e) * G)
 
 
-@jit
+@subroutine
 def f1_nu(nu, G, Gn, e):
     return 1.0 + 2.0 * (1.0 + e) * (G + nu * Gn)
 
 
-@jit
+@subroutine
 def f2_of(nu, G, e):
     return 8.0 * J_of(G, e) * nu * G / (5.0 * SQRT_PI)
 
 
-@jit
+@subroutine
 def f3_of(nu, G, eps):
     return 12.0 * (1.0 - eps * eps) * nu * G / SQRT_PI
 
 
-@jit
+@subroutine
 def f4_of(nu, G, e):
     return 4.0 * Mcond_of(G, e) * nu * G / SQRT_PI
 
 
-@jit
+@subroutine
 def f5_of(nu, G, Gn, e):
     return 25.0 * SQRT_PI * N_of(nu, G, Gn, e) / (128.0 * nu)
 
 
-@jit
+@subroutine
 def f0_of(nu, G, e, eps):
     """Prefactor of the correlation length (2.9)."""
     return math.sqrt(2.0 * J_of(G, e) / (15.0 * (1.0 - eps * eps))) * (
         1.0 + 26.0 * (1.0 - eps) / 15.0 * (nu - 0.49) / (0.64 - nu)) ** 1.5
 
 
-@jit
+@subroutine
 def L_of(nu, G, du, w, e, eps):
     """Correlation length L = max(1, f0 |u'| / w) (2.8)."""
     return max(1.0, f0_of(nu, G, e, eps) * abs(du) / w)
 
 
-@jit
+@subroutine
 def L_c(nu_c, eps):
     """Correlation length in the bed (2.14), a constant."""
     return 1.0 + 26.0 * (1.0 - eps) / 15.0 * (nu_c - 0.49) / (0.64 - nu_c)
 
 
-@jit
+@subroutine
 def D_of(G, w, kn):
     """Finite contact-duration factor D = 1 + (12/5) G w / kn^1/2."""
     return 1.0 + 2.4 * G * w / math.sqrt(kn)
 
 
 # -------------------------------------------------- collisional flow, nu < nu_c
-@jit
+@subroutine
 def p_coll(nu, T, e, kn, nu_c):
     """Pressure (2.1)."""
     G = G_of(nu, nu_c)
     return f1_of(nu, G, e) * T / D_of(G, math.sqrt(T), kn)
 
 
-@jit
+@subroutine
 def dp_dT_coll(nu, T, e, kn, nu_c):
     """dp/dT at fixed nu (3.5)."""
     G = G_of(nu, nu_c)
@@ -178,7 +179,7 @@ def dp_dT_coll(nu, T, e, kn, nu_c):
     return f1 / D - 0.5 * f1 * 2.4 * G * w / math.sqrt(kn) / (D * D)
 
 
-@jit
+@subroutine
 def dp_dnu_coll(nu, T, e, kn, nu_c):
     """dp/dnu at fixed T (3.6)."""
     G = G_of(nu, nu_c)
@@ -189,7 +190,7 @@ def dp_dnu_coll(nu, T, e, kn, nu_c):
             - f1_of(nu, G, e) * T * 2.4 * Gn * w / math.sqrt(kn) / (D * D))
 
 
-@jit
+@subroutine
 def shear_viscosity_coll(nu, T, e, kn, nu_c):
     """s / u' = f2 w / D (2.2)."""
     G = G_of(nu, nu_c)
@@ -197,12 +198,12 @@ def shear_viscosity_coll(nu, T, e, kn, nu_c):
     return f2_of(nu, G, e) * w / D_of(G, w, kn)
 
 
-@jit
+@subroutine
 def s_coll(nu, T, du, e, kn, nu_c):
     return shear_viscosity_coll(nu, T, e, kn, nu_c) * du
 
 
-@jit
+@subroutine
 def gamma_coll(nu, T, L, e, eps, kn, nu_c):
     """Collisional dissipation rate (2.6) for a given correlation length L."""
     G = G_of(nu, nu_c)
@@ -210,7 +211,7 @@ def gamma_coll(nu, T, L, e, eps, kn, nu_c):
     return f3_of(nu, G, eps) * w * T / (L * D_of(G, w, kn))
 
 
-@jit
+@subroutine
 def conductivity_coll(nu, T, e, kn, nu_c):
     """Coefficient of -T' in Q (2.7): f4 w / D."""
     G = G_of(nu, nu_c)
@@ -218,7 +219,7 @@ def conductivity_coll(nu, T, e, kn, nu_c):
     return f4_of(nu, G, e) * w / D_of(G, w, kn)
 
 
-@jit
+@subroutine
 def nu_flux_coeff_coll(nu, T, e, kn, nu_c):
     """Coefficient of -nu' in Q (2.7): f5 w^3 / D; diverges like 1/(nu_c - nu)."""
     G = G_of(nu, nu_c)
@@ -226,13 +227,13 @@ def nu_flux_coeff_coll(nu, T, e, kn, nu_c):
     return f5_of(nu, G, G_nu(nu, nu_c), e) * w * T / D_of(G, w, kn)
 
 
-@jit
+@subroutine
 def Q_coll(nu, T, dT, dnu, e, kn, nu_c):
     return (-conductivity_coll(nu, T, e, kn, nu_c) * dT
             - nu_flux_coeff_coll(nu, T, e, kn, nu_c) * dnu)
 
 
-@jit
+@subroutine
 def nu_slope_denominator(nu, T, e, kn, nu_c):
     """Denominator of (3.4): dp/dnu f4 w - dp/dT f5 w^3.
 
@@ -247,59 +248,59 @@ def nu_slope_denominator(nu, T, e, kn, nu_c):
 
 
 # ------------------------------------------------------ erodible bed, nu >= nu_c
-@jit
+@subroutine
 def p_bed(nu, T, e, kn, nu_c, a_el):
     """Bed pressure (2.10): rate-dependent collisional part plus elastic part."""
     return (5.0 / 6.0) * (1.0 + e) * nu * math.sqrt(kn) * math.sqrt(T) + a_el * (nu - nu_c) * kn
 
 
-@jit
+@subroutine
 def dp_dT_bed(nu, T, e, kn):
     return (5.0 / 12.0) * (1.0 + e) * nu * math.sqrt(kn) / math.sqrt(T)
 
 
-@jit
+@subroutine
 def dp_dnu_bed(T, e, kn, a_el):
     return (5.0 / 6.0) * (1.0 + e) * math.sqrt(kn) * math.sqrt(T) + a_el * kn
 
 
-@jit
+@subroutine
 def p_saturated(T, e, kn, nu_c):
     """Bed pressure at nu = nu_c: the limit of the collisional pressure as nu -> nu_c."""
     return (5.0 / 6.0) * (1.0 + e) * nu_c * math.sqrt(kn) * math.sqrt(T)
 
 
-@jit
+@subroutine
 def shear_viscosity_bed(nu, T, e, kn, nu_c, a_el):
     """s / u' in the bed (2.11): p 4 J_inf / (5 pi^1/2 (1+e) w)."""
     return (p_bed(nu, T, e, kn, nu_c, a_el) * 4.0 * J_inf(e)
             / (5.0 * SQRT_PI * (1.0 + e) * math.sqrt(T)))
 
 
-@jit
+@subroutine
 def s_bed(nu, T, du, e, kn, nu_c, a_el):
     return shear_viscosity_bed(nu, T, e, kn, nu_c, a_el) * du
 
 
-@jit
+@subroutine
 def gamma_bed(nu, T, eps, kn, nu_c):
     """Bed dissipation rate (2.12)."""
     return 5.0 * (1.0 - eps * eps) * nu * math.sqrt(kn) * T / (SQRT_PI * L_c(nu_c, eps))
 
 
-@jit
+@subroutine
 def conductivity_bed(nu, e, kn):
     """Coefficient of -T' in the bed flux (2.13)."""
     return 5.0 * Mcond_inf(e) * nu * math.sqrt(kn) / (3.0 * SQRT_PI)
 
 
-@jit
+@subroutine
 def Q_bed(nu, dT, e, kn):
     return -conductivity_bed(nu, e, kn) * dT
 
 
 # ------------------------------------------------------------------ regime switch
-@jit
+@subroutine
 def pressure(nu, T, e, kn, nu_c, a_el):
     """Pressure in whichever regime nu lies: collisional below nu_c, bed at or above."""
     if nu < nu_c:
@@ -307,13 +308,13 @@ def pressure(nu, T, e, kn, nu_c, a_el):
     return p_bed(nu, T, e, kn, nu_c, a_el)
 
 
-@jit
+@subroutine
 def wall_friction(u, w, mu, C):
     """Effective sidewall friction mu_w = mu (1 - exp(-C u / w)) (Appendix A); odd in u."""
     return mu * (1.0 - math.exp(-C * abs(u) / w)) * (1.0 if u >= 0.0 else -1.0)
 
 
-@jit
+@subroutine
 def p_elastic(nu, kn, nu_c, a_el):
     """Rate-independent (elastic) part of the bed pressure (2.10): a_el (nu - nu_c) k_n in
     the bed, zero in the collisional flow.  Its work is stored reversibly in the contacts."""
@@ -322,7 +323,7 @@ def p_elastic(nu, kn, nu_c, a_el):
     return a_el * (nu - nu_c) * kn
 
 
-@jit
+@subroutine
 def shear_viscosity(nu, T, e, kn, nu_c, a_el):
     """s / u' in whichever regime nu lies: (2.2) below nu_c, (2.11) at or above."""
     if nu < nu_c:
@@ -330,7 +331,7 @@ def shear_viscosity(nu, T, e, kn, nu_c, a_el):
     return shear_viscosity_bed(nu, T, e, kn, nu_c, a_el)
 
 
-@jit
+@subroutine
 def conductivity(nu, T, e, kn, nu_c):
     """Coefficient of -T' in Q in whichever regime nu lies: (2.7) below nu_c, (2.13) at or
     above."""
@@ -339,7 +340,7 @@ def conductivity(nu, T, e, kn, nu_c):
     return conductivity_bed(nu, e, kn)
 
 
-@jit
+@subroutine
 def nu_flux_coefficient(nu, T, e, kn, nu_c):
     """f5 w^3 G / (D G_nu): the nu'-part of the collisional flux (2.7) written as a
     coefficient of -(ln G)'.  Unlike f5 w^3 / D it stays finite as nu -> nu_c."""
@@ -349,7 +350,7 @@ def nu_flux_coefficient(nu, T, e, kn, nu_c):
     return f5_of(nu, G, Gn, e) * w * T * G / (D_of(G, w, kn) * Gn)
 
 
-@jit
+@subroutine
 def volume_fraction_of_pressure(p, T, e, kn, nu_c, a_el):
     """Invert the equation of state p = pressure(nu, T) for nu.
 
@@ -417,13 +418,13 @@ def singular_constant(e, kn, nu_c, T_ref=1e-3):
     return 2.4 * G * math.sqrt(T_ref) / math.sqrt(kn)
 
 
-@jit
+@subroutine
 def singular_G(T, kn, c_s):
     """G_s(T) = c_s kn^1/2 / (2.4 w), the value of G at the singular point."""
     return c_s * math.sqrt(kn) / (2.4 * math.sqrt(T))
 
 
-@jit
+@subroutine
 def singular_volume_fraction(T, kn, nu_c, c_s):
     """nu_s(T) < nu_c where G reaches the singular-point value G_s(T) (:func:`singular_G`)."""
     G_s = singular_G(T, kn, c_s)
@@ -439,7 +440,7 @@ def singular_volume_fraction(T, kn, nu_c, c_s):
     return nu_s
 
 
-@jit
+@subroutine
 def below_singular_point(nu, T, kn, nu_c, c_s):
     """nu < nu_s(T), without solving for nu_s: G increases up to nu_c, so nu is below
     exactly where G(nu) < G_s(T) (and below the floor of the gap, SINGULAR_GAP_MIN).  Most
@@ -447,7 +448,7 @@ def below_singular_point(nu, T, kn, nu_c, c_s):
     return nu < nu_c - SINGULAR_GAP_MIN and G_of(nu, nu_c) < singular_G(T, kn, c_s)
 
 
-@jit
+@subroutine
 def capped_volume_fraction(nu, T, kn, nu_c, c_s):
     """min(nu, nu_s(T)): the volume fraction at which G is evaluated in the nu'-flux and
     the collisional dissipation, capped at the singular point."""
@@ -457,13 +458,13 @@ def capped_volume_fraction(nu, T, kn, nu_c, c_s):
 
 
 # ------------------------------------------------------------ top of the flow
-@jit
+@subroutine
 def top_volume_fraction(T_h):
     """(3.12): 3 T_h = 2^1/2 / (12 nu_h), twice the ballistic height = the mean free path."""
     return math.sqrt(2.0) / (36.0 * T_h)
 
 
-@jit
+@subroutine
 def top_energy_flux(p_h, T_h, tan_theta):
     """(3.14): Q_h = -p_h w_h tan^2(theta), the energy fed from the ballistic layer."""
     return -p_h * math.sqrt(T_h) * tan_theta * tan_theta
@@ -473,7 +474,7 @@ def top_energy_flux(p_h, T_h, tan_theta):
 # Used by ``jacobian.py``.  Each returns a value together with its partial derivatives
 # (``_nu`` = d/dnu at fixed T, ``_T`` = d/dT at fixed nu).  The values agree with the
 # functions above to rounding; the residual itself never calls these.
-@jit
+@subroutine
 def G_derivatives(nu, nu_c):
     """(G, dG/dnu, d2G/dnu2)."""
     c0, c1 = chi0(nu, nu_c), chi0_nu(nu, nu_c)
@@ -488,7 +489,7 @@ def G_derivatives(nu, nu_c):
     return nu * c0, c0 + nu * c1, 2.0 * c1 + nu * c2
 
 
-@jit
+@subroutine
 def J_G(G, e):
     """dJ/dG (Table 1)."""
     den = 24.0 - 6.0 * (1.0 - e) ** 2 - 5.0 * (1.0 - e * e)
@@ -496,7 +497,7 @@ def J_G(G, e):
     return (math.pi / 32.0) * (-50.0 / G ** 3 - 5.0 * ab / (G * G)) / den
 
 
-@jit
+@subroutine
 def Mcond_G(G, e):
     """dM/dG of the conductivity coefficient (Table 1)."""
     ab = 3.0 * (2.0 * e - 1.0) * (1.0 + e) ** 2 + 6.0 * (1.0 + e)
@@ -504,7 +505,7 @@ def Mcond_G(G, e):
             / (16.0 - 7.0 * (1.0 - e)))
 
 
-@jit
+@subroutine
 def transport_derivatives(nu, T, e, kn, nu_c, a_el):
     """Pressure, shear viscosity s/u' and conductivity in the regime of nu, each with its
     partials: (P, P_nu, P_T, eta, eta_nu, eta_T, k, k_nu, k_T)."""
@@ -538,7 +539,7 @@ def transport_derivatives(nu, T, e, kn, nu_c, a_el):
             k, (f4n * w - k * D_nu) / D, (0.5 * f4 / w - k * D_T) / D)
 
 
-@jit
+@subroutine
 def nu_flux_coefficient_derivatives(nu, T, e, kn, nu_c):
     """(K, K_nu, K_T) of :func:`nu_flux_coefficient`, K = f5 w^3 G / (D G_nu), written as
     k0 h(nu) w T / D with h = (5 + 6(1+e) G) B and B = brace(N) / G_nu."""
@@ -561,7 +562,7 @@ def nu_flux_coefficient_derivatives(nu, T, e, kn, nu_c):
             k0 * h * (1.5 * w - w * T * 1.2 * G / (skn * w) / D) / D)
 
 
-@jit
+@subroutine
 def singular_volume_fraction_T(nu_s, T, kn, nu_c, c_s):
     """d nu_s / dT of :func:`singular_volume_fraction` (implicit function theorem on
     G(nu_s) = G_s(T), G_s ~ T^-1/2), at its value nu_s; 0 where nu_s is clamped at
@@ -571,7 +572,7 @@ def singular_volume_fraction_T(nu_s, T, kn, nu_c, c_s):
     return -0.5 * singular_G(T, kn, c_s) / (T * G_nu(nu_s, nu_c))
 
 
-@jit
+@subroutine
 def gamma_coll_derivatives(nu, T, du, e, eps, kn, nu_c):
     """Collisional dissipation (2.6) with L of (2.8) at shear rate du: (Gamma, Gamma_nu,
     Gamma_T, Gamma_du).  On the branch L = 1 the du-derivative is 0; on the other the

@@ -52,7 +52,7 @@ import numpy as np
 
 from . import closures as cl
 from . import kernels as k
-from ._numba import jit
+from ._numba import jit, subroutine
 from .kernels import (
     AEL,
     CS,
@@ -90,7 +90,7 @@ SQ = (S_LNP, S_LNT, S_U)
 TQ = (T_LNNU, T_LNT, T_U, T_V)
 
 
-@jit
+@subroutine
 def terms_jacobian(nu, T, u, dm, prm, cell_diag, face_diag, top, dE, dX, dP, dEta, dtop):
     """Derivatives of ``kernels.column_terms`` (evaluated at nu, T, u with these
     diagnostics) in the basis q = (ln nu, ln T, u) of each cell.  All arrays are flat:

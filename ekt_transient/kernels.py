@@ -25,7 +25,7 @@ import math
 import numpy as np
 
 from . import closures as cl
-from ._numba import jit
+from ._numba import jit, subroutine
 from .column import STEADY, TRANSIENT
 
 # the kernel parameter vector: one record of names; the index constants below follow it
@@ -90,40 +90,40 @@ def nu_of_pressure(p, T, prm):
     return cl.volume_fraction_of_pressure(p, T, prm[E], prm[KN], prm[NUC], prm[AEL])
 
 
-@jit
+@subroutine
 def capped_nu(nu, T, prm):
     return cl.capped_volume_fraction(nu, T, prm[KN], prm[NUC], prm[CS])
 
 
-@jit
+@subroutine
 def viscosity(nu, T, prm):
     return cl.shear_viscosity(nu, T, prm[E], prm[KN], prm[NUC], prm[AEL])
 
 
-@jit
+@subroutine
 def conductivity(nu, T, prm):
     return cl.conductivity(nu, T, prm[E], prm[KN], prm[NUC])
 
 
-@jit
+@subroutine
 def nu_flux_coefficient(nu, T, prm):
     return cl.nu_flux_coefficient(nu, T, prm[E], prm[KN], prm[NUC])
 
 
-@jit
+@subroutine
 def top_state(T_h, prm):
     """Top of the collisional layer: nu_h from (3.12) and p_h from (2.1)."""
     nu_h = cl.top_volume_fraction(T_h)
     return nu_h, cell_pressure(nu_h, T_h, prm)
 
 
-@jit
+@subroutine
 def one_sided_slope(v0, v1, v2, d1, d2):
     """Derivative at the boundary of the quadratic through (0, v0), (-d1, v1), (-d2, v2)."""
     return v0 * (1.0 / d1 + 1.0 / d2) - v1 * d2 / (d1 * (d2 - d1)) + v2 * d1 / (d2 * (d2 - d1))
 
 
-@jit
+@subroutine
 def top_flux_mismatch(lnTh, T1, T2, lnG1, lnG2, d1, d2, prm):
     """Q at the top face from the constitutive law (2.7), second-order one-sided in the
     two top cells, minus the flux Q_h(T_h) of (3.14)."""
@@ -162,7 +162,7 @@ def top_temperature(T1, T2, lnG1, lnG2, d1, d2, prm):
     return math.exp(illinois(a, fa, b, fb, T1, T2, lnG1, lnG2, d1, d2, prm))
 
 
-@jit
+@subroutine
 def illinois(a, fa, b, fb, T1, T2, lnG1, lnG2, d1, d2, prm):
     """Root in ln T_h of top_flux_mismatch on a bracket [a, b] (fa fb <= 0)."""
     side = 0
@@ -187,7 +187,7 @@ def illinois(a, fa, b, fb, T1, T2, lnG1, lnG2, d1, d2, prm):
     return 0.5 * (a + b)
 
 
-@jit
+@subroutine
 def harmonic(a, b):
     return 2.0 * a * b / (a + b)
 
@@ -311,7 +311,7 @@ def column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, T_h_given=math.na
         cell_diag[i, ETA] = eta[i]
 
 
-@jit
+@subroutine
 def steady_state_in_domain(x):
     """Explicit domain check of a steady state vector: ln p and ln T finite and within
     +-LN_LIMIT (so p, T are positive normal numbers and no closure divides by zero), u
@@ -325,7 +325,7 @@ def steady_state_in_domain(x):
     return True
 
 
-@jit
+@subroutine
 def transient_state_in_domain(y):
     """Explicit domain check of a physical-time state vector: every entry finite, ln nu,
     ln T and ln T_h within +-LN_LIMIT."""
@@ -463,7 +463,7 @@ def dynamic_rhs(y, dm, mc, M, prm, f):
                          np.empty(NTOP), f)
 
 
-@jit
+@subroutine
 def dynamic_terms(y, dm, prm, nu, T, u, dv, sig, cell_diag, face_diag, top, f):
     """:func:`dynamic_rhs` into given arrays, which keep the cell states (nu, T, u), the
     face velocity jumps dv, the viscous normal stresses sig and the diagnostics of
@@ -507,7 +507,7 @@ def dynamic_terms(y, dm, prm, nu, T, u, dv, sig, cell_diag, face_diag, top, f):
 # Cells j, j+3, j+6, ... never share a row of a three-cell stencil, so 3 n colours give
 # the whole band with 3 n residual evaluations: O(N) work, no Python loop.
 
-@jit
+@subroutine
 def fd_step(xj, var, is_log, fine_log):
     """Finite-difference increment: absolute for ln variables (``fine_log`` for ln nu of
     the transient: the near-singular zone below nu_c is ~2e-7 wide in nu), relative for
@@ -517,7 +517,7 @@ def fd_step(xj, var, is_log, fine_log):
     return 1e-9 if fine_log else 1e-7
 
 
-@jit
+@subroutine
 def fd_perturb(x, xp, colour, nvar, log_vars, fine_var):
     """Perturb every unknown of one colour; returns the variable index of the colour."""
     cell0, var = colour // nvar, colour % nvar
@@ -528,7 +528,7 @@ def fd_perturb(x, xp, colour, nvar, log_vars, fine_var):
     return var
 
 
-@jit
+@subroutine
 def fd_scatter(x, xp, colour, nvar, R0, R1, ab):
     """Difference quotients of one colour into band storage; restores ``xp``.  Rows after
     the cells (the top condition) depend on the two top cells."""
@@ -566,7 +566,7 @@ def steady_jacobian_fd(x, dm, mc, M, prm, R0, ab):
         fd_scatter_extra(x, xp, j, NS, R0, R1, ab)
 
 
-@jit
+@subroutine
 def fd_scatter_extra(x, xp, j, nvar, R0, R1, ab):
     """Difference quotients of an unknown after the cells (ln T_h, perturbed in xp[j]):
     it enters the top cell's rows and the rows after the cells; restores ``xp``."""

@@ -2,6 +2,7 @@
 flowing start to the steady state of the steady mode."""
 import math
 
+import numba
 import numpy as np
 import pytest
 
@@ -182,7 +183,9 @@ def test_a_far_newton_iterate_gives_numbers_not_an_exception():
     f2, ab = problem.rhs_and_jacobian(y)
     assert np.all(np.isfinite(f)) and np.array_equal(f, f2)
     assert np.all(np.isfinite(ab))
-    assert closures.singular_G(0.0, 1e5, 1.0) == math.inf
+    # the closures' own compiled code divides as numpy does, whatever the caller's options
+    compiled = numba.njit(lambda T: closures.singular_G(T, 1e5, 1.0))
+    assert compiled(0.0) == math.inf
 
 
 @pytest.mark.slow
