@@ -137,7 +137,7 @@ def top_flux_mismatch(lnTh, T1, T2, lnG1, lnG2, d1, d2, prm):
     return Q - cl.top_energy_flux(p_h, T_h, prm[TAN])
 
 
-@jit
+@subroutine
 def top_temperature(T1, T2, lnG1, lnG2, d1, d2, prm):
     """Solve the top flux condition for T_h: bracket in ln T_h around the top cell, then
     secant-bisection (Illinois).  The conducted flux grows like T_h^3/2 and the fed flux
