@@ -129,3 +129,33 @@ def test_pressure_is_continuous_and_increasing_through_nu_c():
     below = c.pressure(NUC - 1e-13, T, E, KN, NUC, AEL)
     at = c.pressure(NUC, T, E, KN, NUC, AEL)
     assert rel(below, at) < 1e-6
+
+
+def test_the_compiled_closures_are_the_python_ones():
+    """The closures run as plain Python when called from Python (``_numba.subroutine``) and
+    compiled inside the kernels: the two must be the same arithmetic, in both regimes, at
+    the cap and in a cold bed (a Python-only construct, e.g. an integer division or a
+    complex power, would differ here)."""
+    import numba
+
+    c_s = c.singular_constant(E, KN, NUC)
+
+    def all_of(nu, T, du):
+        return (c.transport_derivatives(nu, T, E, KN, NUC, AEL)
+                + c.nu_flux_coefficient_derivatives(min(nu, 0.586), T, E, KN, NUC)
+                + c.gamma_coll_derivatives(min(nu, 0.586), T, du, E, EPS, KN, NUC)
+                + (c.volume_fraction_of_pressure(c.pressure(nu, T, E, KN, NUC, AEL), T, E, KN,
+                                                 NUC, AEL),
+                   c.capped_volume_fraction(nu, T, KN, NUC, c_s),
+                   c.singular_volume_fraction(T, KN, NUC, c_s),
+                   c.shear_viscosity(nu, T, E, KN, NUC, AEL), c.conductivity(nu, T, E, KN, NUC),
+                   c.nu_slope_denominator(min(nu, 0.586), T, E, KN, NUC),
+                   c.wall_friction(du, math.sqrt(T), 0.5, 0.14)))
+
+    compiled = numba.njit(all_of)
+    for nu, T, du in [(0.05, 2.0, 0.3), (0.45, 0.1, 0.7), (0.5869, 1e-4, 0.01),
+                      (NUC, 1e-9, 0.0), (0.5875, 1e-21, 1e-8)]:
+        py, jit = all_of(nu, T, du), compiled(nu, T, du)
+        assert len(py) == len(jit) == 23
+        for a, b in zip(py, jit):
+            assert a == pytest.approx(b, rel=1e-12, abs=1e-300)
