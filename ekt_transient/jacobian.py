@@ -312,18 +312,21 @@ def steady_residual_jacobian(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, 
     storage with ``column.STEADY.bands`` (l, u), ab[u + i - j, j] = J[i, j].  Returns
     False (R = NaN, ab = 0) for a state outside the domain."""
     ab[:, :] = 0.0
-    if not k.evaluate(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, top):
-        return False
     N = dm.shape[0]
+    # R as kernels.evaluate computes it (its lines, not a call: a compiled caller of
+    # column_terms carries a copy of its code, see there)
+    if not k.steady_state_in_domain(x):
+        R[:] = np.nan
+        scale[:] = 1.0
+        return False
+    nu, T, u, P = np.empty(N), np.empty(N), np.empty(N), np.empty(N)
+    k.steady_cell_states(x, prm, nu, T, u, P)
+    k.column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, math.exp(x[NS * N]))
+    k.steady_rows(P, dm, mc, M, prm, cell_diag, face_diag, top, R, scale)
     ku = 2 * NS - 1
-    T = np.empty(N)
-    u = np.empty(N)
     # ln nu of cell c from the equation of state: d ln nu = a_c d ln p + b_c d ln T
     a = np.empty(N)
     b = np.empty(N)
-    for i in range(N):
-        T[i] = math.exp(x[NS * i + S_LNT])
-        u[i] = x[NS * i + S_U]
     dE = np.empty(9 * N)
     dX = np.empty(9 * N)
     dP = np.empty(3 * N)

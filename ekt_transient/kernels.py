@@ -377,28 +377,22 @@ def transient_error_weights(y, rtol, w):
         w[k] = 1.0 / (10.0 * rtol)
 
 
-@jit
-def evaluate(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, top):
-    """Steady residual R for x = (ln p, ln T, u) per cell and ln T_h (layout
-    column.STEADY), a magnitude ``scale`` per row for the convergence test, and the
-    diagnostics of :func:`column_terms`.  The last row is the top flux condition (3.14)
-    with the conducted flux one-sided second order.  Returns False (R = NaN) for a state
-    outside the domain."""
-    N = dm.shape[0]
-    if not steady_state_in_domain(x):
-        R[:] = np.nan
-        scale[:] = 1.0
-        return False
-    nu = np.empty(N)
-    T = np.empty(N)
-    u = np.empty(N)
-    P = np.empty(N)
-    for i in range(N):
+@subroutine
+def steady_cell_states(x, prm, nu, T, u, P):
+    """The cell states of x = (ln p, ln T, u) per cell (layout column.STEADY): P, T, u, and
+    nu from the equation of state."""
+    for i in range(nu.shape[0]):
         P[i] = math.exp(x[NS * i + S_LNP])
         T[i] = math.exp(x[NS * i + S_LNT])
         u[i] = x[NS * i + S_U]
         nu[i] = nu_of_pressure(P[i], T[i], prm)
-    column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, math.exp(x[NS * N]))
+
+
+@subroutine
+def steady_rows(P, dm, mc, M, prm, cell_diag, face_diag, top, R, scale):
+    """The steady residual R, and a magnitude ``scale`` per row for the convergence test,
+    from the cell pressures and the terms of :func:`column_terms`."""
+    N = dm.shape[0]
     p_h = top[TOP_PH]
     R[NS * N] = top[TOP_F]
     scale[NS * N] = top[TOP_FSCALE]
@@ -420,6 +414,28 @@ def evaluate(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, top):
         wallf = cell_diag[i, WALLF]
         R[r_x] = s_up - s_dn + dm[i] * prm[SIN] - wallf
         scale[r_x] = abs(s_up) + abs(s_dn) + dm[i] * prm[SIN] + abs(wallf)
+
+
+@jit
+def evaluate(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, top):
+    """Steady residual R for x = (ln p, ln T, u) per cell and ln T_h (layout
+    column.STEADY), a magnitude ``scale`` per row for the convergence test, and the
+    diagnostics of :func:`column_terms`.  The last row is the top flux condition (3.14)
+    with the conducted flux one-sided second order.  Returns False (R = NaN) for a state
+    outside the domain.
+
+    ``jacobian.steady_residual_jacobian`` repeats these few lines rather than calling
+    this function: every compiled function that calls :func:`column_terms` carries a
+    copy of its code, which Numba optimises and compiles again (~1 s of a cold start)."""
+    N = dm.shape[0]
+    if not steady_state_in_domain(x):
+        R[:] = np.nan
+        scale[:] = 1.0
+        return False
+    nu, T, u, P = np.empty(N), np.empty(N), np.empty(N), np.empty(N)
+    steady_cell_states(x, prm, nu, T, u, P)
+    column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, math.exp(x[NS * N]))
+    steady_rows(P, dm, mc, M, prm, cell_diag, face_diag, top, R, scale)
     return True
 
 

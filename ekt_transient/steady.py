@@ -43,11 +43,7 @@ class SteadyProblem(ColumnProblem):
                                        math.cos(case.theta)), temperature_lag=temperature_lag)
 
     def residual(self, x):
-        R, scale, *_ = self.diagnostics(x)
-        return R, scale
-
-    def diagnostics(self, x):
-        """(R, scale, cell, face, top).  A trial state outside the closures' domain
+        """(R, scale).  A trial state outside the closures' domain
         (kernels.steady_state_in_domain, e.g. T underflowing to 0) gives R = NaN: the
         stepper sees a non-finite residual and cuts the step."""
         n = STEADY.size(self.N)
@@ -58,7 +54,14 @@ class SteadyProblem(ColumnProblem):
         top = np.empty(kernels.NTOP)
         kernels.evaluate(x, self.dm, self.mc, self.M, self.prm, R, scale, cell_diag, face_diag,
                          top)
-        return R, scale, cell_diag, face_diag, top
+        return R, scale
+
+    def diagnostics(self, x):
+        """(R, scale, cell, face, top), as :meth:`residual` computes them.  From the fused
+        residual and Jacobian call, whose Jacobian is dropped: a relaxation then compiles
+        that call alone (``kernels.evaluate`` is a second compiled copy of the column's
+        terms, ~1 s of a cold start), for ~0.2 ms more per call at N = 200."""
+        return self._residual_and_jacobian(x)[:5]
 
     def jacobian(self, x, R):
         """dR/dx in band storage with ``bands``: exact, from :meth:`residual_and_jacobian`
@@ -70,6 +73,11 @@ class SteadyProblem(ColumnProblem):
         """(R, scale, ab): the residual and its scale, bit-identical to :meth:`residual`,
         and the exact banded Jacobian, from one fused call
         (``jacobian.steady_residual_jacobian``); R = NaN (ab = 0) outside the domain."""
+        R, scale, *_, ab = self._residual_and_jacobian(x)
+        return R, scale, ab
+
+    def _residual_and_jacobian(self, x):
+        """(R, scale, cell, face, top, ab) from ``jacobian.steady_residual_jacobian``."""
         n = x.size
         R, scale = np.empty(n), np.empty(n)
         cell_diag = np.empty((self.N, kernels.NDIAG_CELL))
@@ -79,7 +87,7 @@ class SteadyProblem(ColumnProblem):
         ab = np.empty((l + u + 1, n))
         jacobian.steady_residual_jacobian(x, self.dm, self.mc, self.M, self.prm, R, scale,
                                           cell_diag, face_diag, top, ab)
-        return R, scale, ab
+        return R, scale, cell_diag, face_diag, top, ab
 
     def mass(self, x):
         """Pseudo-time mass per row: 0 for the constraints (z-momentum, top condition)."""

@@ -185,7 +185,10 @@ def pseudo_transient(problem: PseudoTimeProblem, x0, options: ContinuationOption
     stats = ContinuationStats()
     x = x0.copy()
     groups = problem.row_groups
-    R, scale = problem.residual(x)
+    # the residual and the exact Jacobian come in one call (jacobian.py), here and for the
+    # line-search trials: the accepted trial's Jacobian is the next iteration's, one
+    # residual evaluation less per iteration (the iterates are the same)
+    R, scale, ab_next = problem.residual_and_jacobian(x)
     rmax, rnorm = scaled_norms(R, scale, groups)
     if not np.isfinite(rnorm):
         raise ConvergenceError("initial state has a non-finite residual", worst_report(problem, R, scale, x))
@@ -193,10 +196,6 @@ def pseudo_transient(problem: PseudoTimeProblem, x0, options: ContinuationOption
     tau = 0.0
     cuts = 0
     l, u = problem.bands
-    # a problem that evaluates its residual and exact Jacobian in one call (jacobian.py)
-    # has the line-search trials evaluated so: the accepted trial's Jacobian is the next
-    # iteration's, one residual evaluation less per iteration (the iterates are the same)
-    ab_next = None
     best, best_step = rmax, 0
     while rmax > options.tolerance:
         if options.stall_steps and stats.steps - best_step > options.stall_steps:
