@@ -26,16 +26,13 @@ class PseudoTimeProblem(Protocol):
     bands: tuple[int, int]
     row_groups: np.ndarray    # equation index of every row (for the step-control norm)
 
-    def residual(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(R, scale): the steady residual and a magnitude per row; R is NaN for a state
-        outside the problem's domain."""
+    def residual_and_jacobian(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(R, scale, ab) in one call: the steady residual, a magnitude per row, and the
+        Jacobian as :meth:`jacobian` gives it; R is NaN for a state outside the problem's
+        domain."""
 
     def jacobian(self, x: np.ndarray, R: np.ndarray) -> np.ndarray:
         """dR/dx in LAPACK band storage with ``bands`` (l, u)."""
-
-    def residual_and_jacobian(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(R, scale, ab) in one call: the residual as :meth:`residual` gives it and the
-        Jacobian as :meth:`jacobian`."""
 
     def mass(self, x: np.ndarray) -> np.ndarray:
         """Pseudo-time mass per row (0 for constraints)."""
