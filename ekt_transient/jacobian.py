@@ -66,7 +66,6 @@ from .kernels import (
     NS,
     NT,
     NUC,
-    NUCELL,
     PCELL,
     PHI,
     S_LNP,
@@ -332,17 +331,17 @@ def steady_residual_jacobian(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, 
     dP = np.empty(3 * N)
     dEta = np.empty(3 * N)
     dtop = np.empty(8)
-    terms_jacobian(cell_diag[:, NUCELL].copy(), T, u, dm, prm, cell_diag, face_diag, top,
+    terms_jacobian(nu, T, u, dm, prm, cell_diag, face_diag, top,
                    dE, dX, dP, dEta, dtop)
     for c in range(N):
-        a[c] = math.exp(x[NS * c + S_LNP]) / dP[3 * c]
+        a[c] = P[c] / dP[3 * c]
         b[c] = -dP[3 * c + 1] / dP[3 * c]
     jh = NS * N                         # ln T_h and the top flux condition
     for i in range(N):
         r_z = NS * i + S_LNP
-        ab[ku, r_z] = math.exp(x[r_z]) * (2.0 * np.float64(i == N - 1) - 1.0)
+        ab[ku, r_z] = P[i] * (2.0 * np.float64(i == N - 1) - 1.0)
         if i < N - 1:
-            ab[ku - NS, r_z + NS] = math.exp(x[r_z + NS])
+            ab[ku - NS, r_z + NS] = P[i + 1]
         for kk in range(3):
             c = i - 1 + kk
             if (c < 0) | (c >= N):
