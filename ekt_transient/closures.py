@@ -26,12 +26,14 @@ NU_BLEND = 0.4
 @subroutine
 def chi0_cs(nu):
     """Carnahan-Starling radial distribution (2.3)."""
-    return (2.0 - nu) / (2.0 * (1.0 - nu) ** 3)
+    g = 1.0 - nu
+    return (2.0 - nu) / (2.0 * (g * (g * g)))
 
 
 @subroutine
 def chi0_cs_nu(nu):
-    return (5.0 - 2.0 * nu) / (2.0 * (1.0 - nu) ** 4)
+    g2 = (1.0 - nu) * (1.0 - nu)
+    return (5.0 - 2.0 * nu) / (2.0 * (g2 * g2))
 
 
 @subroutine
@@ -92,7 +94,7 @@ def Mcond_of(G, e):
 @subroutine
 def Mcond_inf(e):
     return (1.0 + e) / 2.0 + 9.0 * math.pi / (8.0 * (1.0 + e)) * (
-        (2.0 * e - 1.0) * (1.0 + e) ** 3) / (16.0 - 7.0 * (1.0 - e))
+        (2.0 * e - 1.0) * ((1.0 + e) * ((1.0 + e) * (1.0 + e)))) / (16.0 - 7.0 * (1.0 - e))
 
 
 @subroutine
@@ -478,14 +480,15 @@ def top_energy_flux(p_h, T_h, tan_theta):
 def G_derivatives(nu, nu_c):
     """(G, dG/dnu, d2G/dnu2)."""
     c0, c1 = chi0(nu, nu_c), chi0_nu(nu, nu_c)
-    c2 = (9.0 - 3.0 * nu) / (1.0 - nu) ** 5             # Carnahan-Starling chi0''
+    g = 1.0 - nu
+    c2 = (9.0 - 3.0 * nu) / (g * ((g * g) * (g * g)))    # Carnahan-Starling chi0''
     if nu >= NU_BLEND:
         span = nu_c - NU_BLEND
         x = (nu - NU_BLEND) / span
         gap = nu_c - nu
         c2 = (-2.0 * chi0_cs(nu) / (span * span) - 4.0 * x / span * chi0_cs_nu(nu)
               + (1.0 - x * x) * c2 + 4.0 / (span * span * gap) + 8.0 * x / (span * gap * gap)
-              + 4.0 * x * x / gap ** 3)
+              + 4.0 * x * x / (gap * (gap * gap)))
     return nu * c0, c0 + nu * c1, 2.0 * c1 + nu * c2
 
 
@@ -494,14 +497,14 @@ def J_G(G, e):
     """dJ/dG (Table 1)."""
     den = 24.0 - 6.0 * (1.0 - e) ** 2 - 5.0 * (1.0 - e * e)
     ab = 2.0 * (1.0 + e) * (3.0 * e - 1.0) + 4.0 * (1.0 + e)
-    return (math.pi / 32.0) * (-50.0 / G ** 3 - 5.0 * ab / (G * G)) / den
+    return (math.pi / 32.0) * (-50.0 / (G * (G * G)) - 5.0 * ab / (G * G)) / den
 
 
 @subroutine
 def Mcond_G(G, e):
     """dM/dG of the conductivity coefficient (Table 1)."""
     ab = 3.0 * (2.0 * e - 1.0) * (1.0 + e) ** 2 + 6.0 * (1.0 + e)
-    return (9.0 * math.pi / (144.0 * (1.0 + e)) * (-50.0 / G ** 3 - 5.0 * ab / (G * G))
+    return (9.0 * math.pi / (144.0 * (1.0 + e)) * (-50.0 / (G * (G * G)) - 5.0 * ab / (G * G))
             / (16.0 - 7.0 * (1.0 - e)))
 
 

@@ -133,9 +133,11 @@ def test_pressure_is_continuous_and_increasing_through_nu_c():
 
 def test_the_compiled_closures_are_the_python_ones():
     """The closures run as plain Python when called from Python (``_numba.subroutine``) and
-    compiled inside the kernels: the two must be the same arithmetic, in both regimes, at
-    the cap and in a cold bed (a Python-only construct, e.g. an integer division or a
-    complex power, would differ here)."""
+    compiled inside the kernels: the two must be the same arithmetic, bit for bit, in both
+    regimes, at the cap, in a cold bed and at 300 random states (a Python-only construct,
+    e.g. an integer division, would differ here; so did x ** 3, which Python rounds once
+    and Numba as two products).  The start of ln T_h (``kernels.top_temperature``, plain
+    Python) relies on it."""
     import numba
 
     c_s = c.singular_constant(E, KN, NUC)
@@ -153,9 +155,13 @@ def test_the_compiled_closures_are_the_python_ones():
                    c.wall_friction(du, math.sqrt(T), 0.5, 0.14)))
 
     compiled = numba.njit(all_of)
-    for nu, T, du in [(0.05, 2.0, 0.3), (0.45, 0.1, 0.7), (0.5869, 1e-4, 0.01),
-                      (NUC, 1e-9, 0.0), (0.5875, 1e-21, 1e-8)]:
+    rng = np.random.default_rng(0)
+    states = [(0.05, 2.0, 0.3), (0.45, 0.1, 0.7), (0.5869, 1e-4, 0.01), (NUC, 1e-9, 0.0),
+              (0.5875, 1e-21, 1e-8)]
+    states += [(rng.uniform(0.001, 0.6), math.exp(rng.uniform(-50.0, 3.0)), rng.uniform(0.0, 3.0))
+               for _ in range(300)]
+    for nu, T, du in states:
         py, jit = all_of(nu, T, du), compiled(nu, T, du)
         assert len(py) == len(jit) == 23
-        for a, b in zip(py, jit):
-            assert a == pytest.approx(b, rel=1e-12, abs=1e-300)
+        for k, (a, b) in enumerate(zip(py, jit)):
+            assert a == b, (k, nu, T, du, a, b)
