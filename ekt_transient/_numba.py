@@ -11,6 +11,18 @@ it); called from Python it is the plain Python function, the same arithmetic in 
 precision.  Each compiled function costs a fixed ~0.1-0.2 s of a cold start, of which the
 Python wrapper and the cache write are a third: a closure needs neither.
 
+The rule: **a subroutine that an entry point calls is called by entry points only.**
+Numba compiles a subroutine once per kind of caller, since the caller's compile flags
+(an entry point's differ from a subroutine's) are part of its key
+(``numba.core.typing.templates._OverloadFunctionTemplate._get_impl``).  So the kernels'
+entry points call a few large subroutines (``kernels.column_terms``,
+``jacobian.terms_jacobian``, the cell states, the rows) and those call the closures.
+Breaking the rule compiled a dozen closures twice; a layer between entry point and
+subroutine costs more still, since every compiled caller optimises and emits again the
+machine code of all it calls (a ``steady_terms`` layer under ``evaluate`` and the fused
+Jacobian cost ~2 s of a cold start).  And what Python needs once per solve stays plain
+Python (``kernels.top_temperature``): the closures are the same bits either way.
+
 Both: ``error_model="numpy"``: a division by zero gives inf or NaN, as in numpy, instead
 of raising ZeroDivisionError from inside a kernel.  The solvers already treat a
 non-finite residual as a state outside the domain (the step is cut), whereas an

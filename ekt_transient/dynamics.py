@@ -114,15 +114,20 @@ class TransientProblem(ColumnProblem):
 
     def state_terms(self, y):
         """Diagnostics of ``kernels.column_terms`` at a state vector: (cell, face, top)."""
-        nu, T, u, _ = self.cell_states(y)
-        return self.column_terms(nu, T, u, self.top_temperature_of(y))
+        cell = np.empty((self.N, kernels.NDIAG_CELL))
+        face = np.empty((self.N + 1, kernels.NDIAG_FACE))
+        top = np.empty(kernels.NTOP)
+        if not kernels.dynamic_diagnostics(y, self.dm, self.prm, cell, face, top):
+            for a in (cell, face, top):       # outside the closures' domain
+                a[...] = math.nan
+        return cell, face, top
 
     def with_top_root(self, **cells):
         """A state vector from cell values, T_h the falling root of the top flux condition
         for them (the cell temperature of the top cell where there is none)."""
         y = TRANSIENT.pack(self.N, ln_T_h=0.0, **cells)
-        nu, T, u, _ = self.cell_states(y)
-        T_h = self.top_temperature(nu, T, u)
+        nu, T, _, _ = self.cell_states(y)
+        T_h = self.top_temperature(nu, T)
         TRANSIENT.view(y, "ln_T_h")[:] = math.log(T_h) if math.isfinite(T_h) else math.log(T[-1])
         return y
 

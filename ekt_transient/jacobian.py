@@ -312,8 +312,7 @@ def steady_residual_jacobian(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, 
     False (R = NaN, ab = 0) for a state outside the domain."""
     ab[:, :] = 0.0
     N = dm.shape[0]
-    # R as kernels.evaluate computes it (its lines, not a call: a compiled caller of
-    # column_terms carries a copy of its code, see there)
+    # R as kernels.evaluate computes it (its calls, see there)
     if not k.steady_state_in_domain(x):
         R[:] = np.nan
         scale[:] = 1.0
@@ -376,17 +375,18 @@ def dynamic_rhs_jacobian(y, dm, mc, M, prm, f, ab):
     state outside the domain."""
     N = dm.shape[0]
     ab[:, :] = 0.0
-    # --- f by kernels.dynamic_terms, which keeps the states and diagnostics used below
-    nu = np.empty(N)
-    T = np.empty(N)
-    u = np.empty(N)
-    dv = np.empty(N)
-    sig = np.empty(N)
+    # --- f as kernels.dynamic_rhs computes it (its calls, see there), keeping the states
+    # and diagnostics used below
+    if not k.transient_state_in_domain(y):
+        f[:] = np.nan
+        return False
+    nu, T, u, dv, sig = np.empty(N), np.empty(N), np.empty(N), np.empty(N), np.empty(N)
     cell_diag = np.empty((N, k.NDIAG_CELL))
     face_diag = np.empty((N + 1, k.NDIAG_FACE))
     top = np.empty(k.NTOP)
-    if not k.dynamic_terms(y, dm, prm, nu, T, u, dv, sig, cell_diag, face_diag, top, f):
-        return False                 # outside the domain: f = NaN
+    k.dynamic_cell_states(y, nu, T, u, dv)
+    k.column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, math.exp(y[NT * N]))
+    k.dynamic_rows(dm, prm, nu, T, dv, sig, cell_diag, face_diag, top, f)
     # --- df/dy
     dE = np.empty(9 * N)
     dX = np.empty(9 * N)

@@ -141,7 +141,12 @@ def top_flux_mismatch(lnTh, T1, T2, lnG1, lnG2, d1, d2, prm):
 def top_temperature(T1, T2, lnG1, lnG2, d1, d2, prm):
     """Solve the top flux condition for T_h: bracket in ln T_h around the top cell, then
     secant-bisection (Illinois).  The conducted flux grows like T_h^3/2 and the fed flux
-    (3.14) like T_h^1/2, so a root exists above the cell temperature."""
+    (3.14) like T_h^1/2, so a root exists above the cell temperature.
+
+    Only Python calls it (a start for the unknown ln T_h, ``problem.top_temperature``),
+    as plain Python: a few dozen evaluations of the two top cells' closures (~1 ms), the
+    same bits as compiled (``tests/test_closures.py``), and ~1 s less of a cold start
+    than a compiled entry point for it."""
     a = math.log(T1) - 1.0
     fa = top_flux_mismatch(a, T1, T2, lnG1, lnG2, d1, d2, prm)
     step = 1.0
@@ -192,14 +197,28 @@ def harmonic(a, b):
     return 2.0 * a * b / (a + b)
 
 
-@jit
-def column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, T_h_given=math.nan):
-    """Fluxes and sources of the column for cell states (nu, T, u): the part of the
-    residual shared by the steady and the physical-time problems.
+@subroutine
+def top_cells(nu, T, dm, prm):
+    """What the top flux condition reads of the two top cells N-1, N-2: T1, T2, ln G1,
+    ln G2 (G at the capped nu) and the depths d1, d2 of their centres below the top."""
+    N = dm.shape[0]
+    dz1, dz2 = dm[N - 1] / nu[N - 1], dm[N - 2] / nu[N - 2]
+    T1, T2 = T[N - 1], T[N - 2]
+    lnG1 = math.log(cl.G_of(capped_nu(nu[N - 1], T1, prm), prm[NUC]))
+    lnG2 = math.log(cl.G_of(capped_nu(nu[N - 2], T2, prm), prm[NUC]))
+    return T1, T2, lnG1, lnG2, 0.5 * dz1, dz1 + 0.5 * dz2
 
-    The top temperature T_h is ``T_h_given`` (both problems carry ln T_h as an unknown and
-    the top flux condition as an equation: top[TOP_F] is its mismatch) or, when that is
-    NaN, the falling root of the top flux condition (a start for T_h from cell states).
+
+@subroutine
+def column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, T_h):
+    """Fluxes and sources of the column for cell states (nu, T, u) and the top
+    temperature T_h: the part of the residual shared by the steady and the physical-time
+    problems.  Both carry ln T_h as an unknown and the top flux condition as an equation:
+    top[TOP_F] is its mismatch.
+
+    Only entry points call it (:func:`evaluate`, :func:`dynamic_rhs`,
+    :func:`dynamic_diagnostics` and the exact Jacobians), so Numba compiles it once (the
+    rule in ``_numba``).
 
     cell_diag[i]: DZ, PCELL (P(nu, T)), GAMMA (dissipation in the cell), PROD (shear
     production, collisional fraction only), PHI, WALLF (sidewall friction force), NUCELL,
@@ -219,19 +238,10 @@ def column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, T_h_given=math.na
         kT[i] = conductivity(nu[i], T[i], prm)
         cell_diag[i, PCELL] = cell_pressure(nu[i], T[i], prm)
 
-    # top state: T_h from the flux condition (3.14), with Q at the top face from the
-    # constitutive law, one-sided second order through the two top cells
-    T1, T2 = T[N - 1], T[N - 2]
-    lnG1 = math.log(cl.G_of(capped_nu(nu[N - 1], T1, prm), nu_c))
-    lnG2 = math.log(cl.G_of(capped_nu(nu[N - 2], T2, prm), nu_c))
-    d1 = 0.5 * dz[N - 1]
-    d2 = dz[N - 1] + 0.5 * dz[N - 2]
-    if math.isnan(T_h_given):
-        T_h = top_temperature(T1, T2, lnG1, lnG2, d1, d2, prm)
-        top[TOP_F] = 0.0
-    else:
-        T_h = T_h_given
-        top[TOP_F] = top_flux_mismatch(math.log(T_h), T1, T2, lnG1, lnG2, d1, d2, prm)
+    # top state: the mismatch of the flux condition (3.14), with Q at the top face from
+    # the constitutive law, one-sided second order through the two top cells
+    T1, T2, lnG1, lnG2, d1, d2 = top_cells(nu, T, dm, prm)
+    top[TOP_F] = top_flux_mismatch(math.log(T_h), T1, T2, lnG1, lnG2, d1, d2, prm)
     nu_h, p_h = top_state(T_h, prm)
     s_h = p_h * prm[TAN]
     Q_h = cl.top_energy_flux(p_h, T_h, prm[TAN])
@@ -424,9 +434,8 @@ def evaluate(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, top):
     with the conducted flux one-sided second order.  Returns False (R = NaN) for a state
     outside the domain.
 
-    ``jacobian.steady_residual_jacobian`` repeats these few lines rather than calling
-    this function: every compiled function that calls :func:`column_terms` carries a
-    copy of its code, which Numba optimises and compiles again (~1 s of a cold start)."""
+    ``jacobian.steady_residual_jacobian`` repeats these few calls (the rule in
+    ``_numba``: the subroutines an entry point calls are called by entry points only)."""
     N = dm.shape[0]
     if not steady_state_in_domain(x):
         R[:] = np.nan
@@ -474,31 +483,53 @@ def dynamic_rhs(y, dm, mc, M, prm, f):
     stores its work reversibly in the contacts (docs/model.md, departures).
     Returns False (f = NaN) for a state outside the domain."""
     N = dm.shape[0]
-    return dynamic_terms(y, dm, prm, np.empty(N), np.empty(N), np.empty(N), np.empty(N),
-                         np.empty(N), np.empty((N, NDIAG_CELL)), np.empty((N + 1, NDIAG_FACE)),
-                         np.empty(NTOP), f)
-
-
-@subroutine
-def dynamic_terms(y, dm, prm, nu, T, u, dv, sig, cell_diag, face_diag, top, f):
-    """:func:`dynamic_rhs` into given arrays, which keep the cell states (nu, T, u), the
-    face velocity jumps dv, the viscous normal stresses sig and the diagnostics of
-    :func:`column_terms` (the exact Jacobian builds on them)."""
-    N = dm.shape[0]
     if not transient_state_in_domain(y):
         f[:] = np.nan
         return False
-    for i in range(N):
+    nu, T, u, dv = np.empty(N), np.empty(N), np.empty(N), np.empty(N)
+    cell_diag, face_diag = np.empty((N, NDIAG_CELL)), np.empty((N + 1, NDIAG_FACE))
+    top = np.empty(NTOP)
+    dynamic_cell_states(y, nu, T, u, dv)
+    column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, math.exp(y[NT * N]))
+    dynamic_rows(dm, prm, nu, T, dv, np.empty(N), cell_diag, face_diag, top, f)
+    return True
+
+
+@jit
+def dynamic_diagnostics(y, dm, prm, cell_diag, face_diag, top):
+    """The diagnostics of :func:`column_terms` at a physical-time state y.  Returns False
+    for a state outside the domain."""
+    N = dm.shape[0]
+    if not transient_state_in_domain(y):
+        return False
+    nu, T, u, dv = np.empty(N), np.empty(N), np.empty(N), np.empty(N)
+    dynamic_cell_states(y, nu, T, u, dv)
+    column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, math.exp(y[NT * N]))
+    return True
+
+
+@subroutine
+def dynamic_cell_states(y, nu, T, u, dv):
+    """The cell states of y (layout column.TRANSIENT) and the jumps dv_i = v_{i+1/2} -
+    v_{i-1/2} of the face velocities across each cell (v = 0 at the impermeable base)."""
+    for i in range(nu.shape[0]):
         nu[i] = math.exp(y[NT * i + T_LNNU])
         T[i] = math.exp(y[NT * i + T_LNT])
         u[i] = y[NT * i + T_U]
-        v_dn = y[NT * (i - 1) + T_V] if i > 0 else 0.0           # impermeable base
+        v_dn = y[NT * (i - 1) + T_V] if i > 0 else 0.0
         dv[i] = y[NT * i + T_V] - v_dn
-    column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, math.exp(y[NT * N]))
+
+
+@subroutine
+def dynamic_rows(dm, prm, nu, T, dv, sig, cell_diag, face_diag, top, f):
+    """f of :func:`dynamic_rhs` from the cell states and the terms of
+    :func:`column_terms`; sig receives the viscous normal stresses (the exact Jacobian
+    reads them)."""
+    N = dm.shape[0]
     f[NT * N] = top[TOP_F]
     for i in range(N):
         eta = cell_diag[i, ETA]
-        eta_n = eta / (1.0 + eta / prm[ETA_N_MAX])     # bounded: see the docstring
+        eta_n = eta / (1.0 + eta / prm[ETA_N_MAX])     # bounded: see dynamic_rhs
         sig[i] = (4.0 / 3.0) * eta_n * nu[i] * dv[i] / dm[i]
     for i in range(N):
         normal = cell_diag[i, PCELL] - sig[i]
@@ -516,7 +547,6 @@ def dynamic_terms(y, dm, prm, nu, T, u, dv, sig, cell_diag, face_diag, top, f):
             dmf = 0.5 * dm[i]
             above = top[TOP_PH]
         f[NT * i + T_V] = -(above - normal) / dmf - prm[COS]
-    return True
 
 
 # ---------------------------------------- coloured finite-difference Jacobians

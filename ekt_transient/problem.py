@@ -48,18 +48,11 @@ class ColumnProblem:
         self._theta_deg = float(theta_deg)
         kernels.set_inclination(self.prm, theta_deg)
 
-    def column_terms(self, nu, T, u, T_h=math.nan):
-        """Diagnostics of ``kernels.column_terms`` for cell states and a top temperature
-        (NaN: the falling root of the top flux condition): (cell, face, top)."""
-        cell = np.empty((self.N, kernels.NDIAG_CELL))
-        face = np.empty((self.N + 1, kernels.NDIAG_FACE))
-        top = np.empty(kernels.NTOP)
-        kernels.column_terms(nu, T, u, self.dm, self.prm, cell, face, top, T_h)
-        return cell, face, top
-
-    def top_temperature(self, nu, T, u) -> float:
-        """T_h from the top flux condition solved for given cell states (falling root)."""
-        return float(self.column_terms(nu, T, u)[2][kernels.TOP_TH])
+    def top_temperature(self, nu, T) -> float:
+        """T_h from the top flux condition solved for given cell states (the falling root;
+        NaN where there is none): a start for the unknown ln T_h."""
+        T1, T2, lnG1, lnG2, d1, d2 = kernels.top_cells(nu, T, self.dm, self.prm)
+        return float(kernels.top_temperature(T1, T2, lnG1, lnG2, d1, d2, self.prm))
 
     def steady_residual_norm(self, p, T, u, T_h) -> float:
         """Max local relative residual of the steady equations at cell states (p, T, u)

@@ -134,7 +134,7 @@ class SteadyProblem(ColumnProblem):
         nu_h, p_h = kernels.top_state(T0, self.prm)
         p = p_h + self.prm[kernels.COS] * (self.M - self.mc)
         T, u = np.full(self.N, T0), np.zeros(self.N)
-        return pack(p, T, u, self.top_temperature(self.volume_fractions(p, T), T, u))
+        return pack(p, T, u, self.top_temperature(self.volume_fractions(p, T), T))
 
     def volume_fractions(self, p, T):
         """nu per cell from the equation of state."""
