@@ -87,8 +87,8 @@ def newton_iteration_split(case, N, repeat=40):
     from scipy.linalg import solve_banded
 
     from ekt_transient import jacobian, kernels
-    from ekt_transient.banded import solve_band
-    from ekt_transient.stepper import scale_rows, scaled_norms
+    from ekt_transient.banded import BandedLU, solve_band
+    from ekt_transient.stepper import scaled_norms
 
     prob, x = steady_problem_and_state(case, N)
     l, u = prob.bands
@@ -103,12 +103,8 @@ def newton_iteration_split(case, N, repeat=40):
         # as stepper.pseudo_transient: the fused call of the trial state gives the next
         # iteration's Jacobian, so an iteration is one fused call, one solve and the rest
         R_new, scale_new, abi = prob.residual_and_jacobian(x)
-        d = prob.mass(x)
-        abi = -abi
-        abi[u, :] += d / 1.0
         weight = 1.0 / np.maximum(scale_new, 1e-300)
-        scale_rows(abi, (l, u), weight)
-        dx = solve_band(abi, (l, u), R * weight)
+        dx = BandedLU(abi, (l, u), -1.0, prob.mass(x) / 1.0, weight).solve(R * weight)
         dx = prob.limit(x, dx, 1.0)
         scaled_norms(R_new, scale_new, prob.row_groups)
         prob.admissible(x + 1e-12 * dx)

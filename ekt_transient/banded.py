@@ -17,15 +17,16 @@ from ._numba import jit
 
 
 @jit
-def band_factor_into(ab, scale, diag, l, u, lu, piv):
-    """LU factors, with partial pivoting, of diag(diag) + scale A for the band matrix A in
-    ``ab`` (diagonal ordered, shape (l + u + 1, n), A[i, j] = ab[u + i - j, j]), into given
-    arrays ``lu`` (n, 2 l + u + 1) and ``piv`` (n): the Newton matrix  mass - gamma J  of
-    every implicit step is built and factored in one pass, with no temporary matrix and no
-    new factor arrays (the allocations and copies were a third of a factorisation).
-    ``lu`` is stored by columns, A[i, j] at lu[j, l + u + i - j], so that the elimination
-    runs along contiguous memory.  Returns info: 0, or 1 + a column with a zero pivot or a
-    non-finite entry (the factors are then unusable)."""
+def band_factor_into(ab, scale, diag, weight, l, u, lu, piv):
+    """LU factors, with partial pivoting, of diag(weight) (diag(diag) + scale A) for the
+    band matrix A in ``ab`` (diagonal ordered, shape (l + u + 1, n),
+    A[i, j] = ab[u + i - j, j]), into given arrays ``lu`` (n, 2 l + u + 1) and ``piv``
+    (n): the Newton matrix of every implicit step (mass - gamma J, and the row-equilibrated
+    mass / dtau - J of the pseudo-time steps) is built and factored in one pass, with no
+    temporary matrix and no new factor arrays (the allocations and copies were a third of
+    a factorisation).  ``lu`` is stored by columns, A[i, j] at lu[j, l + u + i - j], so
+    that the elimination runs along contiguous memory.  Returns info: 0, or 1 + a column
+    with a zero pivot or a non-finite entry (the factors are then unusable)."""
     n = ab.shape[1]
     kv = l + u
     for j in range(n):
@@ -35,13 +36,13 @@ def band_factor_into(ab, scale, diag, l, u, lu, piv):
     for k in range(l + u + 1):
         for j in range(n):
             a = scale * ab[k, j]
+            if k == u:
+                a += diag[j]
+            if 0 <= j + k - u < n:              # entries outside the matrix: left alone
+                a *= weight[j + k - u]
             if not np.isfinite(a):
                 return j + 1
             lu[j, l + k] = a
-    for j in range(n):
-        lu[j, l + u] += diag[j]
-        if not np.isfinite(lu[j, l + u]):
-            return j + 1
     ju = 0                      # last column touched by the row interchanges so far
     for j in range(n):
         km = min(l, n - 1 - j)
@@ -102,22 +103,27 @@ def band_solve(lu, piv, l, u, b):
 
 class BandedLU:
     """LU factors of a band matrix, for repeated solves with one matrix.  ``ok`` is False
-    when a pivot vanished or was not finite.  The matrix is diag(d) + c A for A in ``ab``
-    (A itself by default); :meth:`refactor` factors another into the same arrays."""
+    when a pivot vanished or was not finite.  The matrix is diag(w) (diag(d) + c A) for A
+    in ``ab`` (A itself by default: w = 1, d = 0, c = 1); :meth:`refactor` factors another
+    into the same arrays."""
 
     def __init__(self, ab: np.ndarray, bands: tuple[int, int], c: float = 1.0,
-                 d: np.ndarray | None = None):
+                 d: np.ndarray | None = None, w: np.ndarray | None = None):
         l, u = bands
         n = ab.shape[1]
         self.bands = bands
         self.lu = np.empty((n, 2 * l + u + 1))
         self.piv = np.empty(n, dtype=np.int64)
-        self.refactor(ab, c, np.zeros(n) if d is None else d)
+        self._ones = np.ones(n)
+        self.refactor(ab, c, np.zeros(n) if d is None else d, w)
 
-    def refactor(self, ab: np.ndarray, c: float, d: np.ndarray) -> bool:
-        """Factor diag(d) + c A (A in ``ab``, of this size and bands) in place."""
+    def refactor(self, ab: np.ndarray, c: float, d: np.ndarray,
+                 w: np.ndarray | None = None) -> bool:
+        """Factor diag(w) (diag(d) + c A) (A in ``ab``, of this size and bands; w = 1 by
+        default) in place."""
+        w = self._ones if w is None else np.ascontiguousarray(w, dtype=np.float64)
         info = band_factor_into(np.ascontiguousarray(ab, dtype=np.float64), float(c),
-                                np.ascontiguousarray(d, dtype=np.float64), self.bands[0],
+                                np.ascontiguousarray(d, dtype=np.float64), w, self.bands[0],
                                 self.bands[1], self.lu, self.piv)
         self.ok = info == 0
         return self.ok

@@ -17,7 +17,7 @@ from typing import Protocol
 import numpy as np
 
 from ._numba import jit
-from .banded import BandedLU, band_solve, solve_band
+from .banded import BandedLU, band_solve
 
 
 class PseudoTimeProblem(Protocol):
@@ -155,17 +155,6 @@ def scaled_norms(R, scale, groups, floor=1e-3):
     return biggest, np.sqrt(total / n)
 
 
-@jit
-def scale_rows(ab, bands, weight):
-    """Multiply row i of the band-stored matrix ``ab`` by weight[i], in place (entry
-    ab[k, j] is in row j + k - u; entries outside the matrix are left alone)."""
-    l, u = bands
-    n = ab.shape[1]
-    for k in range(l + u + 1):
-        for j in range(max(0, u - k), min(n, n + u - k)):
-            ab[k, j] *= weight[j + k - u]
-
-
 def worst_report(problem, R, scale, x):
     scaled = np.abs(R) / np.maximum(scale, 1e-300)
     scaled = np.where(np.isfinite(scaled), scaled, np.inf)
@@ -209,15 +198,13 @@ def pseudo_transient(problem: PseudoTimeProblem, x0, options: ContinuationOption
                 rep)
         ab = problem.jacobian(x, R) if ab_next is None else ab_next
         ab_next = None
-        d = problem.mass(x)
-        ab = -ab
-        ab[u, :] += d / dtau
-        # equilibrate the rows by their scales: in a deep cold bed the energy rows' terms
-        # are ~1e-30 while the same columns (ln T) carry ~1e17 in the x-momentum rows, and
-        # unscaled pivoting would lose the energy equation in round-off
+        # (mass / dtau - J) dx = R, the rows equilibrated by their scales (in the same
+        # pass as the factorisation): in a deep cold bed the energy rows' terms are ~1e-30
+        # while the same columns (ln T) carry ~1e17 in the x-momentum rows, and unscaled
+        # pivoting would lose the energy equation in round-off
         weight = 1.0 / np.maximum(scale, 1e-300)
-        scale_rows(ab, (l, u), weight)
-        dx = solve_band(ab, (l, u), R * weight)
+        lu = BandedLU(ab, (l, u), -1.0, problem.mass(x) / dtau, weight)
+        dx = lu.solve(R * weight) if lu.ok else None
         ok = dx is not None and bool(np.all(np.isfinite(dx)))
         if ok:
             dx = problem.limit(x, dx, options.max_update)

@@ -9,7 +9,6 @@ from ekt_transient import paper_case
 from ekt_transient.banded import BandedLU, solve_band
 from ekt_transient.dynamics import TransientProblem
 from ekt_transient.steady import SteadyProblem
-from ekt_transient.stepper import scale_rows
 
 
 def outside(n, l, u):
@@ -17,6 +16,12 @@ def outside(n, l, u):
     k, j = np.mgrid[0:l + u + 1, 0:n]
     i = j + k - u
     return (i < 0) | (i >= n)
+
+
+def row_index(n, l, u):
+    """The matrix row of every diagonal-ordered storage entry, clipped into 0..n-1."""
+    k, j = np.mgrid[0:l + u + 1, 0:n]
+    return np.clip(j + k - u, 0, n - 1)
 
 
 def random_band(rng, n, l, u):
@@ -89,33 +94,40 @@ def test_newton_matrices_of_the_column_problems(kind):
         p = SteadyProblem.for_case(case, 60)
         x = p.loose_packing()
         R, scale, J = p.residual_and_jacobian(x)
+        l, u = p.bands
+        # as pseudo_transient factors it: the rows weighted in the factorisation
+        x_band = BandedLU(J, p.bands, -1.0, p.mass(x) / 0.1, 1.0 / scale).solve(R / scale)
         ab = -J
-        ab[p.bands[1]] += p.mass(x) / 0.1
-        scale_rows(ab, p.bands, 1.0 / scale)        # as pseudo_transient does
+        ab[u] += p.mass(x) / 0.1
+        ab *= np.where(outside(J.shape[1], l, u), 1.0, 1.0 / scale[row_index(J.shape[1], l, u)])
         b = R / scale
     else:
         p = TransientProblem.for_case(case, 60)
         x = p.loose_packing()
         b, J = p.rhs_and_jacobian(x)
+        l, u = p.bands
+        x_band = BandedLU(J, p.bands, -0.05, p.mass).solve(b)
         ab = -0.05 * J
-        ab[p.bands[1]] += p.mass
-    l, u = p.bands
-    x_band = solve_band(ab, (l, u), b)
+        ab[u] += p.mass
+        assert np.array_equal(x_band, solve_band(ab, (l, u), b))
     x_lapack = solve_banded((l, u), ab, b)
     assert np.allclose(x_band, x_lapack, rtol=1e-9, atol=1e-12 * np.max(np.abs(x_lapack)))
 
 
-def test_row_scaling_and_step_norms_of_the_pseudo_time_stepper():
-    """stepper.scale_rows is the product diag(w) A in band storage; scaled_norms the max
-    local residual and the floored RMS of its docstring (NaN propagates)."""
+def test_row_weights_shift_and_step_norms_of_the_pseudo_time_stepper():
+    """BandedLU(ab, bands, c, d, w) factors diag(w) (diag(d) + c A); scaled_norms gives the
+    max local residual and the floored RMS of its docstring (NaN propagates)."""
     from ekt_transient.stepper import scaled_norms
     rng = np.random.default_rng(5)
     n, l, u = 30, 3, 2
     ab = random_band(rng, n, l, u)
     w = rng.uniform(0.1, 10.0, n)
-    scaled = ab.copy()
-    scale_rows(scaled, (l, u), w)
-    assert np.allclose(dense(scaled, l, u), np.diag(w) @ dense(ab, l, u), rtol=1e-14, atol=0)
+    d = rng.uniform(-2.0, 2.0, n)
+    b = rng.standard_normal(n)
+    x = BandedLU(ab, (l, u), -0.7, d, w).solve(b)
+    matrix = np.diag(w) @ (np.diag(d) - 0.7 * dense(ab, l, u))
+    assert np.allclose(matrix @ x, b, rtol=0, atol=1e-11 * np.max(np.abs(b)))
+    assert not np.allclose(dense(ab, l, u) @ x, b, atol=1e-3)     # the weights did act
     R = rng.standard_normal(n)
     scale = rng.uniform(1e-6, 1.0, n)
     groups = np.arange(n) % 3
