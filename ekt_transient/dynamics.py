@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from . import jacobian, kernels
+from . import closures, jacobian, kernels
 from .case import Case
 from .column import TRANSIENT, Column
 from .io import Profile
@@ -93,9 +93,11 @@ class TransientProblem(ColumnProblem):
         return w
 
     def admissible(self, y):
-        """nu < 0.75, T within (1e-40, 1e6) and a collisional top, nu_h < nu_c
-        (``kernels.transient_admissible``: any finite y)."""
-        return bool(kernels.transient_admissible(y, self.prm))
+        """nu < 0.75, T within (1e-40, 1e6) (``kernels.transient_admissible``: any y) and a
+        collisional top, nu_h < nu_c."""
+        return (bool(kernels.transient_admissible(y))
+                and closures.top_volume_fraction(math.exp(TRANSIENT.view(y, "ln_T_h")[0]))
+                < self.prm[kernels.NUC])
 
     def describe(self, row):
         return TRANSIENT.describe(row, self.N)

@@ -380,13 +380,14 @@ def dynamic_rhs_jacobian(y, dm, mc, M, prm, f, ab):
     if not k.transient_state_in_domain(y):
         f[:] = np.nan
         return False
-    nu, T, u, dv, sig = np.empty(N), np.empty(N), np.empty(N), np.empty(N), np.empty(N)
+    nu, T, u, dv, sig, rate_p = (np.empty(N), np.empty(N), np.empty(N), np.empty(N),
+                                 np.empty(N), np.empty(N))
     cell_diag = np.empty((N, k.NDIAG_CELL))
     face_diag = np.empty((N + 1, k.NDIAG_FACE))
     top = np.empty(k.NTOP)
     k.dynamic_cell_states(y, nu, T, u, dv)
     k.column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, math.exp(y[NT * N]))
-    k.dynamic_rows(dm, prm, nu, T, dv, sig, cell_diag, face_diag, top, f)
+    k.dynamic_rows(dm, prm, nu, T, dv, sig, rate_p, cell_diag, face_diag, top, f)
     # --- df/dy
     dE = np.empty(9 * N)
     dX = np.empty(9 * N)
@@ -408,7 +409,7 @@ def dynamic_rhs_jacobian(y, dm, mc, M, prm, f, ab):
         de = 1.0 / (1.5 * dm[i] * T[i])
         dmf = 0.5 * (dm[i] + dm[i + 1]) if i < N - 1 else 0.5 * dm[i]
         # pressure minus the elastic part minus sigma, and its derivative in ln nu
-        work = cell_diag[i, PCELL] - sig[i] - cl.p_elastic(nu[i], prm[KN], prm[NUC], prm[AEL])
+        work = rate_p[i]
         el = prm[AEL] * prm[KN] * nu[i] if nu[i] >= prm[NUC] else 0.0
         for kk in range(3):
             c = i - 1 + kk

@@ -356,17 +356,16 @@ LN_T_MIN, LN_T_MAX = math.log(1e-40), math.log(1e6)
 
 
 @jit
-def transient_admissible(y, prm):
-    """The state bounds of :data:`LN_NU_MAX` etc. and a collisional top, nu_h < nu_c,
-    tested in logarithms (any y; NaN is not admissible)."""
+def transient_admissible(y):
+    """The state bounds of :data:`LN_NU_MAX` etc., tested in logarithms (any y; NaN is not
+    admissible).  The collisional top, nu_h < nu_c, is the caller's to test (a closure
+    of ln T_h alone: plain Python, see ``_numba`` for why not here)."""
     cells = (y.shape[0] - NT_EXTRA) // NT
     for i in range(cells):
         if not (y[NT * i + T_LNNU] < LN_NU_MAX and LN_T_MIN < y[NT * i + T_LNT] < LN_T_MAX):
             return False
     ln_T_h = y[NT * cells]
-    if not (LN_T_MIN < ln_T_h < LN_T_MAX):
-        return False
-    return top_state(math.exp(ln_T_h), prm)[0] < prm[NUC]
+    return LN_T_MIN < ln_T_h < LN_T_MAX
 
 
 @jit
@@ -491,7 +490,7 @@ def dynamic_rhs(y, dm, mc, M, prm, f):
     top = np.empty(NTOP)
     dynamic_cell_states(y, nu, T, u, dv)
     column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, math.exp(y[NT * N]))
-    dynamic_rows(dm, prm, nu, T, dv, np.empty(N), cell_diag, face_diag, top, f)
+    dynamic_rows(dm, prm, nu, T, dv, np.empty(N), np.empty(N), cell_diag, face_diag, top, f)
     return True
 
 
@@ -521,9 +520,10 @@ def dynamic_cell_states(y, nu, T, u, dv):
 
 
 @subroutine
-def dynamic_rows(dm, prm, nu, T, dv, sig, cell_diag, face_diag, top, f):
+def dynamic_rows(dm, prm, nu, T, dv, sig, rate_p, cell_diag, face_diag, top, f):
     """f of :func:`dynamic_rhs` from the cell states and the terms of
-    :func:`column_terms`; sig receives the viscous normal stresses (the exact Jacobian
+    :func:`column_terms`; sig and rate_p receive the viscous normal stresses and the
+    pressures that work on the fluctuations, p - p_elastic - sigma (the exact Jacobian
     reads them)."""
     N = dm.shape[0]
     f[NT * N] = top[TOP_F]
@@ -533,10 +533,10 @@ def dynamic_rows(dm, prm, nu, T, dv, sig, cell_diag, face_diag, top, f):
         sig[i] = (4.0 / 3.0) * eta_n * nu[i] * dv[i] / dm[i]
     for i in range(N):
         normal = cell_diag[i, PCELL] - sig[i]
-        elastic = cl.p_elastic(nu[i], prm[KN], prm[NUC], prm[AEL])
+        rate_p[i] = normal - cl.p_elastic(nu[i], prm[KN], prm[NUC], prm[AEL])
         f[NT * i + T_LNNU] = -nu[i] * dv[i] / dm[i]
         energy = (-(face_diag[i + 1, QFACE] - face_diag[i, QFACE]) + cell_diag[i, PROD]
-                  - cell_diag[i, GAMMA] - (normal - elastic) * dv[i])
+                  - cell_diag[i, GAMMA] - rate_p[i] * dv[i])
         f[NT * i + T_LNT] = energy / (1.5 * dm[i] * T[i])
         f[NT * i + T_U] = (face_diag[i + 1, SFACE] - face_diag[i, SFACE] + dm[i] * prm[SIN]
                            - cell_diag[i, WALLF]) / dm[i]
