@@ -26,9 +26,11 @@ def band_factor_into(ab, scale, diag, weight, l, u, lu, piv):
     temporary matrix and no new factor arrays (the allocations and copies were a third of
     a factorisation).  ``lu`` is stored by columns, A[i, j] at lu[j, l + u + i - j], so
     that the elimination runs along contiguous memory.  Returns info: 0, or 1 + a column
-    with a zero pivot or a non-finite entry (the factors are then unusable)."""
+    with a zero pivot or a non-finite entry (the factors are then unusable).  An empty
+    ``weight`` means w = 1 (the physical-time steps: no multiply in the copy)."""
     n = ab.shape[1]
     kv = l + u
+    weighted = weight.shape[0] > 0
     for j in range(n):
         for k in range(l):
             lu[j, k] = 0.0                      # the fill-in of the row interchanges
@@ -38,7 +40,7 @@ def band_factor_into(ab, scale, diag, weight, l, u, lu, piv):
             a = scale * ab[k, j]
             if k == u:
                 a += diag[j]
-            if 0 <= j + k - u < n:              # entries outside the matrix: left alone
+            if weighted and 0 <= j + k - u < n:     # entries outside the matrix: left alone
                 a *= weight[j + k - u]
             if not np.isfinite(a):
                 return j + 1
@@ -114,14 +116,14 @@ class BandedLU:
         self.bands = bands
         self.lu = np.empty((n, 2 * l + u + 1))
         self.piv = np.empty(n, dtype=np.int64)
-        self._ones = np.ones(n)
+        self._unweighted = np.empty(0)
         self.refactor(ab, c, np.zeros(n) if d is None else d, w)
 
     def refactor(self, ab: np.ndarray, c: float, d: np.ndarray,
                  w: np.ndarray | None = None) -> bool:
         """Factor diag(w) (diag(d) + c A) (A in ``ab``, of this size and bands; w = 1 by
         default) in place."""
-        w = self._ones if w is None else np.ascontiguousarray(w, dtype=np.float64)
+        w = self._unweighted if w is None else np.ascontiguousarray(w, dtype=np.float64)
         info = band_factor_into(np.ascontiguousarray(ab, dtype=np.float64), float(c),
                                 np.ascontiguousarray(d, dtype=np.float64), w, self.bands[0],
                                 self.bands[1], self.lu, self.piv)

@@ -39,6 +39,7 @@ class TransientProblem(ColumnProblem):
         # 1 for the differential rows, 0 for the algebraic one (the top flux condition)
         self.mass = np.ones(TRANSIENT.size(self.N))
         TRANSIENT.view(self.mass, "ln_T_h")[:] = 0.0
+        self._ln_T_h = TRANSIENT.n * self.N + TRANSIENT.extras.index("ln_T_h")
         self.set_time(0.0)
 
     @classmethod
@@ -96,7 +97,7 @@ class TransientProblem(ColumnProblem):
         """nu < 0.75, T within (1e-40, 1e6) (``kernels.transient_admissible``: any y) and a
         collisional top, nu_h < nu_c."""
         return (bool(kernels.transient_admissible(y))
-                and closures.top_volume_fraction(math.exp(TRANSIENT.view(y, "ln_T_h")[0]))
+                and closures.top_volume_fraction(math.exp(y[self._ln_T_h]))
                 < self.prm[kernels.NUC])
 
     def describe(self, row):
