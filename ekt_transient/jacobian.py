@@ -28,11 +28,11 @@ Numba's compile time (the cold start) grows with the number of branches and arra
 far more than with arithmetic: the kernels use flat work arrays, one loop over a cell's two
 faces, and 0/1 masks instead of conditional expressions where both sides are finite.
 
-The residual and its scale and diagnostics come from ``kernels.evaluate`` (steady), so R
-is bit-identical to it.  ``dynamic_rhs`` does not return its diagnostics, and calling it and
-``column_terms`` both would double the residual's cost, so :func:`dynamic_rhs_jacobian`
-calls ``kernels.column_terms`` and repeats the short assembly of ``kernels.dynamic_rhs``
-expression for expression (tests/test_jacobian.py checks that f is bit-identical).
+The residual, its scale and the diagnostics come from the calls ``kernels.evaluate`` and
+``kernels.dynamic_rhs`` make (cell states, ``column_terms``, rows), repeated here rather
+than calling those entry points (the rule in ``_numba``), so R and f are bit-identical to
+theirs (tests/test_jacobian.py checks it); the Jacobian reads the states and diagnostics
+they leave.
 
 Non-smooth points (kinks) take the one-sided derivative of the branch whose value is taken,
 which is what a finite difference sees away from the kink: L = max(1, f0 |u'| / w) (0 on
