@@ -51,8 +51,11 @@ class ColumnProblem:
     def top_temperature(self, nu, T) -> float:
         """T_h from the top flux condition solved for given cell states (the falling root;
         NaN where there is none): a start for the unknown ln T_h."""
-        T1, T2, lnG1, lnG2, d1, d2 = kernels.top_cells(nu, T, self.dm, self.prm)
-        return float(kernels.top_temperature(T1, T2, lnG1, lnG2, d1, d2, self.prm))
+        # plain Python (see kernels.top_temperature); numpy scalars give inf or NaN where
+        # the compiled code would, silently
+        with np.errstate(all="ignore"):
+            T1, T2, lnG1, lnG2, d1, d2 = kernels.top_cells(nu, T, self.dm, self.prm)
+            return float(kernels.top_temperature(T1, T2, lnG1, lnG2, d1, d2, self.prm))
 
     def steady_residual_norm(self, p, T, u, T_h) -> float:
         """Max local relative residual of the steady equations at cell states (p, T, u)
