@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from . import closures, jacobian, kernels
+from . import jacobian, kernels
 from .case import Case
 from .column import TRANSIENT, Column
 from .io import Profile
@@ -96,9 +96,7 @@ class TransientProblem(ColumnProblem):
     def admissible(self, y):
         """nu < 0.75, T within (1e-40, 1e6) (``kernels.transient_admissible``: any y) and a
         collisional top, nu_h < nu_c."""
-        return (bool(kernels.transient_admissible(y))
-                and closures.top_volume_fraction(math.exp(y[self._ln_T_h]))
-                < self.prm[kernels.NUC])
+        return bool(kernels.transient_admissible(y)) and self.collisional_top(y[self._ln_T_h])
 
     def describe(self, row):
         return TRANSIENT.describe(row, self.N)

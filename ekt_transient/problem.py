@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from . import kernels
+from . import closures, kernels
 from .case import Case, dump_toml
 from .column import STEADY, Column
 from .io import Profile
@@ -47,6 +47,11 @@ class ColumnProblem:
         """Change the slope (slope protocols, continuation): sin, cos, tan in the kernels."""
         self._theta_deg = float(theta_deg)
         kernels.set_inclination(self.prm, theta_deg)
+
+    def collisional_top(self, ln_T_h: float) -> bool:
+        """nu_h < nu_c at the top temperature exp(ln_T_h), by the top condition (3.12): a
+        top at nu_c is where the flowing branch ends (both problems' admissibility)."""
+        return bool(closures.top_volume_fraction(math.exp(ln_T_h)) < self.prm[kernels.NUC])
 
     def top_temperature(self, nu, T) -> float:
         """T_h from the top flux condition solved for given cell states (the falling root;

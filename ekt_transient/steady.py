@@ -112,8 +112,7 @@ class SteadyProblem(ColumnProblem):
         ln_T = STEADY.view(x, "ln_T")
         if not (np.max(ln_T) < kernels.LN_T_MAX and np.min(ln_T) > LN_T_FLOOR):
             return False
-        T_h = float(np.exp(STEADY.view(x, "ln_T_h")[0]))
-        return bool(kernels.top_state(T_h, self.prm)[0] < self.prm[kernels.NUC])
+        return self.collisional_top(float(STEADY.view(x, "ln_T_h")[0]))
 
     def describe(self, row):
         return STEADY.describe(row, self.N)
