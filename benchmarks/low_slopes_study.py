@@ -59,6 +59,34 @@ T_END = 3000.0
 NOT_STEADY = 1e-6
 
 
+# ------------------------------------------------------------------ the earlier top face
+# The top condition this study examined (until issue 21, item 2): the face flux of (2.7),
+# one-sided second order through T_h and the two top cells with the top point's
+# coefficients, set equal to (3.14).  Kept here, in plain Python over the kernels'
+# closures, to show its two roots; the package now uses kernels.top_extrapolation.
+def one_sided_slope(v0, v1, v2, d1, d2):
+    """Derivative at the boundary of the quadratic through (0, v0), (-d1, v1), (-d2, v2)."""
+    return v0 * (1.0 / d1 + 1.0 / d2) - v1 * d2 / (d1 * (d2 - d1)) + v2 * d1 / (d2 * (d2 - d1))
+
+
+def earlier_top_cells(nu, T, dm, prm):
+    N = dm.shape[0]
+    dz1, dz2 = dm[N - 1] / nu[N - 1], dm[N - 2] / nu[N - 2]
+    lnG1 = math.log(cl.G_of(kernels.capped_nu(nu[N - 1], T[N - 1], prm), prm[kernels.NUC]))
+    lnG2 = math.log(cl.G_of(kernels.capped_nu(nu[N - 2], T[N - 2], prm), prm[kernels.NUC]))
+    return T[N - 1], T[N - 2], lnG1, lnG2, 0.5 * dz1, dz1 + 0.5 * dz2
+
+
+def earlier_top_flux_mismatch(lnTh, T1, T2, lnG1, lnG2, d1, d2, prm):
+    T_h = math.exp(lnTh)
+    nu_h, p_h = kernels.top_state(T_h, prm)
+    nu_h = min(nu_h, kernels.capped_nu(nu_h, T_h, prm))
+    lnGh = math.log(cl.G_of(nu_h, prm[kernels.NUC]))
+    Q = (-kernels.conductivity(nu_h, T_h, prm) * one_sided_slope(T_h, T1, T2, d1, d2)
+         - kernels.nu_flux_coefficient(nu_h, T_h, prm) * one_sided_slope(lnGh, lnG1, lnG2, d1, d2))
+    return Q - cl.top_energy_flux(p_h, T_h, prm[kernels.TAN])
+
+
 # ------------------------------------------------------------------ diagnostics
 def state_of(profile, problem: SteadyProblem):
     """The steady state vector of a profile of the same N (cell values are the profile's
@@ -67,17 +95,17 @@ def state_of(profile, problem: SteadyProblem):
 
 
 def top_face_split(problem: SteadyProblem, nu, T, T_h):
-    """The conducted flux at the top face, as ``kernels.top_flux_mismatch`` computes it,
+    """The conducted flux at the top face, as the earlier top condition computed it,
     split into its T' part -kappa_h dT/dz and its nu' part -K_h d(ln G)/dz (the
     coefficients at the top point (nu_h, T_h), the slopes one-sided through the two top
     cells), with the half height d1 of the top cell."""
     prm = problem.prm
-    T1, T2, lnG1, lnG2, d1, d2 = kernels.top_cells(nu, T, problem.dm, prm)
+    T1, T2, lnG1, lnG2, d1, d2 = earlier_top_cells(nu, T, problem.dm, prm)
     nu_h, _ = kernels.top_state(T_h, prm)
     nu_h = min(nu_h, kernels.capped_nu(nu_h, T_h, prm))
     lnGh = math.log(cl.G_of(nu_h, prm[kernels.NUC]))
-    dT = kernels.one_sided_slope(T_h, T1, T2, d1, d2)
-    dlnG = kernels.one_sided_slope(lnGh, lnG1, lnG2, d1, d2)
+    dT = one_sided_slope(T_h, T1, T2, d1, d2)
+    dlnG = one_sided_slope(lnGh, lnG1, lnG2, d1, d2)
     kappa = kernels.conductivity(nu_h, T_h, prm)
     K = kernels.nu_flux_coefficient(nu_h, T_h, prm)
     return dict(q_T=-kappa * dT, q_nu=-K * dlnG, kappa_h=kappa, K_h=K, d1=d1,
@@ -211,15 +239,15 @@ def paper_problem(theta: float, N: int) -> SteadyProblem:
 
 def top_roots(family: str, theta: float, N: int) -> dict:
     """The roots in T_h of the top flux condition for the final state's two top cells
-    held fixed (``kernels.top_flux_mismatch`` scanned in ln T_h), with the state's T_h and
+    held fixed (``earlier_top_flux_mismatch`` scanned in ln T_h), with the state's T_h and
     the lowest admissible T_h = 2^1/2 / (36 nu_c) (nu_h < nu_c by (3.12))."""
     prof = profile_of(family, theta, N)
     problem = paper_problem(theta, N)
     prm = problem.prm
-    T1, T2, lnG1, lnG2, d1, d2 = kernels.top_cells(prof.nu[1:-1], prof.T[1:-1], problem.dm, prm)
+    T1, T2, lnG1, lnG2, d1, d2 = earlier_top_cells(prof.nu[1:-1], prof.T[1:-1], problem.dm, prm)
     ls = np.linspace(math.log(T1) - 8.0, math.log(T1) + 14.0, 4001)
     with np.errstate(all="ignore"):
-        F = np.array([kernels.top_flux_mismatch(a, T1, T2, lnG1, lnG2, d1, d2, prm) for a in ls])
+        F = np.array([earlier_top_flux_mismatch(a, T1, T2, lnG1, lnG2, d1, d2, prm) for a in ls])
     ok = np.isfinite(F[:-1]) & np.isfinite(F[1:]) & (np.sign(F[:-1]) != np.sign(F[1:]))
     roots = [float(math.exp(0.5 * (a + b))) for a, b in zip(ls[:-1][ok], ls[1:][ok])]
     return dict(T_h=float(prof.T[-1]), T_top_cell=float(T1), roots=roots,

@@ -196,9 +196,14 @@ class TwoRegionBVP:
         base, bed_top = ya[:NV], yb[:NV]
         coll_bottom, top = ya[NV:], yb[NV:]
         T_h = math.exp(top[LNT])
-        p_h = self.p_coll(top)
+        if self.case.model.top == "paper":
+            p_h = self.p_coll(top)
+            top_row = 3.0 * T_h - math.sqrt(2.0) / (12.0 * top[NU])            # (3.12)
+        else:                                   # the fixed load (docs/model.md 10.3)
+            p_h = self.case.model.top_load
+            top_row = (self.p_coll(top) - p_h) / p_h
         res = self.base_conditions(base) + [
-            3.0 * T_h - math.sqrt(2.0) / (12.0 * top[NU]),                   # (3.12)
+            top_row,
             top[S] - p_h * math.tan(th),                                       # (3.13)
             top[QT] * T_h + p_h * math.sqrt(T_h) * math.tan(th) ** 2,          # (3.14)
             top[MASS] - self.case.M,                                           # (3.15)

@@ -117,6 +117,9 @@ class Numerics:
 #: the wall-friction laws of Appendix A and the base conditions (docs/model.md, "Model options")
 WALL_FRICTION_LAWS = ("louge", "jenkins1992", "constant")
 BASE_CONDITIONS = ("adiabatic", "bumpy")
+TOP_CONDITIONS = ("paper", "fixed_load")
+#: the load of a dilute ballistic layer, the limit of (3.12) with p = nu T: 2^1/2 / 36
+DILUTE_TOP_LOAD = math.sqrt(2.0) / 36.0
 
 
 @dataclass(frozen=True)
@@ -131,6 +134,10 @@ class Model:
     wall_friction_coefficient: float = _spec(0.5, 0.0, None, doc="mu_w of the constant law",
                                              why="without sidewall friction this model has"
                                                  " no steady flow")
+    top: str = _choice("paper", TOP_CONDITIONS, doc="top condition")
+    top_load: float = _spec(DILUTE_TOP_LOAD, 0.0, None,
+                            doc="p_h of the fixed-load top, units rho_p g d",
+                            why="a top without load has nu_h = 0, where the closures end")
     base: str = _choice("adiabatic", BASE_CONDITIONS, doc="base condition")
     base_bumpiness: float = _spec(0.5, 0.0, 1.0, hi_closed=True,
                                   doc="sin(theta_w) = (d_w + s) / (d_w + d) of the bumpy base")
@@ -138,9 +145,10 @@ class Model:
                                     doc="e_w, grain-base restitution of the bumpy base")
 
     #: the options (the other fields are parameters of their choices)
-    OPTIONS = ("wall_friction", "base")
+    OPTIONS = ("wall_friction", "top", "base")
     #: the parameters of each option's choices: (option, choice) -> parameter names
     PARAMETERS = {("wall_friction", "constant"): ("wall_friction_coefficient",),
+                  ("top", "fixed_load"): ("top_load",),
                   ("base", "bumpy"): ("base_bumpiness", "base_restitution")}
 
     def table(self) -> dict:

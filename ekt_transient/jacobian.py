@@ -81,6 +81,7 @@ from .kernels import (
     TAN,
     TOP_PH,
     TOP_TH,
+    TOPC,
     WALL,
     WORK,
     E,
@@ -219,52 +220,28 @@ def terms_jacobian(nu, T, u, dm, prm, cell_diag, face_diag, top, dE, dX, dP, dEt
             fQ[j + 1] += -live * K_T * dlnG / dzc * 0.5 * T_face - Hk * sign * T[c] / dzc
             fQ[6 * f + 1] += capped * q_nu * dnus
             fQ[6 * f + 4] += capped * q_nu * dnus
-    # top: T_h from F(ln T_h; T1, T2, lnG1, lnG2, d1, d2) = 0 (physical time) or given
+    # top: F = ln T_h - ln T1 - (ln T1 - ln T2) r, r = dz1 / (dz1 + dz2)
+    # (kernels.top_extrapolation), dz = dm / nu
     T_h = top[TOP_TH]
     p_h = top[TOP_PH]
     tan = prm[TAN]
-    d1, d2 = 0.5 * dz[N - 1], dz[N - 1] + 0.5 * dz[N - 2]
     nu_h = cl.top_volume_fraction(T_h)
     trh = cl.transport_derivatives(nu_h, T_h, e, kn, nu_c, a_el)
-    nus = cl.singular_volume_fraction(T_h, kn, nu_c, c_s)
-    nuk = min(nu_h, nus)
-    m = np.float64(nu_h <= nus)
-    dnuk = -m * nu_h / T_h + (1.0 - m) * cl.singular_volume_fraction_T(nus, T_h, kn, nu_c, c_s)
-    trk = cl.transport_derivatives(nuk, T_h, e, kn, nu_c, a_el)
-    K, K_nu, K_T = cl.nu_flux_coefficient_derivatives(nuk, T_h, e, kn, nu_c)
-    lnGh = math.log(cl.G_of(nuk, nu_c))
-    lnG1 = math.log(cl.G_of(min(nu[N - 1], nus_c[N - 1]), nu_c))
-    lnG2 = math.log(cl.G_of(min(nu[N - 2], nus_c[N - 2]), nu_c))
-    T1, T2 = T[N - 1], T[N - 2]
-    slope_T = k.one_sided_slope(T_h, T1, T2, d1, d2)
-    slope_G = k.one_sided_slope(lnGh, lnG1, lnG2, d1, d2)
-    kh = trk[6]
     w_h = math.sqrt(T_h)
-    c0 = 1.0 / d1 + 1.0 / d2
-    dQ_dT = (-(trk[7] * dnuk + trk[8]) * slope_T - kh * c0 - (K_nu * dnuk + K_T) * slope_G
-             - K * c0 * cl.G_nu(nuk, nu_c) / cl.G_of(nuk, nu_c) * dnuk)
-    dph_dT = -trh[1] * nu_h / T_h + trh[2]
+    dph_dT = (-trh[1] * nu_h / T_h + trh[2]) * np.float64(prm[TOPC] == 0.0)   # fixed load: 0
     dQh_dT = -tan * tan * (dph_dT * w_h + 0.5 * p_h / w_h)
-    F_lnTh = T_h * (dQ_dT - dQh_dT)
-    # partials of one_sided_slope(v0, v1, v2, d1, d2) in d1 and d2, for T and ln G
-    g = d2 - d1
-    F_d1 = -(kh * (-T_h / d1 ** 2 + T1 * d2 * (d2 - 2.0 * d1) / (d1 * g) ** 2 + T2 / g ** 2)
-             + K * (-lnGh / d1 ** 2 + lnG1 * d2 * (d2 - 2.0 * d1) / (d1 * g) ** 2 + lnG2 / g ** 2))
-    F_d2 = -(kh * (-T_h / d2 ** 2 + T1 / g ** 2 - T2 * d1 * (2.0 * d2 - d1) / (d2 * g) ** 2)
-             + K * (-lnGh / d2 ** 2 + lnG1 / g ** 2 - lnG2 * d1 * (2.0 * d2 - d1) / (d2 * g) ** 2))
+    a_dz, b_dz = dz[N - 1], dz[N - 2]
+    r = a_dz / (a_dz + b_dz)
+    rr = (math.log(T[N - 1]) - math.log(T[N - 2])) * a_dz * b_dz / (a_dz + b_dz) ** 2
+    dtop[4] = -rr                     # cell N-2: ln nu, ln T
+    dtop[5] = r
+    dtop[6] = rr                      # cell N-1
+    dtop[7] = -(1.0 + r)
     s_h = face_diag[N, SFACE]
     gu[N] = s_h / eta[N - 1]
-    for s in range(2):                # cells N-2 (s = 0, slope weight c2) and N-1 (c1)
+    for s in range(2):                # cells N-2 (s = 0) and N-1
         c = N - 2 + s
         sf = np.float64(s)
-        cw = d1 / (d2 * g) + sf * (-d2 / (d1 * g) - d1 / (d2 * g))
-        nuc = min(nu[c], nus_c[c])
-        r = cl.G_nu(nuc, nu_c) / cl.G_of(nuc, nu_c)
-        um = np.float64(nu[c] <= nus_c[c])
-        # F with respect to q_v of cell c: through T_c, ln G_c (capped at nu_s(T_c)), d1, d2
-        dtop[4 + 2 * s] = (-um * K * cw * r * nu[c]
-                           - ((1.0 - sf) * F_d2 * 0.5 + sf * (0.5 * F_d1 + F_d2)) * dz[c])
-        dtop[5 + 2 * s] = -kh * cw * T[c] - (1.0 - um) * K * cw * r * T[c] * dnus_c[c]
         for v in range(2):
             # the top face: s_h and Q_h depend on T_h alone, the shear rate s_h / eta_{N-1}
             fG[6 * N + 3 * s + v] = -sf * s_h * dEta[3 * c + v] / eta[N - 1] ** 2
@@ -335,7 +312,7 @@ def terms_jacobian(nu, T, u, dm, prm, cell_diag, face_diag, top, dE, dX, dP, dEt
             dX[9 * i + o] = loc[27 + o] - own * loc[39 + v]
     # ln T_h: Q_h, s_h (and grad_u at the top through it) in the top cell's rows, p_h
     dtop[2] = T_h * dph_dT
-    dtop[3] = F_lnTh
+    dtop[3] = 1.0
     dtop[1] = tan * dtop[2]
     dtop[0] = -T_h * dQh_dT - dz[N - 1] * phi * g_du * 0.5 * dtop[1] / eta[N - 1]
 

@@ -26,14 +26,15 @@ import numpy as np
 
 from . import closures as cl
 from ._numba import jit, subroutine
-from .case import BASE_CONDITIONS, WALL_FRICTION_LAWS, Model
+from .case import BASE_CONDITIONS, TOP_CONDITIONS, WALL_FRICTION_LAWS, Model
 from .column import STEADY, TRANSIENT
 
 # the kernel parameter vector: one record of names; the index constants below follow it
 PARAM_NAMES = ("e", "eps", "kn", "nu_c", "a_el", "mu", "C", "W", "sin", "cos", "c_s", "tan",
-               "eta_n_max", "wall_law", "k_j", "mu_wc", "base", "base_slip", "base_diss")
+               "eta_n_max", "wall_law", "k_j", "mu_wc", "base", "base_slip", "base_diss",
+               "top", "top_load")
 (E, EPS, KN, NUC, AEL, MU, CW, WALL, SIN, COS, CS, TAN, ETA_N_MAX, WLAW, KJ, MUWC, BASE, BSLIP,
- BDISS) = range(len(PARAM_NAMES))
+ BDISS, TOPC, PTOP) = range(len(PARAM_NAMES))
 NPARAM = len(PARAM_NAMES)
 # diagnostics per cell, per face and of the top, filled by column_terms
 CELL_DIAGNOSTICS = ("dz", "p", "gamma", "production", "phi", "wall_force", "nu", "eta")
@@ -42,7 +43,7 @@ NDIAG_CELL = len(CELL_DIAGNOSTICS)
 FACE_DIAGNOSTICS = ("s", "Q", "work")
 SFACE, QFACE, WORK = range(len(FACE_DIAGNOSTICS))
 NDIAG_FACE = len(FACE_DIAGNOSTICS)
-TOP_DIAGNOSTICS = ("T_h", "nu_h", "p_h", "u_h", "flux_mismatch", "flux_scale")
+TOP_DIAGNOSTICS = ("T_h", "nu_h", "p_h", "u_h", "top_mismatch", "top_scale")
 TOP_TH, TOP_NUH, TOP_PH, TOP_UH, TOP_F, TOP_FSCALE = range(len(TOP_DIAGNOSTICS))
 NTOP = len(TOP_DIAGNOSTICS)
 # state layouts (column.STEADY, column.TRANSIENT) as compile-time constants
@@ -67,6 +68,8 @@ def make_params(material, theta: float, W: float, eta_n_max: float = 1e300,
     prm[KJ] = cl.jenkins_wall_slope(material.restitution_normal, material.restitution_tangential)
     prm[MUWC] = model.wall_friction_coefficient
     prm[BASE] = BASE_CONDITIONS.index(model.base)
+    prm[TOPC] = TOP_CONDITIONS.index(model.top)
+    prm[PTOP] = model.top_load
     prm[BSLIP], prm[BDISS] = cl.bumpy_base_coefficients(model.base_bumpiness,
                                                         model.base_restitution)
     prm[E] = material.restitution_normal
@@ -144,84 +147,27 @@ def bumpy_base(u0, eta0, h0, N_b, w0, prm):
 
 @subroutine
 def top_state(T_h, prm):
-    """Top of the collisional layer: nu_h from (3.12) and p_h from (2.1)."""
-    nu_h = cl.top_volume_fraction(T_h)
-    return nu_h, cell_pressure(nu_h, T_h, prm)
+    """Top of the collisional layer: nu_h from (3.12) and p_h from (2.1) (the paper's
+    top), or p_h the fixed load and nu_h from (2.1) at (p_h, T_h) (``top = "fixed_load"``)."""
+    if prm[TOPC] == 0.0:
+        nu_h = cl.top_volume_fraction(T_h)
+        return nu_h, cell_pressure(nu_h, T_h, prm)
+    return nu_of_pressure(prm[PTOP], T_h, prm), prm[PTOP]
 
 
 @subroutine
-def one_sided_slope(v0, v1, v2, d1, d2):
-    """Derivative at the boundary of the quadratic through (0, v0), (-d1, v1), (-d2, v2)."""
-    return v0 * (1.0 / d1 + 1.0 / d2) - v1 * d2 / (d1 * (d2 - d1)) + v2 * d1 / (d2 * (d2 - d1))
+def top_extrapolation(lnT1, lnT2, dz1, dz2):
+    """ln T at the top z = h, extrapolated linearly in ln T through the centres of the two
+    top cells (thicknesses dz1 of the top cell, dz2 of the one below, so at depths dz1/2
+    and dz1 + dz2/2): second order for a smooth T, positive by construction.
 
-
-@subroutine
-def top_flux_mismatch(lnTh, T1, T2, lnG1, lnG2, d1, d2, prm):
-    """Q at the top face from the constitutive law (2.7), second-order one-sided in the
-    two top cells, minus the flux Q_h(T_h) of (3.14)."""
-    T_h = math.exp(lnTh)
-    nu_h, p_h = top_state(T_h, prm)
-    nu_h = min(nu_h, capped_nu(nu_h, T_h, prm))
-    lnGh = math.log(cl.G_of(nu_h, prm[NUC]))
-    dT = one_sided_slope(T_h, T1, T2, d1, d2)
-    dlnG = one_sided_slope(lnGh, lnG1, lnG2, d1, d2)
-    Q = -conductivity(nu_h, T_h, prm) * dT - nu_flux_coefficient(nu_h, T_h, prm) * dlnG
-    return Q - cl.top_energy_flux(p_h, T_h, prm[TAN])
-
-
-@subroutine
-def top_temperature(T1, T2, lnG1, lnG2, d1, d2, prm):
-    """Solve the top flux condition for T_h: bracket in ln T_h around the top cell, then
-    secant-bisection (Illinois).  The conducted flux grows like T_h^3/2 and the fed flux
-    (3.14) like T_h^1/2, so a root exists above the cell temperature.
-
-    Only Python calls it (a start for the unknown ln T_h, ``problem.top_temperature``),
-    as plain Python: a few dozen evaluations of the two top cells' closures (~1 ms), the
-    same bits as compiled (``tests/test_closures.py``), and ~1 s less of a cold start
-    than a compiled entry point for it."""
-    a = math.log(T1) - 1.0
-    fa = top_flux_mismatch(a, T1, T2, lnG1, lnG2, d1, d2, prm)
-    step = 1.0
-    while fa < 0.0 and step < 64.0 and a > -LN_LIMIT:
-        # (T_h stays a positive normal number: nu_h = 2^1/2 / (36 T_h) divides by it)
-        a = max(a - step, -LN_LIMIT)
-        step *= 2.0
-        fa = top_flux_mismatch(a, T1, T2, lnG1, lnG2, d1, d2, prm)
-    b = math.log(T1) + 0.5
-    fb = top_flux_mismatch(b, T1, T2, lnG1, lnG2, d1, d2, prm)
-    step = 1.0
-    while fb > 0.0 and step < 64.0:
-        b += step
-        step *= 2.0
-        fb = top_flux_mismatch(b, T1, T2, lnG1, lnG2, d1, d2, prm)
-    if fa * fb > 0.0:
-        return math.nan     # no root: the top condition fails, and so does the residual
-    return math.exp(illinois(a, fa, b, fb, T1, T2, lnG1, lnG2, d1, d2, prm))
-
-
-@subroutine
-def illinois(a, fa, b, fb, T1, T2, lnG1, lnG2, d1, d2, prm):
-    """Root in ln T_h of top_flux_mismatch on a bracket [a, b] (fa fb <= 0)."""
-    side = 0
-    c = 0.5 * (a + b)
-    for _ in range(300):
-        c = (a * fb - b * fa) / (fb - fa) if fb != fa else 0.5 * (a + b)
-        fc = top_flux_mismatch(c, T1, T2, lnG1, lnG2, d1, d2, prm)
-        if fc == 0.0:
-            return c
-        if (fc > 0.0) == (fa > 0.0):
-            a, fa = c, fc
-            if side == -1:
-                fb *= 0.5
-            side = -1
-        else:
-            b, fb = c, fc
-            if side == 1:
-                fa *= 0.5
-            side = 1
-        if abs(b - a) < 1e-14 * (1.0 + abs(c)):
-            break
-    return 0.5 * (a + b)
+    The top condition of both problems.  T is continuous at h as in the BVP, and the
+    energy flux through the top face is (3.14) at this T_h: a Neumann condition.  The
+    earlier condition (the face flux of the constitutive law (2.7), one-sided through
+    T_h and the two top cells, set equal to (3.14)) had a second, grid-independent root
+    with T_h ~ 2000 T_N, on which physical time settled below theta_stop: an artefact of
+    the discretisation (docs/low_slopes.md, sections 5 and 11)."""
+    return lnT1 + (lnT1 - lnT2) * (dz1 / (dz1 + dz2))
 
 
 @subroutine
@@ -230,15 +176,12 @@ def harmonic(a, b):
 
 
 @subroutine
-def top_cells(nu, T, dm, prm):
-    """What the top flux condition reads of the two top cells N-1, N-2: T1, T2, ln G1,
-    ln G2 (G at the capped nu) and the depths d1, d2 of their centres below the top."""
+def top_cells(nu, T, dm):
+    """What the top condition reads of the two top cells N-1, N-2: ln T and the
+    thickness dz of each."""
     N = dm.shape[0]
-    dz1, dz2 = dm[N - 1] / nu[N - 1], dm[N - 2] / nu[N - 2]
-    T1, T2 = T[N - 1], T[N - 2]
-    lnG1 = math.log(cl.G_of(capped_nu(nu[N - 1], T1, prm), prm[NUC]))
-    lnG2 = math.log(cl.G_of(capped_nu(nu[N - 2], T2, prm), prm[NUC]))
-    return T1, T2, lnG1, lnG2, 0.5 * dz1, dz1 + 0.5 * dz2
+    return (math.log(T[N - 1]), math.log(T[N - 2]), dm[N - 1] / nu[N - 1],
+            dm[N - 2] / nu[N - 2])
 
 
 @subroutine
@@ -270,10 +213,9 @@ def column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, T_h):
         kT[i] = conductivity(nu[i], T[i], prm)
         cell_diag[i, PCELL] = cell_pressure(nu[i], T[i], prm)
 
-    # top state: the mismatch of the flux condition (3.14), with Q at the top face from
-    # the constitutive law, one-sided second order through the two top cells
-    T1, T2, lnG1, lnG2, d1, d2 = top_cells(nu, T, dm, prm)
-    top[TOP_F] = top_flux_mismatch(math.log(T_h), T1, T2, lnG1, lnG2, d1, d2, prm)
+    # top state: T continuous at h (top_extrapolation); the face carries (3.14)
+    lnT1, lnT2, dz1, dz2 = top_cells(nu, T, dm)
+    top[TOP_F] = math.log(T_h) - top_extrapolation(lnT1, lnT2, dz1, dz2)
     nu_h, p_h = top_state(T_h, prm)
     s_h = p_h * prm[TAN]
     Q_h = cl.top_energy_flux(p_h, T_h, prm[TAN])
@@ -281,7 +223,7 @@ def column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, T_h):
     top[TOP_NUH] = nu_h
     top[TOP_PH] = p_h
     top[TOP_UH] = u[N - 1] + s_h * 0.5 * dz[N - 1] / eta[N - 1]
-    top[TOP_FSCALE] = 2.0 * abs(Q_h) + abs(top[TOP_F])
+    top[TOP_FSCALE] = 1.0                      # F is a difference of ln T
 
     # faces: f = 0 base, f = N top; face f lies between cells f-1 and f
     grad_u = np.empty(N + 1)

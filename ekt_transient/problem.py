@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from . import closures, kernels
+from . import kernels
 from .case import Case, dump_toml
 from .column import STEADY, Column
 from .io import Profile
@@ -49,18 +49,18 @@ class ColumnProblem:
         kernels.set_inclination(self.prm, theta_deg)
 
     def collisional_top(self, ln_T_h: float) -> bool:
-        """nu_h < nu_c at the top temperature exp(ln_T_h), by the top condition (3.12): a
-        top at nu_c is where the flowing branch ends (both problems' admissibility)."""
-        return bool(closures.top_volume_fraction(math.exp(ln_T_h)) < self.prm[kernels.NUC])
+        """nu_h < nu_c at the top temperature exp(ln_T_h), by the top condition ((3.12),
+        or the pressure law at the fixed load): a top at nu_c is where the flowing branch
+        ends (both problems' admissibility)."""
+        nu_h, _ = kernels.top_state(math.exp(ln_T_h), self.prm)
+        return bool(nu_h < self.prm[kernels.NUC])
 
     def top_temperature(self, nu, T) -> float:
-        """T_h from the top flux condition solved for given cell states (the falling root;
-        NaN where there is none): a start for the unknown ln T_h."""
-        # plain Python (see kernels.top_temperature); numpy scalars give inf or NaN where
-        # the compiled code would, silently
+        """T_h of the top condition for given cell states (``kernels.top_extrapolation``):
+        the value the unknown ln T_h takes at any converged state."""
         with np.errstate(all="ignore"):
-            T1, T2, lnG1, lnG2, d1, d2 = kernels.top_cells(nu, T, self.dm, self.prm)
-            return float(kernels.top_temperature(T1, T2, lnG1, lnG2, d1, d2, self.prm))
+            lnT1, lnT2, dz1, dz2 = kernels.top_cells(nu, T, self.dm)
+            return float(math.exp(kernels.top_extrapolation(lnT1, lnT2, dz1, dz2)))
 
     def steady_residual_norm(self, p, T, u, T_h) -> float:
         """Max local relative residual of the steady equations at cell states (p, T, u)

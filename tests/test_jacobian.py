@@ -317,9 +317,12 @@ OPTIONS = {"wall_friction = jenkins1992": {"model.wall_friction": "jenkins1992"}
            "base = bumpy": {"model.base": "bumpy"},
            "base = bumpy, the bumpiest": {"model.base": "bumpy", "model.base_bumpiness": 1.0,
                                           "model.base_restitution": 0.6},
-           "base = bumpy, no bed": {"model.base": "bumpy"}}
-# the cases: (25, 30 deg, 30) over a bed; a shallow steep flow that reaches the base
-OPTION_CASES = {"base = bumpy, no bed": (10, 40, 30)}
+           "base = bumpy, no bed": {"model.base": "bumpy"},
+           "top = fixed_load": {"model.top": "fixed_load"},
+           "top = fixed_load, low slope": {"model.top": "fixed_load", "model.top_load": 0.03}}
+# the cases: (25, 30 deg, 30) over a bed; a shallow steep flow that reaches the base; a
+# dense top at a low slope
+OPTION_CASES = {"base = bumpy, no bed": (10, 40, 30), "top = fixed_load, low slope": (25, 24, 30)}
 
 
 @pytest.fixture(scope="module")
@@ -345,7 +348,7 @@ def option_states():
 @pytest.mark.parametrize("label", list(OPTIONS))
 def test_every_model_option_has_the_exact_jacobian(label, option_states):
     prob, x, xp, tp, y = option_states[label]
-    assert prob.prm[kernels.WLAW] != 0 or prob.prm[kernels.BASE] != 0   # the option is on
+    assert prob.prm[kernels.WLAW] != 0 or prob.prm[kernels.BASE] != 0 or prob.prm[kernels.TOPC] != 0  # on
     nu = prob.diagnostics(x)[2][:, kernels.NUCELL]
     assert (nu[0] < prob.prm[kernels.NUC]) == label.endswith("no bed")    # the base's regime
     for state in (x, xp):
