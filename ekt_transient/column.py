@@ -81,12 +81,12 @@ class Layout:
 #: steady problem: ln p, ln T, u per cell (nu from the equation of state)
 STEADY = Layout(fields=("ln_p", "ln_T", "u"),
                 equations=("z-momentum (hydrostatic)", "fluctuation energy", "x-momentum"),
-                extras=("ln_T_h",), extra_equations=("top flux condition (3.14)",))
+                extras=("ln_T_h",), extra_equations=("top condition (T continuous at h)",))
 #: physical time: ln nu, ln T, u per cell and the vertical velocity v at its upper face;
-#: ln T_h with the top flux condition as an algebraic equation (a DAE of index 1)
+#: ln T_h with the top condition as an algebraic equation (a DAE of index 1)
 TRANSIENT = Layout(fields=("ln_nu", "ln_T", "u", "v"),
                    equations=("mass", "fluctuation energy", "x-momentum", "z-momentum"),
-                   extras=("ln_T_h",), extra_equations=("top flux condition (3.14)",))
+                   extras=("ln_T_h",), extra_equations=("top condition (T continuous at h)",))
 
 
 @dataclass(frozen=True)

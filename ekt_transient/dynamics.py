@@ -2,7 +2,7 @@
 
 Unknowns per cell (layout ``column.TRANSIENT``): ln nu, ln T, u and the vertical velocity
 v at the cell's upper face (v = 0 at the impermeable base); then ln T_h, whose equation,
-the top flux condition (3.14), is algebraic: the system is a DAE of index 1 (BDF2 treats
+the top condition (T continuous at h), is algebraic: the system is a DAE of index 1 (BDF2 treats
 rows of zero ``mass``).  Mass is conserved exactly: cells keep their mass and z follows
 from dz = dm / nu.
 """
@@ -36,7 +36,7 @@ class TransientProblem(ColumnProblem):
 
     def __init__(self, case: Case, column: Column):
         super().__init__(case, column, eta_n_max=case.numerics.normal_viscosity_max)
-        # 1 for the differential rows, 0 for the algebraic one (the top flux condition)
+        # 1 for the differential rows, 0 for the algebraic one (the top condition)
         self.mass = np.ones(TRANSIENT.size(self.N))
         TRANSIENT.view(self.mass, "ln_T_h")[:] = 0.0
         self._ln_T_h = TRANSIENT.n * self.N + TRANSIENT.extras.index("ln_T_h")
@@ -124,8 +124,8 @@ class TransientProblem(ColumnProblem):
         return cell, face, top
 
     def with_top_root(self, **cells):
-        """A state vector from cell values, T_h the falling root of the top flux condition
-        for them (the cell temperature of the top cell where there is none)."""
+        """A state vector from cell values, T_h from them by the top condition (the
+        temperature of the top cell where that is not finite)."""
         y = TRANSIENT.pack(self.N, ln_T_h=0.0, **cells)
         nu, T, _, _ = self.cell_states(y)
         T_h = self.top_temperature(nu, T)

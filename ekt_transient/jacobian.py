@@ -21,7 +21,7 @@ to the unknowns of the problem (``column.STEADY``: nu from the equation of state
   the root; here every implicit piece is differentiated by the implicit function theorem
   at its solution: dnu/dln p = p / P_nu and dnu/dln T = -T P_T / P_nu (on the branch of the
   state, the bed branch being linear) and dnu_s/dT = -G_s / (2 T G_nu(nu_s)).  ln T_h is
-  an unknown of both layouts (``extras``) with the top flux condition F as its equation, so
+  an unknown of both layouts (``extras``) with the top condition F as its equation, so
   F_q and F_lnTh are a row of the Jacobian, not an implicit derivative.
 
 Numba's compile time (the cold start) grows with the number of branches and array stores
@@ -131,7 +131,7 @@ def terms_jacobian(nu, T, u, dm, prm, cell_diag, face_diag, top, dE, dX, dP, dEt
     viscosity with respect to q_v of cell i (v = 2, u: 0).
 
     The top temperature is an unknown of its own (ln T_h in the ``extras`` of both layouts,
-    the top flux condition F its equation).  dtop: dE_{N-1}, dX_{N-1}, p_h and F with
+    the top condition F its equation).  dtop: dE_{N-1}, dX_{N-1}, p_h and F with
     respect to ln T_h, then F with respect to (ln nu, ln T) of cells N-2, N-1
     (dtop[4 + 2 s + v]).
 
@@ -347,7 +347,7 @@ def steady_residual_jacobian(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, 
     for c in range(N):
         a[c] = P[c] / dP[3 * c]
         b[c] = -dP[3 * c + 1] / dP[3 * c]
-    jh = NS * N                         # ln T_h and the top flux condition
+    jh = NS * N                         # ln T_h and the top condition
     for i in range(N):
         r_z = NS * i + S_LNP
         ab[ku, r_z] = P[i] * (2.0 * np.float64(i == N - 1) - 1.0)
@@ -366,7 +366,7 @@ def steady_residual_jacobian(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, 
                                                      + dE[j + 2] * np.float64(v == 2))
                 ab[ku + NS * i + S_U - jc, jc] += (dX[j] * m0 + dX[j + 1] * np.float64(v == 1)
                                                    + dX[j + 2] * np.float64(v == 2))
-    # the top flux condition in cells N-2, N-1
+    # the top condition in cells N-2, N-1
     for s in range(2):
         c = N - 2 + s
         for v in range(2):
@@ -456,7 +456,7 @@ def dynamic_rhs_jacobian(y, dm, mc, M, prm, f, ab):
                 ab[ku + r_e - jv, jv] += sgn * (work - dv[i] * csig[i]) * de
         ab[ku, r_n] += f[r_n]
     # ln T_h (after the cells): Q_h and s_h in the top cell's energy and x-momentum rows,
-    # the top load p_h in its z-momentum row; the top flux condition in (ln nu, ln T) of
+    # the top load p_h in its z-momentum row; the top condition in (ln nu, ln T) of
     # the two top cells and in ln T_h
     jh = NT * N
     top_cell = NT * (N - 1)

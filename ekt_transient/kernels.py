@@ -188,7 +188,7 @@ def top_cells(nu, T, dm):
 def column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, T_h):
     """Fluxes and sources of the column for cell states (nu, T, u) and the top
     temperature T_h: the part of the residual shared by the steady and the physical-time
-    problems.  Both carry ln T_h as an unknown and the top flux condition as an equation:
+    problems.  Both carry ln T_h as an unknown and the top condition as an equation:
     top[TOP_F] is its mismatch.
 
     Only entry points call it (:func:`evaluate`, :func:`dynamic_rhs`,
@@ -411,8 +411,8 @@ def steady_rows(P, dm, mc, M, prm, cell_diag, face_diag, top, R, scale):
 def evaluate(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, top):
     """Steady residual R for x = (ln p, ln T, u) per cell and ln T_h (layout
     column.STEADY), a magnitude ``scale`` per row for the convergence test, and the
-    diagnostics of :func:`column_terms`.  The last row is the top flux condition (3.14)
-    with the conducted flux one-sided second order.  Returns False (R = NaN) for a state
+    diagnostics of :func:`column_terms`.  The last row is the top condition (T continuous
+    at h, :func:`top_extrapolation`).  Returns False (R = NaN) for a state
     outside the domain.
 
     ``jacobian.steady_residual_jacobian`` repeats these few calls (the rule in
@@ -451,7 +451,7 @@ def dynamic_rhs(y, dm, mc, M, prm, f):
         dm du/dt = ds + dm sin(theta) - 2 mu_w p dz / W
         dm_f dv/dt = -d(p - sigma) - dm_f cos(theta)
 
-        0 = F(T_h; two top cells)   (the top flux condition (3.14), algebraic)
+        0 = F(T_h; two top cells)   (the top condition, algebraic)
 
     with sigma = (4/3) eta_n dv/dz the viscous normal stress that damps the vertical motion
     (it vanishes at steady state); the top face carries the load p_h.  eta_n is the shear
