@@ -58,6 +58,24 @@ def add_case_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("case", nargs="?", help="case file (TOML); optional if --M --theta --W")
     for flag, (field, _kind, text, metavar) in CASE_FLAGS.items():
         parser.add_argument(f"--{flag}", metavar=metavar, help=f"override {field} ({text})")
+    parser.add_argument("--model", action="append", metavar="KEY=VALUE",
+                        help="set a [model] option or parameter, e.g. --model top=fixed_load"
+                             " (repeatable; docs/model_options.md)")
+
+
+def model_overrides(items) -> dict:
+    """``--model KEY=VALUE`` flags as case overrides ``model.KEY``: numbers as numbers,
+    names as strings; the case's validation checks them."""
+    out = {}
+    for item in items or ():
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise CaseError(f"--model {item!r} must be KEY=VALUE, e.g. --model top=fixed_load")
+        try:
+            out[f"model.{key.strip()}"] = float(value)
+        except ValueError:
+            out[f"model.{key.strip()}"] = value.strip()
+    return out
 
 
 def case_from_args(args):
@@ -69,6 +87,7 @@ def case_from_args(args):
         value = getattr(args, flag)
         if value is not None:
             overrides[field] = _number(value, kind, field)
+    overrides.update(model_overrides(getattr(args, "model", None)))
     case = load_case(args.case, overrides) if args.case else case_from_overrides(overrides)
     warn_small_angle(case.theta_deg)
     return case

@@ -58,7 +58,7 @@ BAD_FILES = [
     ("unknown base", GOOD + '[model]\nbase = "rough"\n',
      "model.base = 'rough' is not one of: adiabatic, bumpy"),
     ("unknown model key", GOOD + "[model]\nroughness = 1\n",
-     "unknown key model.roughness; allowed: wall_friction, wall_friction_coefficient, base"),
+     "unknown key model.roughness; allowed: wall_friction, wall_friction_coefficient, top,"),
     ("bumpiness > 1", GOOD + '[model]\nbase = "bumpy"\nbase_bumpiness = 1.5\n',
      "model.base_bumpiness = 1.5 is outside (0, 1]"),
     ("bumpiness 0", GOOD + "[model]\nbase_bumpiness = 0\n", "model.base_bumpiness = 0 is outside (0, 1]"),
@@ -96,6 +96,13 @@ def test_bad_case_file_is_refused_by_the_cli(tmp_path, ekt, name, text, fragment
     (["--M", "25", "--theta", "30"], "missing key case.wall_spacing"),
     (["--M", "25", "--theta", "30", "--W", "30", "--cells", "3"], "numerics.cells = 3 is outside"),
     (["--M", "25", "--theta", "nan", "--W", "30"], "case.inclination_deg = nan must be a finite"),
+    (["--M", "25", "--theta", "30", "--W", "30", "--model", "top=fixe"],
+     "model.top = 'fixe' is not one of: paper, fixed_load"),
+    (["--M", "25", "--theta", "30", "--W", "30", "--model", "top_load=0.1"],
+     "model.top_load applies only to model.top = 'fixed_load' (here 'paper')"),
+    (["--M", "25", "--theta", "30", "--W", "30", "--model", "top=fixed_load", "--model",
+      "top_load=0"], "model.top_load = 0 is outside (0, inf)"),
+    (["--M", "25", "--theta", "30", "--W", "30", "--model", "top"], "must be KEY=VALUE"),
 ])
 def test_bad_flags_are_refused(ekt, flags, fragment):
     proc = ekt("check", *flags)
@@ -130,6 +137,9 @@ def test_flags_override_the_file_and_good_files_load(tmp_path, ekt):
     assert "inclination_deg = 25.0" in proc.stdout and "cells = 400" in proc.stdout
     case = load_case(path, {"case.wall_spacing": 20.0})
     assert case.W == 20.0 and case.M == 25.0 and case.material.stiffness == 2.94e6
+    proc = ekt("check", path, "--model", "top=fixed_load", "--model", "top_load=0.05")
+    assert proc.returncode == 0, proc.stderr
+    assert "top = 'fixed_load'" in proc.stdout and "top_load = 0.05" in proc.stdout
 
 
 def test_paper_cases_load(ekt):
