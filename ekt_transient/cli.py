@@ -161,17 +161,7 @@ def _positive(text, name, kind=float):
 
 
 def cmd_run(args) -> int:
-
-    from .controller import (
-        RestartError,
-        Run,
-        RunSettings,
-        StartError,
-        check_start,
-        dem_protocol,
-        start_state,
-    )
-    from .history import output_times
+    from .controller import StartError, check_start, run_history
     from .io import read_result, write_result
     from .progress import Progress
     from .stepper import ConvergenceError
@@ -194,11 +184,8 @@ def cmd_run(args) -> int:
                              f" from the checkpoint, not {given[0]}; give -o, and --t-end to"
                              " extend the run to a later end")
         t_end = _positive(args.t_end, "--t-end") if args.t_end else None
-        try:
-            run = Run.restart(args.restart, checkpoint=checkpoint, t_end=t_end)
-        except RestartError as exc:
-            raise UsageError(str(exc)) from None
-        case = run.case
+        # (the checkpoint's interval goes on; --checkpoint-every only names the file)
+        job = dict(restart=args.restart, t_end=t_end, checkpoint=checkpoint)
     else:
         case = case_from_args(args)
         if args.t_end is None:
@@ -208,37 +195,39 @@ def cmd_run(args) -> int:
         if snapshots is not None and snapshots < 2:
             raise UsageError(f"--snapshots = {snapshots} is outside [2, inf)")
         every = _positive(args.every, "--every") if args.every else None
-        if args.protocol == "dem":
-            case = dem_protocol(case, steep_deg=_angle(args.steep_deg, "--steep-deg"))
+        steep = _angle(args.steep_deg, "--steep-deg") if args.protocol == "dem" else None
         start = read_result(args.start) if args.start else None
         if start is not None:
             try:
                 check_start(case, start, f"--start {args.start}")
             except StartError as exc:
                 raise UsageError(str(exc)) from None
-        run = Run(case, RunSettings(t_end, output_times(t_end, snapshots, every),
-                                    checkpoint=checkpoint, checkpoint_every=every_ckpt))
-    compile_notice("run", quiet=args.quiet)
-    progress = Progress(f"run {case.name} N={run.problem.N}", quiet=args.quiet)
+        job = dict(case=case, t_end=t_end, snapshots=snapshots, every=every, start=start,
+                   protocol=args.protocol, checkpoint=checkpoint, checkpoint_every=every_ckpt)
+        if steep is not None:
+            job["steep_deg"] = steep
+    progress = Progress("run", quiet=args.quiet)
+
+    def on_start(run):
+        compile_notice("run", quiet=args.quiet)
+        progress.label = f"run {run.case.name} N={run.problem.N}"
+
     try:
-        y0 = None if args.restart or start is None else start_state(run.problem, start)
-        history = run.run(y0, progress=progress.physical)
+        history = run_history(**job, progress=progress.physical, on_start=on_start)
     except ConvergenceError as exc:
         progress.close()
         return report_failure(exc)
     progress.close()
     history.write(path)
     if args.netcdf:
-        from .history import write_history_netcdf
-
-        write_history_netcdf(args.netcdf, history.arrays())
-    y, t, stats = run.final
-    last = run.problem.to_result(y, t, stats, label=case.name)
+        history.write(args.netcdf)
+    last = history.final
     if final is not None:
         write_result(final, last)
-    print(f"wrote {path}: {len(history.t)} snapshots to t = {t:.4g}, {stats.steps} steps "
-          f"({stats.rejected} rejected); final state: {last.summary()}, "
-          f"steady residual {last.stats['steady_residual']:.2e}; {stats.wall_time:.1f} s")
+    st = last.stats
+    print(f"wrote {path}: {len(history.t)} snapshots to t = {st['t']:.4g}, {st['steps']} steps "
+          f"({st['rejected_steps']} rejected); final state: {last.summary()}, "
+          f"steady residual {st['steady_residual']:.2e}; {st['wall_time']:.1f} s")
     return EXIT_OK
 
 

@@ -1,13 +1,17 @@
 """The run loop of physical-time runs: output cadence, checkpoints and restarts.
 
-case -> TransientProblem -> bdf2 (stepper) -> History (snapshots) -> files.
+case -> TransientProblem -> BDF2 (stepper) -> History (snapshots) -> files.
 
-A checkpoint holds the case (as TOML text), the run's settings, the integrator state and
-the history so far; ``restart`` continues it and reproduces the uninterrupted run (the
-same steps: checkpoint times are stopping points of the integrator in both).  A run that
-checkpoints also writes one at its end, and ``restart(..., t_end=later)`` extends it: the
-snapshots go on at the run's spacing, and the extended run is the uninterrupted run to the
-later end whose stopping points (snapshots, checkpoints, the first end) are the same.
+:class:`Run` advances a :class:`~ekt_transient.stepper.BDF2` stepper from one stopping
+point (a snapshot or checkpoint time, the end) to the next, as PyClaw's controller calls
+``solver.evolve_to_time``, and records what is due at each.  A checkpoint holds the case
+(as TOML text), the run's settings, the integrator's state
+(:class:`~ekt_transient.stepper.BDF2State`, its counters included) and the history so
+far; ``restart`` continues it and reproduces the uninterrupted run (the same steps:
+checkpoint times are stopping points of the integrator in both).  A run that checkpoints
+also writes one at its end, and ``restart(..., t_end=later)`` extends it: the snapshots go
+on at the run's spacing, and the extended run is the uninterrupted run to the later end
+whose stopping points (snapshots, checkpoints, the first end) are the same.
 """
 from __future__ import annotations
 
@@ -24,7 +28,7 @@ from .column import TRANSIENT
 from .dynamics import TransientProblem
 from .history import DIAGNOSTICS, SNAPSHOT_FIELDS, History, output_times
 from .io import ResultFileError, atomic_write_bytes, load_npz, npz_bytes
-from .stepper import TimeOptions, bdf2
+from .stepper import BDF2, BDF2State, TimeOptions
 
 # fault injection for the restart test: SIGKILL this process right after writing this many
 # checkpoints (a known point of the run, whatever the machine's speed)
@@ -57,7 +61,18 @@ class Run:
     """A physical-time run of ``case`` on ``cells`` mass cells with ``settings``: ``run()``
     integrates it (from the loose packing or a given state) and returns the
     :class:`~ekt_transient.history.History`; ``Run.restart(checkpoint)`` continues a
-    checkpointed run; ``final`` holds the last state, time and step statistics."""
+    checkpointed run.
+
+    Attributes
+    ----------
+    state : BDF2State or None
+        The integrator's state: a checkpoint's before :meth:`run` (None: a fresh start),
+        the last one after it.
+    stepper : BDF2 or None
+        The stepper of the last :meth:`run`.
+    final : tuple
+        (y, t, stats) of the last state, after :meth:`run`.
+    """
 
     def __init__(self, case: Case, settings: RunSettings, cells: int | None = None):
         self.case = case
@@ -66,37 +81,51 @@ class Run:
         self.history = History(self.problem, settings.output_times)
         self.next_checkpoint = (settings.checkpoint_every if settings.checkpoint_every
                                 else math.inf)
-        self.state = None     # integrator state to resume from
+        self.state: BDF2State | None = None
+        self.stepper: BDF2 | None = None
         self.options = TimeOptions()
         self.checkpoints_written = 0
 
-    # bdf2 observer: snapshots and checkpoints are both stopping points
-    def observe(self, t, y, dt, y_prev, dt_prev, ydot, err_prev=None):
-        nxt = self.history.observe(t, y)
+    def observe(self, state: BDF2State) -> float | None:
+        """At a stopping point: record the snapshot and write the checkpoint that are due
+        there; returns the next stopping point (None: only the end is left)."""
+        t = state.t
+        nxt = self.history.observe(t, state.y)
         due = t >= self.next_checkpoint * (1 - 1e-12)
-        # the end (bdf2's test): a checkpoint there lets the run be extended
+        # the end: a checkpoint there lets the run be extended
         end = t >= self.settings.t_end * (1 - 1e-14) and t > 0.0
         if self.settings.checkpoint and (due or end):
-            self.write_checkpoint(t, y, dt, y_prev, dt_prev, ydot, err_prev)
+            self.write_checkpoint(state)
             while due and self.next_checkpoint <= t * (1 + 1e-12):
                 self.next_checkpoint += self.settings.checkpoint_every
         stops = [s for s in (nxt, self.next_checkpoint) if s is not None and math.isfinite(s)]
         return min(stops) if stops else None
 
-    def run(self, y0=None, progress=None):
+    def run(self, y0=None, progress=None) -> History:
+        """Integrate to ``settings.t_end`` from ``y0`` (default the loose packing at t = 0)
+        or, after :meth:`restart`, from the checkpointed state, stopping at every snapshot
+        and checkpoint time.  ``progress(steps, t, dt, t_end, rate)`` after every step."""
         if self.state is None:
             y0 = self.problem.loose_packing() if y0 is None else y0
-            t0 = 0.0
+            self.stepper = BDF2.start(self.problem, y0, 0.0, self.options)
         else:
-            y0, t0 = None, self.state[0]
-        y, t, _, stats = bdf2(
-            self.problem, y0, t0, self.settings.t_end, self.options, observer=self.observe,
-            progress=progress, state=self.state)
-        self.final = (y, t, stats)
+            self.stepper = BDF2(self.problem, self.state, self.options)
+        stepper, end = self.stepper, self.settings.t_end
+        self.state = stepper.state
+        report = None
+        if progress is not None:
+            def report(steps, t, dt, _stop, rate):   # the run's end, not the next stop
+                progress(steps, t, dt, end, rate)
+        stop = self.observe(stepper.state)
+        while stepper.t < end * (1 - 1e-14):
+            stepper.advance_to(end if stop is None else min(end, stop), report)
+            stop = self.observe(stepper.state)
+        self.final = (stepper.y, stepper.t, stepper.stats)
         return self.history
 
     # ------------------------------------------------------------ checkpoints
-    def write_checkpoint(self, t, y, dt, y_prev, dt_prev, ydot, err_prev=None):
+    def write_checkpoint(self, state: BDF2State) -> None:
+        """Write the run at ``state`` to ``settings.checkpoint`` (atomically)."""
         h = self.history
         data = dict(
             kind=np.asarray("ekt_transient checkpoint"), case_toml=np.asarray(dump_toml(self.case)),
@@ -104,12 +133,7 @@ class Run:
             t_end=np.asarray(self.settings.t_end), output_times=np.asarray(self.settings.output_times),
             checkpoint_every=np.asarray(self.settings.checkpoint_every or math.nan),
             next_checkpoint=np.asarray(self.next_checkpoint),
-            t=np.asarray(t), dt=np.asarray(dt), y=y,
-            y_prev=y_prev if y_prev is not None else np.zeros(0),
-            dt_prev=np.asarray(dt_prev if dt_prev is not None else math.nan),
-            ydot=ydot if ydot is not None else np.zeros(0),
-            err_prev=np.asarray(err_prev if err_prev is not None else math.nan),
-            history_next=np.asarray(h._next), history_t=np.asarray(h.t),
+            history_next=np.asarray(h._next), history_t=np.asarray(h.t), **state.to_arrays(),
         )
         for k in SNAPSHOT_FIELDS:
             data[f"history_{k}"] = np.asarray(h.profiles[k]).reshape(len(h.t), -1)
@@ -146,15 +170,7 @@ class Run:
             raise ResultFileError(f"checkpoint {path} was written by an older version"
                                   " (without the top temperature unknown); run again")
         run.next_checkpoint = float(data["next_checkpoint"])
-        y_prev = data["y_prev"] if data["y_prev"].size else None
-        ydot = data["ydot"] if data["ydot"].size else None
-        dt_prev = float(data["dt_prev"])
-        # err_prev, the PI step control's memory, is missing from older checkpoints: the
-        # first step then takes the elementary controller
-        err_prev = float(data["err_prev"]) if "err_prev" in data else math.nan
-        run.state = (float(data["t"]), float(data["dt"]), data["y"], y_prev,
-                     None if math.isnan(dt_prev) else dt_prev, ydot,
-                     None if math.isnan(err_prev) else err_prev)
+        run.state = BDF2State.from_arrays(data)
         h = run.history
         h._next = int(data["history_next"])
         h.t = list(map(float, data["history_t"]))
@@ -164,7 +180,7 @@ class Run:
             # (checkpoints from before the base had options lack its flux: zero there)
             h.diagnostics[k] = list(data.get(f"history_d_{k}", np.zeros(len(h.t))))
         if run.problem.case.control.schedule is not None:
-            run.problem.set_time(run.state[0])
+            run.problem.set_time(run.state.t)
         return run
 
 
@@ -249,17 +265,22 @@ def start_state(problem: TransientProblem, result):
     return problem.from_profile(steady.to_result(x, True, stats, label=case.name))
 
 
-def run_history(case: Case, t_end: float, snapshots: int | None = 50,
-                every: float | None = None, cells: int | None = None, start=None,
-                protocol: str | None = None, progress=None) -> History:
+def run_history(case: Case | None = None, t_end: float | None = None,
+                snapshots: int | None = None, every: float | None = None,
+                cells: int | None = None, start=None, protocol: str | None = None,
+                progress=None, *, steep_deg: float = DEM_STEEP_DEG,
+                checkpoint: str | os.PathLike | None = None,
+                checkpoint_every: float | None = None,
+                restart: str | os.PathLike | None = None, on_start=None) -> History:
     """Run physical time and return its :class:`~ekt_transient.history.History`.
 
     Parameters
     ----------
     case : Case
-        The case (a slope schedule in it is followed).
+        The case (a slope schedule in it is followed); not with ``restart``.
     t_end : float
-        End time, units (d/g)^1/2.
+        End time, units (d/g)^1/2.  With ``restart``: optional, a time after the
+        checkpointed run's end extends it (:func:`extended_times`).
     snapshots : int, optional
         Number of snapshots from t = 0 to t_end (default 50), unless ``every`` is given.
     every : float, optional
@@ -273,6 +294,19 @@ def run_history(case: Case, t_end: float, snapshots: int | None = 50,
         "dem": the DEM preparation (:func:`dem_protocol`) before the case's slope.
     progress : callable, optional
         ``progress.Progress.physical`` or any callable with that signature.
+    steep_deg : float, optional
+        The steep angle of ``protocol="dem"`` (default 70).
+    checkpoint : path, optional
+        Checkpoint file, written atomically every ``checkpoint_every`` and at the end.
+        With ``restart``: default the restart file itself.
+    checkpoint_every : float, optional
+        Checkpoint interval (needs ``checkpoint``); None: only the end.
+    restart : path, optional
+        Continue the run checkpointed there (:meth:`Run.restart`): the case, the grid,
+        the protocol, the output times and the checkpoint interval are the checkpoint's.
+    on_start : callable, optional
+        Called with the :class:`Run` once it is set up, before it integrates (``ekt run``
+        labels its progress there).
 
     Returns
     -------
@@ -280,15 +314,36 @@ def run_history(case: Case, t_end: float, snapshots: int | None = 50,
         Snapshots (``.t``, ``.profiles``, ``.diagnostics``), ``.final`` (the last state
         as a :class:`~ekt_transient.io.Profile`), ``.write(path)``, ``.to_xarray()``.
     """
-    if protocol == "dem":
-        case = dem_protocol(case)
-    elif protocol is not None:
-        raise ValueError(f"protocol = {protocol!r}; allowed: 'dem' or None")
-    run = Run(case, RunSettings(t_end, output_times(t_end, snapshots, every)), cells=cells)
-    if start is not None:
-        check_start(case, start)
+    if restart is not None:
+        given = [name for name, value in (("case", case), ("snapshots", snapshots),
+                                          ("every", every), ("cells", cells), ("start", start),
+                                          ("protocol", protocol),
+                                          ("checkpoint_every", checkpoint_every))
+                 if value is not None]
+        if given:
+            raise ValueError(f"run_history(restart=...) takes {given[0]} from the checkpoint;"
+                             " give only t_end (to extend the run) and checkpoint")
+        run = Run.restart(restart, checkpoint=None if checkpoint is None else str(checkpoint),
+                          t_end=t_end)
+    else:
+        if case is None or t_end is None:
+            raise ValueError("run_history needs a case and t_end, or restart=CHECKPOINT")
+        if checkpoint_every is not None and checkpoint is None:
+            raise ValueError("checkpoint_every needs a checkpoint file (checkpoint=...)")
+        if protocol == "dem":
+            case = dem_protocol(case, steep_deg=steep_deg)
+        elif protocol is not None:
+            raise ValueError(f"protocol = {protocol!r}; allowed: 'dem' or None")
+        if start is not None:
+            check_start(case, start)
+        settings = RunSettings(t_end, output_times(t_end, snapshots, every),
+                               checkpoint=None if checkpoint is None else str(checkpoint),
+                               checkpoint_every=checkpoint_every)
+        run = Run(case, settings, cells=cells)
+    if on_start is not None:
+        on_start(run)
     y0 = None if start is None else start_state(run.problem, start)
     history = run.run(y0, progress=progress)
     y, t, stats = run.final
-    history.final = run.problem.to_result(y, t, stats, label=case.name)
+    history.final = run.problem.to_result(y, t, stats, label=run.case.name)
     return history

@@ -17,7 +17,7 @@ from .case import Case
 from .column import TRANSIENT, Column
 from .io import Profile
 from .problem import ColumnProblem
-from .stepper import TimeOptions, bdf2
+from .stepper import BDF2, TimeOptions
 
 
 class TransientProblem(ColumnProblem):
@@ -171,7 +171,7 @@ class TransientProblem(ColumnProblem):
 
 
 def run_physical(case: Case, t_end: float, cells: int | None = None, start=None,
-                 options: TimeOptions | None = None, progress=None, observer=None):
+                 options: TimeOptions | None = None, progress=None):
     """March the unsteady balances from ``start`` to ``t_end``.
 
     Parameters
@@ -185,8 +185,8 @@ def run_physical(case: Case, t_end: float, cells: int | None = None, start=None,
     start : Profile, optional
         A steady profile to start from; default the loose packing released at rest.
     options : stepper.TimeOptions, optional
-    progress, observer : callable, optional
-        Passed to :func:`~ekt_transient.stepper.bdf2`.
+    progress : callable, optional
+        Passed to :meth:`~ekt_transient.stepper.BDF2.advance_to`.
 
     Returns
     -------
@@ -196,6 +196,5 @@ def run_physical(case: Case, t_end: float, cells: int | None = None, start=None,
     """
     problem = TransientProblem.for_case(case, cells)
     y0 = problem.loose_packing() if start is None else problem.from_profile(start)
-    opts = options or TimeOptions()
-    y, t, _, stats = bdf2(problem, y0, 0.0, t_end, opts, observer=observer, progress=progress)
-    return problem.to_result(y, t, stats, label=case.name), problem, y
+    state = BDF2.start(problem, y0, 0.0, options).advance_to(t_end, progress)
+    return problem.to_result(state.y, state.t, state.stats, label=case.name), problem, state.y

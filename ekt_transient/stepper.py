@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from typing import Protocol
 
 import numpy as np
@@ -52,7 +52,7 @@ class PseudoTimeProblem(Protocol):
 
 
 class TimeProblem(Protocol):
-    """What :func:`bdf2` needs of a physical-time problem  mass * dy/dt = f(y)."""
+    """What :class:`BDF2` needs of a physical-time problem  mass * dy/dt = f(y)."""
 
     bands: tuple[int, int]
     mass: np.ndarray     # 1 for a differential row, 0 for an algebraic one (a DAE of index 1)
@@ -269,13 +269,12 @@ class TimeOptions:
     dt0: float = 1e-4
     dt_max: float = math.inf
     newton_tol: float = 1e-5         # on the Newton update, relative: the corrector stops at
-                                     # newton_tol / rtol = 0.1 in the error norm, CVODE's
-                                     # test (1e-8: 50% more iterations, the same histories)
+                                     # newton_tol / rtol = 0.1 in the error norm (CVODE's
+                                     # test: a tighter one costs iterations, not accuracy)
     max_newton: int = 12
     max_steps: int = 200000
     max_cuts: int = 20
     jacobian_age: int = 2            # steps a Jacobian is kept while Newton converges with it
-                                     # (2: ~10% faster DEM runs than 1; 3 and more: no faster)
     refactor: float = 0.3            # refactor the Newton matrix when beta dt changes by this
     newton_restart: bool = True      # on a failed chord iteration, one restart with J there
     pi_control: bool = True          # PI step-size control (else the elementary controller)
@@ -292,7 +291,58 @@ class TimeStats:
     factorizations: int = 0          # LU factorizations of the Newton matrix
     newton_failures: int = 0         # rejected steps whose corrector failed (the rest
                                      # failed the error test)
-    wall_time: float = 0.0
+    wall_time: float = 0.0           # seconds spent in BDF2.advance_to
+
+
+@dataclass
+class BDF2State:
+    """Where a :class:`BDF2` run stands: everything its next step depends on, so that a
+    stepper built on it goes on as the run that reached it would.  A checkpoint is this
+    state written out (:meth:`to_arrays`) and read back (:meth:`from_arrays`).
+
+    The Newton matrix is not part of it: a stepper drops its Newton matrix at every
+    stopping point (the end of :meth:`BDF2.advance_to`), so the next step evaluates its
+    own there, as a stepper resumed from the state does.
+    """
+
+    t: float
+    y: np.ndarray
+    dt: float                           # the next step, before it is cut to a stopping point
+    y_prev: np.ndarray | None = None    # None: the next step is the first (backward Euler)
+    dt_prev: float | None = None
+    ydot: np.ndarray | None = None      # slope of the BDF interpolant at t; None: f(y)
+    err_prev: float | None = None       # the last accepted error estimate (PI control);
+                                        # None: the elementary controller for one step
+    stats: TimeStats = field(default_factory=TimeStats)   # counters of the whole run
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """The state as named arrays, None as an empty array or NaN (the integrator's
+        part of a checkpoint; the counters as ``stats_<name>``)."""
+        out = dict(t=np.asarray(self.t), dt=np.asarray(self.dt), y=self.y,
+                   y_prev=self.y_prev if self.y_prev is not None else np.zeros(0),
+                   dt_prev=np.asarray(self.dt_prev if self.dt_prev is not None else math.nan),
+                   ydot=self.ydot if self.ydot is not None else np.zeros(0),
+                   err_prev=np.asarray(self.err_prev if self.err_prev is not None else math.nan))
+        for name, value in asdict(self.stats).items():
+            out[f"stats_{name}"] = np.asarray(value)
+        return out
+
+    @classmethod
+    def from_arrays(cls, data) -> BDF2State:
+        """The state :meth:`to_arrays` wrote.  Checkpoints of earlier versions lack
+        ``err_prev`` (the first step then takes the elementary controller) and the
+        counters (they start from zero)."""
+        def optional(key):
+            value = float(data[key]) if key in data else math.nan
+            return None if math.isnan(value) else value
+
+        counts = {f.name: type(f.default)(data[f"stats_{f.name}"])
+                  for f in fields(TimeStats) if f"stats_{f.name}" in data}
+        return cls(t=float(data["t"]), y=np.array(data["y"], dtype=float), dt=float(data["dt"]),
+                   y_prev=np.array(data["y_prev"], dtype=float) if data["y_prev"].size else None,
+                   dt_prev=optional("dt_prev"),
+                   ydot=np.array(data["ydot"], dtype=float) if data["ydot"].size else None,
+                   err_prev=optional("err_prev"), stats=TimeStats(**counts))
 
 
 class NewtonMatrix:
@@ -432,7 +482,7 @@ def corrector(problem, newton, z, history, gamma, w, tol, options, stats):
             newton.rate = max(RATE_FLOOR, carried)
         elif newton.rate is not None:
             # the rate seen with these factors on earlier steps (CVODE's crate, damped as
-            # there): a first update that small has converged (a fifth fewer iterations)
+            # there): a first update that small has converged
             rate = newton.rate
         z = z_new
         stats.newton_iterations += 1
@@ -442,105 +492,172 @@ def corrector(problem, newton, z, history, gamma, w, tol, options, stats):
     return False, z, None
 
 
-def bdf2(problem: TimeProblem, y0, t0, t_end, options: TimeOptions, observer=None, progress=None,
-         state=None):
-    """Integrate  mass * dy/dt = f(y)  (rows of zero mass are algebraic: a DAE of index 1)
-    from t0 to t_end with variable-step BDF2 (first step backward Euler), modified Newton
-    on a banded Jacobian (:class:`NewtonMatrix`), and local-error control from the
-    difference between the corrector and a quadratic extrapolation (Milne's device), filtered
-    by the Newton matrix (``TimeOptions.error_filter``), over the differential rows.
+class BDF2:
+    """Variable-step BDF2 on  mass * dy/dt = f(y)  (rows of zero mass are algebraic: a DAE
+    of index 1), its state on itself, as scipy's ``integrate._ivp.BDF`` keeps t, y, the
+    step and the Newton matrix.
+
+    The first step is backward Euler.  Each step is solved by modified Newton on a banded
+    Jacobian (:class:`NewtonMatrix`); the local error is estimated from the difference
+    between the corrector and a quadratic extrapolation (Milne's device), filtered by the
+    Newton matrix (``TimeOptions.error_filter``), over the differential rows; step sizes
+    follow a PI controller (``TimeOptions.pi_control``) on the error estimates of this
+    step and the last accepted one.
 
     The predictor's slope at t_n is the derivative of the BDF interpolant,
     (y_n - history) / (beta dt), not f(y_n): in the stiffest rows (the creep of a cold bed,
     rates ~1e8) f(y_n) carries the Newton error times the rate, and a predictor built on it
-    fails the error test on noise (it did on most rejected steps).
+    fails the error test on noise.
 
-    Step sizes follow a PI controller (``TimeOptions.pi_control``) on the error estimates
-    of this step and the last accepted one.
+    Parameters
+    ----------
+    problem : TimeProblem
+        The system (:class:`TimeProblem`).
+    state : BDF2State
+        Where to go on from: :meth:`start` makes a fresh one, ``BDF2State.from_arrays``
+        reads a checkpoint's.
+    options : TimeOptions, optional
 
-    ``problem`` follows :class:`TimeProblem`.  ``observer(t, y, dt, y_prev, dt_prev,
-    ydot, err_prev)`` is called after every accepted step and may return a time the next
-    step must not pass (output cadence).  ``state`` resumes from a checkpoint (``(t, dt,
-    y, y_prev, dt_prev, ydot, err_prev)``; ydot None: f(y); err_prev None or left out: the
-    elementary controller for the first step).  Returns (y, t, the state's last five
-    entries, stats).  Raises ConvergenceError with time, residual and the worst row when
-    steps keep failing."""
-    start = time.perf_counter()
-    stats = TimeStats()
-    algebraic = problem.mass == 0.0
-    # err_prev: the error estimate of the last accepted step (PI control)
-    if state is not None:
-        t, dt, y, y_prev, dt_prev, ydot, err_prev = (tuple(state) + (None,))[:7]
-        y = y.copy()
-    else:
-        t, dt, y, y_prev, dt_prev, ydot, err_prev = t0, options.dt0, y0.copy(), None, None, None, None
-    newton = NewtonMatrix(problem, options, stats)
-    cuts = 0
-    stop_at = t_end
-    if observer is not None:
-        nxt = observer(t, y, dt, y_prev, dt_prev, ydot, err_prev)
-        if nxt is not None:
-            stop_at = min(t_end, nxt)
-    tol = options.newton_tol / options.rtol
-    while t < t_end * (1 - 1e-14):
-        if stats.steps >= options.max_steps:
-            raise ConvergenceError(f"physical-time run stopped after {stats.steps} steps at t = {t:.6g}")
-        dt = min(dt, options.dt_max, stop_at - t)
-        if y_prev is None:
-            # backward Euler: y - y_n = dt f(y)
-            a1, a2, beta = -1.0, 0.0, 1.0
-        else:
-            omega = dt / dt_prev
-            a1 = -(1.0 + omega) ** 2 / (1.0 + 2.0 * omega)
-            a2 = omega ** 2 / (1.0 + 2.0 * omega)
-            beta = (1.0 + omega) / (1.0 + 2.0 * omega)
-        problem.set_time(t)  # J and ydot below are at t_n; the corrector at t_n + dt
-        if newton.J is None or newton.age >= options.jacobian_age:
-            newton.update_jacobian(y)
-        if ydot is None:
-            # the first step (or a resumed one without it): f(y), the algebraic rows held
-            ydot = problem.rhs(y)
-            ydot[algebraic] = 0.0
-        # predictor: the quadratic through y_{n-1}, y_n with slope ydot at t_n (third
-        # order), or the explicit Euler step on the first step
-        first = y_prev is None
-        history, y_pred = bdf2_history_and_predictor(y, y if first else y_prev, ydot, dt,
-                                                     1.0 if first else dt_prev, a1, a2, first)
-        problem.set_time(t + dt)
-        w = problem.error_weights(y, options.rtol)
-        ok, z, f = corrector(problem, newton, y_pred, history, beta * dt, w, tol, options, stats)
-        if not ok and not newton.fresh:
-            # Newton failed with an old Jacobian: evaluate it at y_n and retry the step
-            problem.set_time(t)
-            newton.update_jacobian(y)
+    Attributes
+    ----------
+    state : BDF2State
+        The current state, advanced in place by :meth:`step` (its arrays are replaced,
+        never written into, so a reference to an earlier ``state.y`` stays valid).
+    newton : NewtonMatrix
+        The Newton matrix, its Jacobian and factors.
+    """
+
+    def __init__(self, problem: TimeProblem, state: BDF2State, options: TimeOptions | None = None):
+        self.problem = problem
+        self.options = options or TimeOptions()
+        self.state = state
+        self.newton = NewtonMatrix(problem, self.options, state.stats)
+        self._algebraic = problem.mass == 0.0
+        self._last = None      # (f, w) of the last accepted step, for :attr:`rate`
+
+    @classmethod
+    def start(cls, problem: TimeProblem, y0, t0: float = 0.0,
+              options: TimeOptions | None = None) -> BDF2:
+        """A stepper at y0, t0 whose first step is ``options.dt0``."""
+        options = options or TimeOptions()
+        return cls(problem, BDF2State(t=t0, y=y0.copy(), dt=options.dt0), options)
+
+    @property
+    def t(self) -> float:
+        return self.state.t
+
+    @property
+    def y(self) -> np.ndarray:
+        return self.state.y
+
+    @property
+    def stats(self) -> TimeStats:
+        return self.state.stats
+
+    @property
+    def rate(self) -> float:
+        """RMS of f(y) times the error weights at the last accepted step (the ``rate`` of
+        the progress lines); NaN before the first step."""
+        if self._last is None:
+            return math.nan
+        f, w = self._last
+        return float(np.sqrt(np.mean((f * w) ** 2)))
+
+    def advance_to(self, t: float, progress=None) -> BDF2State:
+        """Step until time ``t``, the last step cut to land on it: a stopping point (output,
+        checkpoint), where the Newton matrix is dropped, so that a stepper resumed from
+        the returned state takes the steps this one takes.
+
+        ``progress(steps, t, dt, t_end, rate)`` is called after every accepted step, with
+        ``t_end`` = ``t``.  Raises ConvergenceError with time, residual and the worst row
+        when steps keep failing.
+        """
+        start = time.perf_counter()
+        state = self.state
+        try:
+            while state.t < t * (1 - 1e-14):
+                self.step(t)
+                if progress is not None:
+                    progress(state.stats.steps, state.t, state.dt, t, self.rate)
+        finally:
+            state.stats.wall_time += time.perf_counter() - start
+        return state
+
+    def step(self, t_bound: float) -> None:
+        """One accepted step, not past ``t_bound``: a failed step (Newton or the error
+        test) is retried with a shorter one.  Landing on ``t_bound`` makes it a stopping
+        point (see :meth:`advance_to`)."""
+        s, problem, options, newton, stats = (self.state, self.problem, self.options,
+                                              self.newton, self.state.stats)
+        t, y = s.t, s.y
+        tol = options.newton_tol / options.rtol
+        dt = s.dt
+        cuts = 0
+        while True:
+            if stats.steps >= options.max_steps:
+                raise ConvergenceError(f"physical-time run stopped after {stats.steps} steps"
+                                       f" at t = {t:.6g}")
+            dt = min(dt, options.dt_max, t_bound - t)
+            first = s.y_prev is None
+            if first:
+                # backward Euler: y - y_n = dt f(y)
+                a1, a2, beta = -1.0, 0.0, 1.0
+            else:
+                omega = dt / s.dt_prev
+                a1 = -(1.0 + omega) ** 2 / (1.0 + 2.0 * omega)
+                a2 = omega ** 2 / (1.0 + 2.0 * omega)
+                beta = (1.0 + omega) / (1.0 + 2.0 * omega)
+            problem.set_time(t)  # J and ydot below are at t_n; the corrector at t_n + dt
+            if newton.J is None or newton.age >= options.jacobian_age:
+                newton.update_jacobian(y)
+            if s.ydot is None:
+                # the first step (or a resumed one without it): f(y), the algebraic rows held
+                ydot = problem.rhs(y)
+                ydot[self._algebraic] = 0.0
+                s.ydot = ydot
+            # predictor: the quadratic through y_{n-1}, y_n with slope ydot at t_n (third
+            # order), or the explicit Euler step on the first step
+            history, y_pred = bdf2_history_and_predictor(
+                y, y if first else s.y_prev, s.ydot, dt, 1.0 if first else s.dt_prev, a1, a2,
+                first)
             problem.set_time(t + dt)
+            w = problem.error_weights(y, options.rtol)
             ok, z, f = corrector(problem, newton, y_pred, history, beta * dt, w, tol, options,
                                  stats)
-        if not ok and options.newton_restart and z is not None and problem.admissible(z):
-            # the chord iteration stalled with the Jacobian of y_n (a cell whose rates
-            # change fast along the step, e.g. across the regime switch): Newton again
-            # from where it stopped, with the Jacobian there, before cutting dt
-            newton.update_jacobian(z)
-            newton.fresh = False        # not y_n's: the next step evaluates its own
-            ok, z, f = corrector(problem, newton, z, history, beta * dt, w, tol, options, stats)
-        ok = ok and problem.admissible(z)
-        if ok:
-            # BE: error ~ (1/2) dt^2 y'' ~ (1/2)(z - explicit Euler);
-            # BDF2: error ~ (2/9) dt^3 y''' and corrector - predictor ~ (5/9) dt^3 y'''
-            # Shampine's filter (Hairer & Wanner IV.8, as RADAU5), options.error_filter: a
-            # component that relaxes within the step (gamma |lambda| >> 1) has its estimate
-            # divided by gamma |lambda|.  Unfiltered, v near a cell crossing a kink jumped
-            # to its new quasi-equilibrium at any dt, the estimate did not fall as dt was
-            # cut, and 21 cuts ended a run (25, 24, 30) with jacobian_age 3
-            lu = newton.lu
-            gap = step_error_norm(lu.lu, lu.piv, lu.bands[0], lu.bands[1], problem.mass, z,
-                                  y_pred, w, options.error_filter)
-            err = 0.5 * gap if first else 0.4 * gap
-            ok = err <= 1.0
-        else:
-            stats.newton_failures += 1
-            err = math.inf
-        if not ok:
+            if not ok and not newton.fresh:
+                # Newton failed with an old Jacobian: evaluate it at y_n and retry the step
+                problem.set_time(t)
+                newton.update_jacobian(y)
+                problem.set_time(t + dt)
+                ok, z, f = corrector(problem, newton, y_pred, history, beta * dt, w, tol,
+                                     options, stats)
+            if not ok and options.newton_restart and z is not None and problem.admissible(z):
+                # the chord iteration stalled with the Jacobian of y_n (a cell whose rates
+                # change fast along the step, e.g. across the regime switch): Newton again
+                # from where it stopped, with the Jacobian there, before cutting dt
+                newton.update_jacobian(z)
+                newton.fresh = False        # not y_n's: the next step evaluates its own
+                ok, z, f = corrector(problem, newton, z, history, beta * dt, w, tol, options,
+                                     stats)
+            ok = ok and problem.admissible(z)
+            if ok:
+                # BE: error ~ (1/2) dt^2 y'' ~ (1/2)(z - explicit Euler);
+                # BDF2: error ~ (2/9) dt^3 y''' and corrector - predictor ~ (5/9) dt^3 y'''.
+                # Filtered (Shampine, Hairer & Wanner IV.8, as RADAU5), a component that
+                # relaxes within the step (gamma |lambda| >> 1) has its estimate divided
+                # by gamma |lambda|: unfiltered, one that jumps to a new quasi-equilibrium
+                # (v near a cell crossing a regime kink) does so at any dt, and its
+                # estimate does not fall as dt is cut
+                lu = newton.lu
+                gap = step_error_norm(lu.lu, lu.piv, lu.bands[0], lu.bands[1], problem.mass,
+                                      z, y_pred, w, options.error_filter)
+                err = 0.5 * gap if first else 0.4 * gap
+                ok = err <= 1.0
+            else:
+                stats.newton_failures += 1
+                err = math.inf
+            if ok:
+                break
             stats.rejected += 1
             cuts += 1
             dt *= 0.25 if not np.isfinite(err) else max(0.2, 0.9 * err ** (-1.0 / 3.0))
@@ -553,38 +670,32 @@ def bdf2(problem: TimeProblem, y0, t0, t_end, options: TimeOptions, observer=Non
                     f"time step failed {cuts} times at t = {t:.6g} (dt = {dt:.3g}): worst "
                     f"{equation} at cell {cell}", dict(t=t, dt=dt, equation=equation, cell=cell,
                                                        state=y.copy()))
-            continue
-        cuts = 0
-        ydot = (z - history) / (beta * dt)
-        y_prev, dt_prev = y, dt
-        y = z
-        t = t + dt
+        s.ydot = (z - history) / (beta * dt)
+        s.y_prev, s.dt_prev = y, dt
+        s.y = z
+        s.t = t + dt
         stats.steps += 1
         newton.accepted()
         k = 2.0 if first else 3.0
         e = max(err, 1e-10)
-        if options.pi_control and not first and err_prev is not None:
+        if options.pi_control and not first and s.err_prev is not None:
             # PI control (Gustafsson): the last error damps the growth, so that the step
-            # does not run into the next regime kink at full size.  Gains measured on the
-            # DEM runs: (1.0, 0.7) rejects 5-7% of the steps, the elementary controller
-            # (1, 0) 16-21%, at the same cost; Hairer & Wanner's (0.7, 0.4) takes 38% more
+            # does not run into the next regime kink at full size and fail there
             a, b = options.pi_gains
-            factor = 0.9 * e ** (-a / k) * max(err_prev, 1e-4) ** (b / k)
+            factor = 0.9 * e ** (-a / k) * max(s.err_prev, 1e-4) ** (b / k)
         else:
             factor = 0.9 * e ** (-1.0 / k)
-        factor = min(2.0, max(0.3, factor))
-        err_prev = e
-        dt = dt * factor
-        if observer is not None:
-            if t >= stop_at * (1 - 1e-14):
-                # a stopping point (output, checkpoint): the next step starts as a run
-                # resumed here does, with a Jacobian of its own and no carried Newton
-                # rate, so that a restart from a checkpoint is the uninterrupted run
-                newton.forget()
-            nxt = observer(t, y, dt, y_prev, dt_prev, ydot, err_prev)
-            stop_at = t_end if nxt is None else min(t_end, nxt)
-        if progress is not None:
-            norm = float(np.sqrt(np.mean((f * w) ** 2)))
-            progress(stats.steps, t, dt, t_end, norm)
-    stats.wall_time = time.perf_counter() - start
-    return y, t, (dt, y_prev, dt_prev, ydot, err_prev), stats
+        s.err_prev = e
+        s.dt = dt * min(2.0, max(0.3, factor))
+        self._last = (f, w)
+        if s.t >= t_bound * (1 - 1e-14):
+            # a stopping point: the next step starts as a run resumed here does, with a
+            # Jacobian of its own and no carried Newton rate
+            newton.forget()
+
+
+def bdf2(problem: TimeProblem, y0, t0: float, t_end: float, options: TimeOptions | None = None,
+         progress=None) -> BDF2State:
+    """Integrate from (t0, y0) to t_end with :class:`BDF2`; returns the final
+    :class:`BDF2State` (``.y``, ``.t``, ``.stats``)."""
+    return BDF2.start(problem, y0, t0, options).advance_to(t_end, progress)

@@ -9,7 +9,7 @@ import pytest
 from ekt_transient import paper_case
 from ekt_transient.dynamics import run_physical
 from ekt_transient.steady import solve_steady
-from ekt_transient.stepper import ConvergenceError, TimeOptions, bdf2
+from ekt_transient.stepper import BDF2, BDF2State, ConvergenceError, TimeOptions, bdf2
 
 
 class StiffLinear:
@@ -76,8 +76,9 @@ def test_bdf2_solves_an_index_1_dae_at_second_order():
     out = []
     for rtol in (1e-3, 1e-4, 1e-5, 1e-6):
         y0 = np.array([0.0, 1.0, 1.0])
-        y, t, _, st = bdf2(StiffLinearDAE(-1.0), y0, 0.0, 3.0,
-                           TimeOptions(rtol=rtol, atol=1e-12, dt0=1e-3, newton_tol=1e-8))
+        end = bdf2(StiffLinearDAE(-1.0), y0, 0.0, 3.0,
+                   TimeOptions(rtol=rtol, atol=1e-12, dt0=1e-3, newton_tol=1e-8))
+        y, t, st = end.y, end.t, end.stats
         assert t == pytest.approx(3.0)
         assert abs(y[2] - math.cos(3.0)) < 1e-7      # newton_tol 1e-8, relative
         out.append((abs(y[1] - math.cos(3.0)), st.steps))
@@ -88,10 +89,10 @@ def test_bdf2_solves_an_index_1_dae_at_second_order():
 
 
 def run_linear(lam, rtol):
-    y, t, _, st = bdf2(StiffLinear(lam), np.array([0.0, 1.0]), 0.0, 3.0,
-                       TimeOptions(rtol=rtol, atol=1e-12, dt0=1e-3))
-    assert t == pytest.approx(3.0)
-    return abs(y[1] - math.cos(3.0)), st.steps
+    end = bdf2(StiffLinear(lam), np.array([0.0, 1.0]), 0.0, 3.0,
+               TimeOptions(rtol=rtol, atol=1e-12, dt0=1e-3))
+    assert end.t == pytest.approx(3.0)
+    return abs(end.y[1] - math.cos(3.0)), end.stats.steps
 
 
 def test_bdf2_is_second_order_under_error_control():
@@ -100,6 +101,34 @@ def test_bdf2_is_second_order_under_error_control():
     assert np.all(np.diff(errors) < 0)
     slope = np.polyfit(np.log(steps), np.log(errors), 1)[0]
     assert -2.6 < slope < -1.6, (slope, steps, errors)
+
+
+def test_a_stepper_resumed_from_its_written_state_takes_the_same_steps():
+    """advance_to stops on the time asked for; a stepper built on the state written out
+    there (BDF2State.to_arrays / from_arrays, what a checkpoint holds) takes the steps of
+    the uninterrupted stepper, bit for bit, and carries its counters on."""
+    options = TimeOptions(rtol=1e-5, atol=1e-12, dt0=1e-3)
+    problem = StiffLinearDAE(-1.0)
+    y0 = np.array([0.0, 1.0, 1.0])
+    whole = BDF2.start(problem, y0, 0.0, options)
+    stops = (0.7, 1.9, 3.0)
+    for stop in stops:
+        assert whole.advance_to(stop).t == pytest.approx(stop, rel=1e-13, abs=0)
+    first = BDF2.start(problem, y0, 0.0, options)
+    first.advance_to(0.7)
+    written = first.state.to_arrays()
+    assert set(written) >= {"t", "dt", "y", "y_prev", "dt_prev", "ydot", "err_prev"}
+    resumed = BDF2(problem, BDF2State.from_arrays(written), options)
+    assert resumed.stats.steps == first.stats.steps > 0
+    for stop in stops[1:]:
+        resumed.advance_to(stop)
+    np.testing.assert_array_equal(resumed.y, whole.y)
+    assert resumed.state.dt == whole.state.dt and resumed.state.err_prev == whole.state.err_prev
+    for name in ("steps", "rejected", "newton_iterations", "jacobians", "factorizations"):
+        assert getattr(resumed.stats, name) == getattr(whole.stats, name), name
+    # a fresh state written out (no previous step yet) reads back as one
+    fresh = BDF2State.from_arrays(BDF2.start(problem, y0).state.to_arrays())
+    assert fresh.y_prev is None and fresh.dt_prev is None and fresh.err_prev is None
 
 
 def test_bdf2_takes_stiffness_in_its_stride():
