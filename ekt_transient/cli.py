@@ -180,7 +180,7 @@ def _positive(text, name, kind=float):
 
 
 def cmd_run(args) -> int:
-    from .controller import StartError, check_start, run_history
+    from .controller import RunFailed, StartError, check_start, run_history
     from .io import read_result, write_result
     from .progress import Progress
     from .stepper import ConvergenceError
@@ -233,6 +233,13 @@ def cmd_run(args) -> int:
 
     try:
         history = run_history(**job, progress=progress.physical, on_start=on_start)
+    except RunFailed as exc:
+        progress.close()
+        exc.history.write(path)
+        status = report_failure(exc)
+        print(f"wrote {path}: the history up to the failure, t = {exc.history.t[-1]:.6g}"
+              f" ({len(exc.history.t)} snapshots; its 'failure' says why)", file=sys.stderr)
+        return status
     except ConvergenceError as exc:
         progress.close()
         return report_failure(exc)

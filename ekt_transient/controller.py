@@ -23,12 +23,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import kernels
 from .case import Case, CaseError, case_from_dict, dump_toml
 from .column import TRANSIENT
 from .dynamics import TransientProblem
 from .history import DIAGNOSTICS, SNAPSHOT_FIELDS, History, output_times
-from .io import ResultFileError, atomic_write_bytes, load_npz, npz_bytes
-from .stepper import BDF2, BDF2State, TimeOptions
+from .io import Profile, ResultFileError, atomic_write_bytes, load_npz, npz_bytes
+from .steady import rest_result
+from .stepper import BDF2, BDF2State, ConvergenceError, TimeOptions
 
 # fault injection for the restart test: SIGKILL this process right after writing this many
 # checkpoints (a known point of the run, whatever the machine's speed)
@@ -49,12 +51,50 @@ def dem_protocol(case: Case, steep_deg: float = DEM_STEEP_DEG, steep_time: float
                                [steep_time + ramp_time, final]])
 
 
+@dataclass(frozen=True)
+class RestCriterion:
+    """When physical time calls the column at rest (docs/histories.md, "Coming to rest").
+
+    After every accepted step: every cell in the bed (nu >= nu_c, no collisional layer
+    left), the kinetic energy per unit hold-up K/M = sum dm (u^2 + v^2) / (2 M) below
+    ``kinetic`` (1e-6: an r.m.s. speed of 1.4e-3 (g d)^1/2), and K falling over the last
+    ``falling_steps`` steps.  The bed closures let a stopped column creep with T decaying
+    exponentially for ever, so the stop needs a threshold; at t_stop the run ends and its
+    final state is the static pile, as ``ekt steady`` gives it (regime "rest")."""
+    kinetic: float = 1e-6
+    falling_steps: int = 5
+
+    def watcher(self, problem: TransientProblem):
+        """A callable ``until(state)`` for :meth:`BDF2.advance_to`: True at rest."""
+        recent: list[float] = []
+
+        def until(state: BDF2State) -> bool:
+            kinetic, in_bed = problem.rest_measures(state.y)
+            recent.append(kinetic)
+            del recent[:-(self.falling_steps + 1)]
+            falling = (len(recent) > self.falling_steps
+                       and all(b < a for a, b in zip(recent[:-1], recent[1:])))
+            return in_bed and kinetic < self.kinetic and falling
+
+        return until
+
+
+class RunFailed(ConvergenceError):
+    """Physical time failed; ``history`` holds the run up to the last accepted step (its
+    ``failure`` says why), for the caller to write."""
+
+    def __init__(self, message: str, history: History, report: dict | None = None):
+        super().__init__(message, report)
+        self.history = history
+
+
 @dataclass
 class RunSettings:
     t_end: float
     output_times: np.ndarray
     checkpoint: str | None = None
     checkpoint_every: float | None = None
+    rest: RestCriterion | None = RestCriterion()
 
 
 class Run:
@@ -116,12 +156,57 @@ class Run:
         if progress is not None:
             def report(steps, t, dt, _stop, rate):   # the run's end, not the next stop
                 progress(steps, t, dt, end, rate)
+        rest = self.settings.rest
+        until = None if rest is None else rest.watcher(self.problem)
         stop = self.observe(stepper.state)
-        while stepper.t < end * (1 - 1e-14):
-            stepper.advance_to(end if stop is None else min(end, stop), report)
-            stop = self.observe(stepper.state)
+        try:
+            while stepper.t < end * (1 - 1e-14):
+                target = end if stop is None else min(end, stop)
+                stepper.advance_to(target, report, until=until)
+                if stepper.t < target * (1 - 1e-14):       # the rest criterion was met
+                    self.history.t_stop = stepper.t
+                    self.history.record(stepper.t, stepper.y)
+                    break
+                stop = self.observe(stepper.state)
+        except ConvergenceError as exc:
+            raise self.failed(exc) from None
         self.final = (stepper.y, stepper.t, stepper.stats)
         return self.history
+
+    def failed(self, exc: ConvergenceError) -> RunFailed:
+        """The failure with the history up to the last accepted step, and what the top
+        condition says of it: with the paper's top (3.12) a flow that slows below
+        theta_stop reaches nu_h -> nu_c while it still moves (docs/model.md 10.3)."""
+        y, t = self.stepper.y, self.stepper.t
+        message = str(exc)
+        problem = self.problem
+        T_h = problem.top_temperature_of(y)
+        nu_h, p_h = kernels.top_state(T_h, problem.prm)
+        weight = problem.M * problem.prm[kernels.COS]
+        if self.case.model.top == "paper" and nu_h > problem.prm[kernels.NUC] - 0.01:
+            message += (f"; at t = {t:.6g} the top condition (3.12)-(3.14) is at the end of"
+                        f" its range (nu_h = {nu_h:.4f} -> nu_c, p_h = {p_h:.4g} ="
+                        f" {p_h / weight:.2g} x the weight): with the paper's top a slowing flow"
+                        " has no state to go on to; [model] top = \"fixed_load\" brings it to"
+                        " rest (docs/model.md 10.3)")
+        if not self.history.t or self.history.t[-1] < t:
+            self.history.record(t, y)
+        self.history.failure = message
+        self.final = (y, t, self.stepper.stats)
+        self.history.final = problem.to_result(y, t, self.stepper.stats, label=self.case.name)
+        return RunFailed(message, self.history, getattr(exc, "report", None))
+
+    def rest_result(self) -> Profile:
+        """The static pile at the case's final slope, as ``ekt steady`` returns a column at
+        rest, with the run's statistics and t_stop."""
+        y, t, stats = self.final
+        result = rest_result(self.case, self.problem.N, None, stats,
+                             route=f"physical time: at rest at t = {t:.6g}")
+        result.solver = "physical"
+        result.stats.update(t=float(t), t_stop=float(t), steps=stats.steps,
+                            rejected_steps=stats.rejected, wall_time=stats.wall_time,
+                            steady_residual=math.nan)
+        return result
 
     # ------------------------------------------------------------ checkpoints
     def write_checkpoint(self, state: BDF2State) -> None:
@@ -345,5 +430,8 @@ def run_history(case: Case | None = None, t_end: float | None = None,
     y0 = None if start is None else start_state(run.problem, start)
     history = run.run(y0, progress=progress)
     y, t, stats = run.final
-    history.final = run.problem.to_result(y, t, stats, label=run.case.name)
+    if math.isfinite(history.t_stop):
+        history.final = run.rest_result()
+    else:
+        history.final = run.problem.to_result(y, t, stats, label=run.case.name)
     return history

@@ -153,6 +153,14 @@ class TransientProblem(ColumnProblem):
         p = np.array([kernels.cell_pressure(a, b, self.prm) for a, b in zip(nu, T)])
         return self.steady_residual_norm(p, T, u, self.top_temperature_of(y))
 
+    def rest_measures(self, y) -> tuple[float, bool]:
+        """(kinetic energy per unit hold-up, every cell in the bed) of a state: what the
+        rest criterion of physical time reads (``controller.RestCriterion``)."""
+        nu, _, u, v = self.cell_states(y)
+        v_centre = 0.5 * (v + np.concatenate([[0.0], v[:-1]]))
+        kinetic = float(np.sum(self.dm * 0.5 * (u ** 2 + v_centre ** 2))) / self.M
+        return kinetic, bool(np.all(nu >= self.prm[kernels.NUC]))
+
     def to_result(self, y, t, stats, label="") -> Profile:
         nu, T, u, _ = self.cell_states(y)
         cell, face, top = self.state_terms(y)

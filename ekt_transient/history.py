@@ -11,6 +11,8 @@ int (3/2) nu T dz, the energy-budget terms ``production``, ``dissipation``, ``wa
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import kernels
@@ -65,6 +67,8 @@ class History:
         self.diagnostics = {k: [] for k in DIAGNOSTICS}
         self._next = 0
         self.final = None    # the last state as a Profile (controller.run_history sets it)
+        self.t_stop = math.nan   # when the column came to rest (controller.RestCriterion)
+        self.failure = ""        # why the run failed, for a history written up to there
 
     def observe(self, t, y, *rest):
         """bdf2 observer: record when an output time is reached; return the next one."""
@@ -94,6 +98,8 @@ class History:
         out["case_toml"] = np.asarray(dump_toml(self.problem.case))
         out["label"] = np.asarray(self.problem.case.name)
         out["version"] = np.asarray(__version__)
+        out["t_stop"] = np.asarray(self.t_stop)
+        out["failure"] = np.asarray(self.failure)
         return out
 
     def write(self, path) -> None:
@@ -138,7 +144,8 @@ def _read_history_netcdf(path) -> dict:
 
     data["kind"] = np.asarray("history")
     for key, name in (("M", "mass_holdup"), ("W", "wall_spacing"), ("cells", "cells"),
-                      ("case_toml", "case_toml"), ("label", "label"), ("version", "version")):
+                      ("case_toml", "case_toml"), ("label", "label"), ("version", "version"),
+                      ("t_stop", "t_stop"), ("failure", "failure")):
         if name in attrs:
             data[key] = np.asarray(attribute(name))
     return data
@@ -198,9 +205,11 @@ def _history_attributes(arrays: dict) -> dict:
              "wall_spacing": float(arrays["W"]), "cells": int(arrays["cells"])}
     theta = np.asarray(arrays["theta_deg"], dtype=float)
     attrs["inclination_deg_final"] = float(theta[-1])
-    for key in ("case_toml", "label", "version"):
-        if key in arrays:
+    for key in ("case_toml", "label", "version", "failure"):
+        if key in arrays and str(arrays[key]):
             attrs[key] = str(arrays[key])
+    if "t_stop" in arrays:
+        attrs["t_stop"] = float(arrays["t_stop"])
     if "case_toml" in arrays:
         import tomllib
 

@@ -168,6 +168,10 @@ class Profile:
         options = self.model_options
         model = f"; model: {options}" if options else ""
         if self.regime == "rest":
+            t_stop = self.stats.get("t_stop", math.nan)
+            if math.isfinite(t_stop):
+                return (f"at rest: the column came to rest at t_stop = {t_stop:.6g} (theta ="
+                        f" {self.theta_deg:g} deg); h = {self.h:.3f}, p(0) = {self.p0:.4f}{model}")
             stop = self.stats.get("theta_stop", math.nan)
             where = (f"ends at theta = {stop:.2f} deg" if math.isfinite(stop)
                      else "was not found above this slope")

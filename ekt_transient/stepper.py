@@ -563,14 +563,15 @@ class BDF2:
         f, w = self._last
         return float(np.sqrt(np.mean((f * w) ** 2)))
 
-    def advance_to(self, t: float, progress=None) -> BDF2State:
+    def advance_to(self, t: float, progress=None, until=None) -> BDF2State:
         """Step until time ``t``, the last step cut to land on it: a stopping point (output,
         checkpoint), where the Newton matrix is dropped, so that a stepper resumed from
         the returned state takes the steps this one takes.
 
         ``progress(steps, t, dt, t_end, rate)`` is called after every accepted step, with
-        ``t_end`` = ``t``.  Raises ConvergenceError with time, residual and the worst row
-        when steps keep failing.
+        ``t_end`` = ``t``; ``until(state)`` too, and a true value ends the advance there
+        (an event: the run's end, not a stopping point to resume from).  Raises
+        ConvergenceError with time, residual and the worst row when steps keep failing.
         """
         start = time.perf_counter()
         state = self.state
@@ -579,6 +580,8 @@ class BDF2:
                 self.step(t)
                 if progress is not None:
                     progress(state.stats.steps, state.t, state.dt, t, self.rate)
+                if until is not None and until(state):
+                    break
         finally:
             state.stats.wall_time += time.perf_counter() - start
         return state
