@@ -2,7 +2,8 @@
 converged state (``ekt branch``), with the stability of each point, its folds (the
 stopping angle theta_stop, hysteresis) and where the bed appears or vanishes.
 
-case -> solve_steady (start) -> continuation.trace_branch on the steady residual ->
+case -> routes.SteadySolve (start) -> continuation.trace_branch on the steady residual
+and its parameter derivative (SteadyProblem.parameter_derivative) ->
 per point: headline numbers, regime, the rightmost eigenvalue of the physical-time
 Jacobian (dynamics.TransientProblem) -> BranchResult (CSV / NetCDF / figure).
 """
@@ -11,19 +12,20 @@ from __future__ import annotations
 import math
 import re
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from . import kernels
-from .case import Case
+from .case import Case, CaseError
 from .column import STEADY, pack
 from .continuation import ArclengthSystem, trace_branch
 from .dynamics import TransientProblem
 from .io import UNITS as RESULT_UNITS
 from .io import ResultFileError, atomic_write_bytes, check_output_folder, write_netcdf
-from .steady import SteadyProblem, relax, solve_steady, trial_options
-from .stepper import ContinuationOptions, ContinuationStats, ConvergenceError
+from .routes import SteadySolve, default_options, relax, trial_options
+from .steady import SteadyProblem
+from .stepper import ContinuationStats, ConvergenceError
 
 PARAMETERS = {"theta": ("case.inclination_deg", "theta_deg", "degree"),
               "M": ("case.mass_holdup", "M", "rho_p d"),
@@ -37,9 +39,12 @@ UNITS = dict(RESULT_UNITS, stable="1 (stable) / 0 (unstable)",
 @dataclass
 class BranchResult:
     """The traced branch: one dict per point (keys ``COLUMNS``), the folds (values of
-    the parameter where it turns), the bed events, why the trace ended."""
+    the parameter where it turns), the bed events, why the trace ended; with
+    ``trace(..., profiles=True)`` also each point's steady :class:`~ekt_transient.io.Profile`
+    (its labels and ``case_toml`` at the point's parameter)."""
     parameter: str
     points: list = field(default_factory=list)
+    profiles: list = field(default_factory=list)
     folds: list = field(default_factory=list)
     bed_events: list = field(default_factory=list)     # (value, "appears" | "vanishes")
     stopped: str = ""
@@ -95,19 +100,15 @@ class BranchResult:
             raise ResultFileError(f"branch output {path} must end in .csv or .nc")
 
 
-def set_parameter(problem: SteadyProblem, parameter: str, value: float) -> SteadyProblem:
-    """The problem at ``parameter = value``: theta and W change the kernels' parameters in
-    place; M changes the mass grid (a new problem with the same number of cells)."""
-    if parameter == "theta":
-        problem.set_inclination(value)
-        return problem
-    if parameter == "W":
-        problem.prm[kernels.WALL] = value
-        return problem
-    case = problem.case.with_overrides(**{"case.mass_holdup": float(value)})
-    fresh = SteadyProblem.for_case(case, problem.N, problem.temperature_lag)
-    fresh.prm[:] = problem.prm
-    return fresh
+def at_parameter(problem: SteadyProblem, parameter: str, value: float) -> SteadyProblem:
+    """The problem at ``parameter = value``, its case saying so: theta and W change in
+    place (``ColumnProblem.set_parameter``); M changes the mass grid (a new problem with
+    the same number of cells, ``SteadyProblem.with_mass``).  Raises CaseError outside the
+    field's range."""
+    if parameter == "M":
+        return problem if value == problem.M else problem.with_mass(value)
+    problem.set_parameter(parameter, value)
+    return problem
 
 
 def state_of(profile) -> np.ndarray:
@@ -134,7 +135,8 @@ def rightmost_eigenvalue(case: Case, problem: SteadyProblem, x) -> float:
 
 def point_record(case: Case, problem: SteadyProblem, x, stability) -> dict:
     profile = problem.to_result(x, True, ContinuationStats())
-    rec = dict(theta_deg=problem.theta_deg, M=problem.M, W=float(problem.prm[kernels.WALL]),
+    rec = dict(theta_deg=problem.parameter("theta"), M=problem.parameter("M"),
+               W=problem.parameter("W"),
                delta=profile.delta, h=profile.h, flux=profile.flux, u_top=profile.u_top,
                s0=profile.s0, p0=profile.p0, nu_h=profile.nu_h, p_h=profile.p_h,
                T_base=profile.T_base, regime=profile.regime)
@@ -149,7 +151,7 @@ def point_record(case: Case, problem: SteadyProblem, x, stability) -> dict:
 
 def trace(case: Case, parameter: str, start: float, end: float, cells: int | None = None,
           ds: float = 0.5, ds_max: float = 2.0, max_points: int = 200, stability: bool = True,
-          progress=None) -> BranchResult:
+          progress=None, profiles: bool = False) -> BranchResult:
     """Trace the steady branch of ``case`` in ``parameter`` ("theta" in degrees, "M" or
     "W") from ``start`` (solved by :func:`~ekt_transient.steady.solve_steady`) towards ``end``.
 
@@ -169,6 +171,8 @@ def trace(case: Case, parameter: str, start: float, end: float, cells: int | Non
         Compute the rightmost eigenvalue of the physical-time Jacobian at every point.
     progress : callable, optional
         Called with each point's record.
+    profiles : bool
+        Keep each point's steady profile in ``BranchResult.profiles``.
 
     Returns
     -------
@@ -180,7 +184,7 @@ def trace(case: Case, parameter: str, start: float, end: float, cells: int | Non
     field_name = PARAMETERS[parameter][0]
     at_start = case.with_overrides(**{field_name: float(start)})
     N = cells or case.numerics.cells
-    profile = solve_steady(at_start, cells=N)
+    profile = SteadySolve(at_start, N).solve()
     if profile.regime == "rest":
         raise ValueError(f"no flowing steady state at {parameter} = {start:g} to start from"
                          f" ({profile.summary()})")
@@ -188,14 +192,29 @@ def trace(case: Case, parameter: str, start: float, end: float, cells: int | Non
     x0 = state_of(profile)
 
     def problem_at(lam):
-        holder["problem"] = set_parameter(holder["problem"], parameter, lam)
+        holder["problem"] = at_parameter(holder["problem"], parameter, lam)
         return holder["problem"]
 
+    # a corrector iterate outside the parameter's range is not on the branch: a NaN
+    # residual makes the corrector fail there (and the step shrink)
     def residual(x, lam):
-        return problem_at(lam).residual(x)
+        try:
+            return problem_at(lam).residual(x)
+        except CaseError:
+            return np.full(x.size, math.nan), np.ones(x.size)
 
     def jacobian(x, lam, R):
-        return problem_at(lam).jacobian(x, R)
+        try:
+            return problem_at(lam).jacobian(x, R)
+        except CaseError:
+            l, u = holder["problem"].bands
+            return np.full((l + u + 1, x.size), math.nan)
+
+    def derivative(x, lam):
+        try:
+            return problem_at(lam).parameter_derivative(x, parameter)
+        except CaseError:
+            return np.full(x.size, math.nan)
 
     def admissible(x, lam):
         return problem_at(lam).admissible(x)
@@ -204,33 +223,36 @@ def trace(case: Case, parameter: str, start: float, end: float, cells: int | Non
 
     def fallback(x, lam, direction):
         """Across a kink: a natural-parameter step relaxed in pseudo-time (with the
-        regime trials of steady.relax), from the current state."""
+        regime trials of routes.relax), from the current state."""
         for fraction in (0.002, 0.01):
             target = min(hi, max(lo, lam + direction * fraction * span))
             if abs(target - lam) < 1e-12 * max(1.0, span):
                 return None
             problem = problem_at(target)
             try:
-                x_new = relax(problem, x, replace(trial_options(options), dtau0=1.0),
-                              ContinuationStats())
+                x_new = relax(problem, x, trial_options(options, dtau0=1.0), ContinuationStats())
             except ConvergenceError:
                 continue
             if problem.admissible(x_new):
                 return x_new, target
         return None
 
-    options = ContinuationOptions(tolerance=case.numerics.tolerance,
-                                  max_steps=case.numerics.max_steps)
+    options = default_options(case)
     lo, hi = sorted((start, end))
     x_scale = np.ones_like(x0)
     STEADY.view(x_scale, "u")[:] = max(1.0, float(np.max(np.abs(STEADY.view(x0, "u")))))
-    system = ArclengthSystem(residual, jacobian, holder["problem"].bands, x_scale, admissible)
+    system = ArclengthSystem(residual, jacobian, holder["problem"].bands, x_scale, admissible,
+                             parameter_derivative=derivative)
     result = BranchResult(parameter, case_name=case.name)
 
     def on_point(point):
         problem = problem_at(point.lam)
-        rec = point_record(at_start, problem, point.x, stability)
+        rec = point_record(problem.case, problem, point.x, stability)
         result.points.append(rec)
+        if profiles:
+            result.profiles.append(problem.to_result(point.x, True, ContinuationStats(),
+                                                     label=problem.case.name,
+                                                     route=f"branch in {parameter}"))
         if progress is not None:
             progress(rec)
 

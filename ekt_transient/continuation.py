@@ -64,11 +64,14 @@ class ArclengthSystem:
 
     ``residual(x, lam) -> (R, scale)``; ``jacobian(x, lam, R) -> ab`` in band storage
     with ``bands``; ``x_scale`` the typical size of each unknown (the arclength metric);
-    ``admissible(x, lam)`` may refuse a corrected state."""
+    ``admissible(x, lam)`` may refuse a corrected state; ``parameter_derivative(x, lam)
+    -> dR/dlam`` from the problem (as pacopy takes it), or else a forward difference with
+    step ``lam_step``."""
 
     def __init__(self, residual, jacobian, bands, x_scale, admissible=None, tol=1e-8,
-                 newton_max=12, lam_step=1e-4):
+                 newton_max=12, lam_step=1e-4, parameter_derivative=None):
         self.residual, self.jacobian, self.bands = residual, jacobian, bands
+        self.parameter_derivative = parameter_derivative
         self.weight = 1.0 / (np.asarray(x_scale, dtype=float) * math.sqrt(len(x_scale)))
         self.admissible = admissible or (lambda x, lam: True)
         self.tol, self.newton_max, self.lam_step = tol, newton_max, lam_step
@@ -76,7 +79,10 @@ class ArclengthSystem:
     def _bordered(self, x, lam, row, corner):
         R, scale = self.residual(x, lam)
         ab = self.jacobian(x, lam, R)
-        R_lam = (self.residual(x, lam + self.lam_step)[0] - R) / self.lam_step
+        if self.parameter_derivative is not None:
+            R_lam = self.parameter_derivative(x, lam)
+        else:
+            R_lam = (self.residual(x, lam + self.lam_step)[0] - R) / self.lam_step
         return R, scale, splu(band_to_csc(ab, self.bands, R_lam, row, corner))
 
     def tangent(self, x, lam, previous=None, towards=None):

@@ -34,7 +34,8 @@ from scipy.optimize import least_squares
 
 from .case import Case, CaseError, Material, Model
 from .io import CONTROL_META, DATA_FIELDS, MeasuredProfile, Profile
-from .steady import SteadyProblem, relax_from, solve_steady
+from .routes import relax_from
+from .steady import SteadyProblem, solve_steady
 from .stepper import ContinuationOptions, ContinuationStats, ConvergenceError
 
 _SPECS = {f.name: (section, f.metadata) for section, cls in (("material", Material), ("model", Model))

@@ -14,6 +14,10 @@ from .case import Case, dump_toml
 from .column import STEADY, Column
 from .io import Profile
 
+# the control parameters a problem can change, and their fields of the case
+CONTROL_FIELDS = {"theta": "case.inclination_deg", "M": "case.mass_holdup",
+                  "W": "case.wall_spacing"}
+
 
 class ColumnProblem:
     """The case, the mass grid and the kernels' parameter vector (own to this problem).
@@ -40,13 +44,51 @@ class ColumnProblem:
 
     @property
     def theta_deg(self) -> float:
-        """The slope the kernels currently see (a schedule may have changed it)."""
+        """The slope the kernels currently see (a slope schedule moves it)."""
         return self._theta_deg
 
     def set_inclination(self, theta_deg: float) -> None:
-        """Change the slope (slope protocols, continuation): sin, cos, tan in the kernels."""
+        """The current slope of a slope schedule: sin, cos, tan in the kernels.  The case
+        keeps its schedule; to change the case's angle use :meth:`set_parameter`."""
         self._theta_deg = float(theta_deg)
         kernels.set_inclination(self.prm, theta_deg)
+
+    def parameter(self, name: str) -> float:
+        """The current value of the control parameter ``name`` ("theta" in degrees, "M",
+        "W"), as the kernels see it."""
+        if name == "theta":
+            return self.theta_deg
+        if name == "W":
+            return float(self.prm[kernels.WALL])
+        if name == "M":
+            return float(self.M)
+        raise ValueError(f"parameter = {name!r}; allowed: {', '.join(CONTROL_FIELDS)}")
+
+    def set_parameter(self, name: str, value: float) -> None:
+        """Set the control parameter ``name`` ("theta" in degrees, or "W") in the kernels'
+        parameters and in :attr:`case` together, so that the results' labels and
+        ``case_toml`` say what the kernels use.
+
+        Raises
+        ------
+        case.CaseError
+            ``value`` is outside the field's range (nothing is changed).
+        ValueError
+            ``name`` is not "theta" or "W" (M sets the mass grid: a new problem, e.g.
+            ``SteadyProblem.with_mass``).
+        """
+        if name not in ("theta", "W"):
+            raise ValueError(f"parameter = {name!r}; allowed: theta, W (M sets the mass"
+                             " grid: make a new problem)")
+        value = float(value)
+        current = self.case.theta_deg if name == "theta" else self.case.W
+        if value == self.parameter(name) and value == current:
+            return
+        self.case = self.case.with_overrides(**{CONTROL_FIELDS[name]: value})  # validates
+        if name == "theta":
+            self.set_inclination(value)
+        else:
+            self.prm[kernels.WALL] = value
 
     def collisional_top(self, ln_T_h: float) -> bool:
         """nu_h < nu_c at the top temperature exp(ln_T_h), by the top condition (3.12): a

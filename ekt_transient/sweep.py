@@ -9,8 +9,8 @@ atomically as a part file beside the output, so a killed sweep restarted with th
 command skips what is done; the parts are gathered into an ``xarray.Dataset`` (NetCDF)
 or a CSV table with one row per case.
 
-case -> lines (M, W) -> solve_line (steady.solve_steady / continued relaxation) -> part
-files -> Dataset / CSV.
+case -> lines (M, W) -> solve_line (routes.SteadySolve: the cold solve, or continued from
+the neighbour) -> part files -> Dataset / CSV.
 """
 from __future__ import annotations
 
@@ -33,17 +33,7 @@ from ._version import __version__
 from .case import Case, Control, case_from_dict, dump_toml
 from .io import UNITS as RESULT_UNITS
 from .io import ResultFileError, atomic_write_bytes, check_output_folder
-from .steady import (
-    SteadyProblem,
-    deposition_branch,
-    jammed,
-    prolong_profile,
-    relax,
-    rest_result,
-    solve_steady,
-    trial_options,
-)
-from .stepper import ContinuationOptions, ContinuationStats, ConvergenceError
+from .routes import SteadySolve
 
 FLOATS = ("delta", "h", "flux", "u_top", "s0", "p0", "nu_h", "p_h", "T_base", "theta_stop",
           "wall_time")
@@ -118,24 +108,10 @@ def failed_record(exc, wall_time, M, theta, W) -> dict:
 def continued(previous, case: Case, cells: int):
     """The steady state of ``case`` relaxed from the neighbouring state ``previous`` (the
     next steeper angle of the line), on the column ``ekt steady`` uses for this case, with
-    the same deposition rule; None when that relaxation does not converge."""
-    problem = SteadyProblem.for_case(case, cells)
-    options = ContinuationOptions(tolerance=case.numerics.tolerance,
-                                  max_steps=case.numerics.max_steps)
-    stats = ContinuationStats()
-    start = time.perf_counter()
-    try:
-        # the neighbour is close: start near Newton (a long first pseudo-step)
-        x = relax(problem, prolong_profile(previous, problem),
-                  replace(trial_options(options), dtau0=NEIGHBOUR_DTAU0), stats)
-    except ConvergenceError:
-        return None
-    if jammed(problem, x):
-        return None     # the cold solve decides between the flow and the column at rest
-    x = deposition_branch(problem, x, options, stats)
-    stats.wall_time = time.perf_counter() - start
-    return problem.to_result(x, True, stats, label=case.name,
-                             route=f"continued from theta = {previous.theta_deg:g} deg")
+    the same deposition rule; None when that relaxation does not converge or jams (the
+    cold solve decides between the flow and the column at rest)."""
+    # the neighbour is close: start near Newton (a long first pseudo-step)
+    return SteadySolve(case, cells).from_neighbour(previous, NEIGHBOUR_DTAU0)
 
 
 def solve_line(case_toml: str, line: Line, cells: int) -> list[dict]:
@@ -150,12 +126,12 @@ def solve_line(case_toml: str, line: Line, cells: int) -> list[dict]:
         try:
             if rest is not None:
                 # below the end of this line's flowing branch: at rest as well
-                result = rest_result(case, cells, rest.stats["theta_stop"], ContinuationStats(),
-                                     route=rest.route)
+                result = SteadySolve(case, cells).at_rest(rest.stats["theta_stop"],
+                                                          route=rest.route)
             else:
                 result = continued(previous, case, cells) if previous is not None else None
                 if result is None:
-                    result = solve_steady(case, cells=cells)
+                    result = SteadySolve(case, cells).solve()
         except Exception as exc:   # noqa: BLE001 -- a case that fails is a row, not a crash
             records.append(failed_record(exc, time.perf_counter() - start, line.M, theta, line.W))
             continue

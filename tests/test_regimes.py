@@ -8,7 +8,8 @@ from limits import LIMITS, differences
 
 from ekt_transient import paper_case, read_result
 from ekt_transient.continuation import ArclengthSystem, trace_branch
-from ekt_transient.steady import SteadyProblem, continue_in_theta, solve_steady
+from ekt_transient.routes import SteadySolve, deposition_branch
+from ekt_transient.steady import SteadyProblem, solve_steady
 
 
 def test_pseudo_arclength_passes_a_fold_and_locates_it():
@@ -41,11 +42,11 @@ def test_continued_state_equals_the_direct_relaxation():
     assert direct.route == "relaxation"
     problem = SteadyProblem(case, direct_column(case, 100), temperature_lag=100.0)
     from ekt_transient.stepper import ContinuationOptions, ContinuationStats
-    x, start = continue_in_theta(problem, 27.0, ContinuationOptions(tolerance=1e-8),
-                                 ContinuationStats())
+    solve = SteadySolve(case, 100, options=ContinuationOptions(tolerance=1e-8))
+    x, start = solve.continue_in_theta(problem)
     assert start > 27.0
-    from ekt_transient.steady import deposition_branch
-    x = deposition_branch(problem, x, ContinuationOptions(tolerance=1e-8), ContinuationStats())
+    assert problem.theta_deg == 27.0 and problem.case.theta_deg == 27.0
+    x = deposition_branch(problem, x, solve.options, ContinuationStats())
     continued = problem.to_result(x, True, ContinuationStats())
     for key in ("delta", "h", "flux", "u_top", "s0", "p0"):
         assert getattr(continued, key) == pytest.approx(getattr(direct, key), rel=1e-6), key

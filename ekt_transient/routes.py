@@ -1,0 +1,492 @@
+"""The routes to a steady state: one solve of a case as an object, :class:`SteadySolve`.
+
+A steady state is reached from the loose packing by pseudo-time relaxation (the direct
+route), carried up through finer columns (grid sequencing).  Where the direct relaxation
+stalls or jams, the other routes are tried: a deep bed from the state of a shallower one
+(:meth:`SteadySolve.deep_bed`), continuation in theta from a steeper slope
+(:meth:`SteadySolve.continue_in_theta`, the steady analogue of the DEM preparation), and,
+where that flowing branch ends above the target slope, the column at rest
+(:meth:`SteadySolve.at_rest`).  :func:`~ekt_transient.steady.solve_steady` is
+``SteadySolve(case, ...).solve()``.
+
+Public API (what ``sweep``, ``branch``, ``controller`` and ``fit`` use):
+
+* :class:`SteadySolve` and its route methods, with :meth:`SteadySolve.from_neighbour` for
+  a study that carries one state to the next;
+* :func:`relax` (one relaxation with its regime trials), :func:`relax_from` (the same and
+  the deposition rule), :func:`trial_options` (the step control of a start close to its
+  solution), :func:`deposition_branch`, :func:`jammed` and :func:`rest_result`;
+* :class:`RoutesExhausted`, :class:`BranchEnd`.
+
+SteadyProblem (steady.py) -> SteadySolve -> Profile.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from . import kernels
+from .case import Case
+from .column import Column, pack, unpack
+from .io import Profile
+from .problem import ColumnProblem
+from .steady import SteadyProblem, coarse_levels, prolong, prolong_profile
+from .stepper import ContinuationOptions, ContinuationStats, ConvergenceError, StallError, pseudo_transient
+
+__all__ = ["SteadySolve", "relax", "relax_from", "trial_options", "deposition_branch", "jammed",
+           "rest_result", "default_options", "RoutesExhausted", "BranchEnd"]
+
+SHALLOW_HOLDUP = 30.0    # deep beds start from this hold-up's state, its bed extended
+BASE_LAYER_MASS = 4.0    # the part of a bed next to the base that the base bends
+FIT_MASS = 4.0           # ... and the part above it the extrapolation is fitted over
+STALL_STEPS = 300        # pseudo-steps without halving the residual: stalled (see relax)
+NEAR_STEADY = 0.1        # a stall below this residual is a cell caught at a regime kink
+THETA_START_STEP = 3.0   # degrees between the steeper slopes tried as starts
+THETA_START_MAX = 60.0   # steepest start tried
+THETA_STEP_MIN = 0.05    # continuation steps below this: the flowing branch has ended
+DENSE_END = 0.5          # nu_h of a credible end of the flowing branch (it ends at nu_c)
+NEAR_STEPS = 80          # pseudo-steps allowed to a continuation step (from a close state)
+TRIAL_STEPS = 200        # ... and to a regime trial (relax)
+TRIAL_STALL = 50
+FINE_STALL = 100         # stall window on the finer grid levels (they start close)
+FINE_TRUST = 1e3         # ... and the pseudo-step up to which a rising residual is taken
+FINE_GROWTH = 2.0        # ... and the growth of the pseudo-step while the residual holds
+NEAR_STALL = 40
+
+
+class RoutesExhausted(ConvergenceError):
+    """Every route of :class:`SteadySolve` was tried (the message says how each failed)."""
+
+
+class BranchEnd(ConvergenceError):
+    """Continuation in theta from a steeper slope could not follow the flowing branch down
+    to the target: the branch ends above it (``theta_stop``, the last angle reached)."""
+
+    def __init__(self, message, theta_stop, state, report=None):
+        super().__init__(message, report)
+        self.theta_stop = theta_stop
+        self.state = state
+
+
+# ------------------------------------------------------------------ one relaxation
+def default_options(case: Case) -> ContinuationOptions:
+    """The pseudo-time step control of ``case``: its tolerance and max_steps."""
+    return ContinuationOptions(tolerance=case.numerics.tolerance,
+                               max_steps=case.numerics.max_steps)
+
+
+def trial_options(options: ContinuationOptions, dtau0: float | None = None) -> ContinuationOptions:
+    """A start next to a steady state (a cell moved across the regime switch, a
+    neighbouring parameter's state): a long first pseudo-step (``dtau0``, default
+    ``options.dtau_refined``) and a short budget, so that a wrong start fails fast."""
+    return replace(options, dtau0=options.dtau_refined if dtau0 is None else dtau0,
+                   max_steps=min(options.max_steps, TRIAL_STEPS), stall_steps=TRIAL_STALL)
+
+
+def _stalling(options: ContinuationOptions) -> ContinuationOptions:
+    """The options with stall detection on (a stall is reported early, with its state)."""
+    return replace(options, stall_steps=options.stall_steps or STALL_STEPS)
+
+
+def _accumulate(total: ContinuationStats, stats: ContinuationStats) -> None:
+    """Add a later relaxation's statistics to the run's."""
+    total.steps += stats.steps
+    total.rejected += stats.rejected
+    total.newton_iterations += stats.newton_iterations
+    total.residual = stats.residual
+    total.history.extend(stats.history)
+    total.regime_trials += stats.regime_trials
+
+
+def _saturated_pressure_per_root_T(problem: SteadyProblem) -> float:
+    """p_sat(T) / T^1/2 = P(nu_c, 1): the saturated pressure is proportional to T^1/2."""
+    return kernels.cell_pressure(problem.prm[kernels.NUC], 1.0, problem.prm)
+
+
+def _with_cell_on_side(problem: SteadyProblem, x, k: int, ratio: float):
+    """The state with cell k moved across the regime switch at fixed p: its T set so that
+    p = ratio p_sat(T) (ratio < 1: collisional side, > 1: bed side)."""
+    p, T, u, T_h = unpack(x)
+    T = T.copy()
+    T[k] = (p[k] / (ratio * _saturated_pressure_per_root_T(problem))) ** 2
+    return pack(p, T, u, T_h)
+
+
+def _top_bed_cell(problem: SteadyProblem, x) -> int | None:
+    """Index of the highest cell on the bed side (nu >= nu_c), None without a bed."""
+    bed = np.nonzero(problem.diagnostics(x).nu >= problem.prm[kernels.NUC])[0]
+    return int(bed[-1]) if bed.size else None
+
+
+def relax(problem: SteadyProblem, x0, options: ContinuationOptions, total: ContinuationStats,
+          progress=None):
+    """Pseudo-time relaxation from ``x0`` with stall detection; returns the steady state.
+
+    A relaxation that stalls close to steady (residual < NEAR_STEADY) has a cell caught at
+    the kink of the regime switch (nu within ~1e-5 of nu_c, neither regime's steady state
+    reached): that cell, and its neighbours, are moved to the bed side and then to the
+    collisional side (T changed at fixed p) and relaxed again; the first that converges is
+    kept.  ``total`` accumulates the statistics of every relaxation.  Raises
+    ConvergenceError (a StallError far from steady) when nothing converges."""
+    options = _stalling(options)
+    try:
+        x, st = pseudo_transient(problem, x0, options, progress=progress)
+        _accumulate(total, st)
+        return x
+    except StallError as exc:
+        stalled = exc
+    if stalled.report.get("residual", 1.0) > NEAR_STEADY:
+        raise stalled
+    x_stalled = stalled.report["state"]
+    nu = problem.diagnostics(x_stalled).nu
+    worst = int(stalled.report["cell"])
+    gap = np.abs(nu - problem.prm[kernels.NUC])
+    near = [k for k in np.argsort(gap)[:3]] + [worst]
+    options_near = trial_options(options)
+    for k in dict.fromkeys(int(k) for k in near):
+        for ratio in (1.01, 0.99):
+            try:
+                x, st = pseudo_transient(problem, _with_cell_on_side(problem, x_stalled, k, ratio),
+                                         options_near, progress=progress)
+            except ConvergenceError:
+                continue
+            _accumulate(total, st)
+            total.regime_trials += 1
+            return x
+    raise stalled
+
+
+def deposition_branch(problem: SteadyProblem, x, options: ContinuationOptions,
+                      stats: ContinuationStats, max_moves: int = 3):
+    """Of the discrete steady states that differ by the regime of the top bed cell, the
+    lower one.
+
+    Where the bed surface falls in the upper part of a cell, the discrete equations have
+    two steady states one cell apart (docs/model.md, near-singular layer): that cell in the
+    bed, or on the collisional side just above it.  A bed built by deposition (the DEM
+    preparation, `ekt run --protocol dem`) settles into the lower one, erosion into the
+    upper.  So the top bed cell is tried on the collisional side (its T raised until
+    p = 0.99 p_sat): if the relaxation stays there, the lower state is kept; otherwise it
+    returns to the same state and nothing changes.  ``stats`` accumulates the trials."""
+    for _ in range(max_moves):
+        k = _top_bed_cell(problem, x)
+        if k is None or k == problem.N - 1:
+            return x
+        try:
+            x_new, st = pseudo_transient(problem, _with_cell_on_side(problem, x, k, 0.99),
+                                         trial_options(options))
+        except ConvergenceError:
+            return x
+        residual = stats.residual
+        _accumulate(stats, st)    # the trial's work counts either way
+        if _top_bed_cell(problem, x_new) != k - 1:
+            stats.residual = residual
+            return x     # back to the same state (or somewhere else): no fold here
+        x = x_new
+    return x
+
+
+def relax_from(problem: SteadyProblem, x0, options: ContinuationOptions | None = None,
+               stats: ContinuationStats | None = None):
+    """The steady state of ``problem`` relaxed from a close state ``x0`` (a neighbouring
+    parameter's steady state), with the regime trials of :func:`relax` and the deposition
+    rule (:func:`deposition_branch`).  What a study that carries one state vector to the
+    next needs (``fit``).  Raises ConvergenceError."""
+    options = options or default_options(problem.case)
+    stats = stats if stats is not None else ContinuationStats()
+    x = relax(problem, x0, options, stats)
+    return deposition_branch(problem, x, options, stats)
+
+
+def jammed(problem: SteadyProblem, x) -> bool:
+    """The all-bed, nearly static pile (docs/model.md, more than one steady state): every
+    cell in the bed and the top barely moving."""
+    d = problem.diagnostics(x)
+    return bool(np.all(d.nu >= problem.prm[kernels.NUC]) and d.top_u_h < 1e-3)
+
+
+def rest_result(case: Case, cells: int, theta_stop: float | None, stats: ContinuationStats,
+                route: str) -> Profile:
+    """The column at rest: u = 0, T = 0, p hydrostatic with no top load, nu from the bed's
+    elastic law p = a_el (nu - nu_c) k_n, every cell in the bed; s is left NaN (a static
+    pile held by the sidewalls is statically indeterminate in this model).
+    ``stats["theta_stop"]`` is ``theta_stop`` (NaN for None)."""
+    column = Column.graded(case.M, cells, case.numerics.grading, math.cos(case.theta))
+    mat = case.material
+    cos_t = math.cos(case.theta)
+    m = np.concatenate([[0.0], column.centres, [case.M]])
+    p = cos_t * (case.M - m)
+    stiffness = mat.elastic_coefficient * mat.stiffness
+    nu = mat.critical_volume_fraction + p / stiffness
+    # z = int dm / nu with nu linear in m: exact
+    slope = cos_t / stiffness                       # -dnu/dm
+    z = np.log(nu[0] / nu) / slope
+    zero = np.zeros_like(z)
+    problem = ColumnProblem(case, column)
+    st = dict(cells=cells, steps=stats.steps, newton_iterations=stats.newton_iterations,
+              rejected_steps=stats.rejected, wall_time=stats.wall_time, residual=0.0,
+              theta_stop=float(theta_stop) if theta_stop is not None else math.nan)
+    result = problem.make_profile(dict(z=z, nu=nu, u=zero, T=zero.copy(), p=p,
+                                       s=np.full_like(z, math.nan), Q=zero.copy(), m=m),
+                                  h=float(z[-1]), delta=float(z[-1]), p_h=0.0, converged=True,
+                                  stats=st, solver="steady", route=route, label=case.name)
+    result.regime = "rest"
+    return result
+
+
+def _extended_bed(shallow: Profile, problem: SteadyProblem):
+    """A start for a deeper column: the shallow state as a function of the mass above a
+    point (the flowing layer and the top of the bed), and below it the bed continued with
+    ln T and ln u linear in that mass (fitted over the shallow bed away from the base,
+    where the no-flux condition bends the profiles); p hydrostatic."""
+    depth_s = shallow.M - np.asarray(shallow.m)          # mass above, from 0 (top) to M_s
+    depth = problem.M - problem.mc
+    keep = depth_s <= shallow.M - BASE_LAYER_MASS
+    fit = (depth_s > shallow.M - BASE_LAYER_MASS - FIT_MASS) & keep
+    lnT_s, lnu_s = np.log(shallow.T), np.log(np.maximum(shallow.u, 1e-300))
+    slope_T = np.polyfit(depth_s[fit], lnT_s[fit], 1)[0]
+    slope_u = np.polyfit(depth_s[fit], lnu_s[fit], 1)[0]
+    edge = shallow.M - BASE_LAYER_MASS
+    order = np.argsort(depth_s[keep])
+    d_k, T_k, u_k = depth_s[keep][order], lnT_s[keep][order], lnu_s[keep][order]
+    lnT = np.where(depth <= edge, np.interp(depth, d_k, T_k),
+                   np.interp(edge, d_k, T_k) + slope_T * (depth - edge))
+    lnu = np.where(depth <= edge, np.interp(depth, d_k, u_k),
+                   np.interp(edge, d_k, u_k) + slope_u * (depth - edge))
+    p = shallow.p_h + problem.prm[kernels.COS] * depth
+    return pack(p, np.exp(lnT), np.exp(lnu), float(shallow.T[-1]))
+
+
+# ------------------------------------------------------------------ the solve
+class SteadySolve:
+    """One steady solve of ``case``: its grid levels, step options, statistics, clock,
+    progress and flags, with one method per route.
+
+    Parameters are those of :func:`~ekt_transient.steady.solve_steady`.
+
+    Attributes
+    ----------
+    case : Case
+    cells : int
+        N of the result (the finest level).
+    levels : list of int
+        The grid sequence ending at ``cells`` (``[cells]`` without sequencing).
+    options : stepper.ContinuationOptions
+        The step control of every relaxation (the case's by default).
+    stats : stepper.ContinuationStats
+        The work of every relaxation of this solve (the result's ``stats``).
+    started : float
+        ``time.perf_counter()`` at construction (the result's ``wall_time`` counts from it).
+    progress : callable or None
+        Called after every pseudo-step.
+    temperature_lag : float
+    sequencing, deposition, routes : bool
+    """
+
+    def __init__(self, case: Case, cells: int | None = None, progress=None,
+                 options: ContinuationOptions | None = None, temperature_lag: float = 100.0,
+                 sequencing: bool = True, deposition: bool = True, routes: bool = True):
+        self.case = case
+        self.cells = cells or case.numerics.cells
+        self.levels = coarse_levels(self.cells) if sequencing else [self.cells]
+        self.options = options or default_options(case)
+        self.stats = ContinuationStats()
+        self.started = time.perf_counter()
+        self.progress = progress
+        self.temperature_lag = temperature_lag
+        self.sequencing, self.deposition, self.routes = sequencing, deposition, routes
+        self._deep_failed = False      # the deep-bed route is tried once per solve
+
+    # -------------------------------------------------------------- helpers
+    def problem(self, cells: int) -> SteadyProblem:
+        """The steady problem of the case on its graded column of ``cells`` cells."""
+        return SteadyProblem.for_case(self.case, cells, self.temperature_lag)
+
+    def relax(self, problem: SteadyProblem, x0, options: ContinuationOptions | None = None):
+        """:func:`relax` with this solve's options (or ``options``), statistics and
+        progress."""
+        return relax(problem, x0, options or self.options, self.stats, self.progress)
+
+    def _clock(self) -> None:
+        self.stats.wall_time = time.perf_counter() - self.started
+
+    # -------------------------------------------------------------- the routes
+    def solve(self) -> Profile:
+        """The steady state of the case (see :func:`~ekt_transient.steady.solve_steady`):
+        the direct route on the coarsest level and grid sequencing, with the other routes
+        where the direct relaxation fails.  Raises ConvergenceError (RoutesExhausted when
+        every route was tried)."""
+        try:
+            return self.direct()
+        except ConvergenceError as first:
+            if not self.routes or self.case.M <= SHALLOW_HOLDUP or isinstance(first, RoutesExhausted):
+                raise
+            # the direct route failed on the finer levels: a deep bed from a shallow one
+            result = self.deep_bed()
+            if result is None:
+                raise first from None
+            return result
+
+    def direct(self) -> Profile:
+        """Direct relaxation of the loose packing on the coarsest level (else, for a deep
+        bed, :meth:`deep_bed`; else :meth:`continue_in_theta`, or :meth:`at_rest` where
+        the flowing branch ends above the slope), then :meth:`sequence`."""
+        problem = self.problem(self.levels[0])
+        route = "relaxation"
+        try:
+            x = self.relax(problem, problem.loose_packing())
+            if jammed(problem, x):
+                raise ConvergenceError("the relaxation jammed (the column came to rest)")
+        except ConvergenceError as direct:
+            if not self.routes:
+                raise
+            if self.case.M > SHALLOW_HOLDUP:
+                result = self.deep_bed()
+                if result is not None:
+                    return result
+            try:
+                x, theta_start = self.continue_in_theta(problem)
+            except BranchEnd as end:
+                return self.at_rest(end.theta_stop, route="continuation in theta: branch"
+                                    f" ends at {end.theta_stop:.2f} deg")
+            except ConvergenceError as exc:
+                raise RoutesExhausted(f"{direct}; continuation in theta: {exc}",
+                                      exc.report or direct.report) from None
+            route = f"continuation in theta from {theta_start:g} deg"
+        return self.sequence(problem, x, self.levels, route)
+
+    def sequence(self, problem: SteadyProblem, x, levels: list[int], route: str) -> Profile:
+        """Grid sequencing: carry the converged state ``x`` of ``problem`` (on
+        ``levels[0]``) up through the finer ``levels``, apply the deposition rule, and
+        make the result."""
+        for n in levels[1:]:
+            fine = self.problem(n)
+            # already close: start with a long pseudo-step, and let the residual rise on the
+            # way up to a longer one (FINE_TRUST) while the bed surface moves to its cell on
+            # this column (the only far part of the prolonged state)
+            opts = self.options
+            x = self.relax(fine, prolong(problem, x, fine),
+                           replace(opts, dtau0=opts.dtau_refined, stall_steps=FINE_STALL,
+                                   dtau_trust=max(opts.dtau_trust, FINE_TRUST),
+                                   min_growth=max(opts.min_growth, FINE_GROWTH)))
+            problem = fine
+        if self.deposition:
+            x = deposition_branch(problem, x, self.options, self.stats)
+        self._clock()
+        result = problem.to_result(x, True, self.stats, label=self.case.name, route=route)
+        result.stats["levels"] = len(levels)
+        result.stats["regime_trials"] = self.stats.regime_trials
+        result.stats["route"] = route
+        return result
+
+    def continue_in_theta(self, problem: SteadyProblem, start_step: float = THETA_START_STEP,
+                          steepest: float = THETA_START_MAX):
+        """The flowing state of ``problem`` at the case's slope on the branch the DEM
+        preparation follows: relax the loose packing at a steeper slope (target + 3, + 6,
+        ... deg), then lower the slope step by step, each state relaxed from the last
+        (steps grow by 1.5 on success and halve on failure).  Returns (x, start angle);
+        ``problem`` is left at the case's slope.  Raises BranchEnd when the steps fall
+        below THETA_STEP_MIN above the target (the branch ends there: the flow stops), or
+        ConvergenceError when no steeper start converges."""
+        target_deg = self.case.theta_deg
+        start = None
+        theta = target_deg + start_step
+        last_error = None
+        while theta <= max(steepest, target_deg + start_step) + 1e-9 and start is None:
+            problem.set_parameter("theta", min(theta, 89.0))
+            try:
+                x = self.relax(problem, problem.loose_packing())
+                start = problem.theta_deg
+            except ConvergenceError as exc:
+                last_error = exc
+                theta += start_step
+        if start is None:
+            problem.set_parameter("theta", target_deg)
+            raise ConvergenceError(f"no steeper start converged up to {steepest:g} deg"
+                                   f" ({last_error})", getattr(last_error, "report", {}))
+        theta_ok, step = start, min(2.0, start - target_deg)
+        # each step starts close to its solution: a short budget, so that a step beyond the
+        # end of the branch fails fast
+        opts = self.options
+        near = replace(opts, dtau0=opts.dtau_refined, max_steps=min(opts.max_steps, NEAR_STEPS),
+                       stall_steps=NEAR_STALL)
+        while theta_ok > target_deg:
+            trial = max(target_deg, theta_ok - step)
+            problem.set_parameter("theta", trial)
+            try:
+                x_new = self.relax(problem, x, near)
+            except ConvergenceError:
+                step *= 0.5
+                if step < THETA_STEP_MIN:
+                    problem.set_parameter("theta", theta_ok)
+                    nu_h = problem.diagnostics(x).top_nu_h
+                    problem.set_parameter("theta", target_deg)
+                    if nu_h < DENSE_END:
+                        # the flowing branch ends where the top densifies towards nu_c; with a
+                        # dilute top this is the continuation failing, not the branch ending
+                        raise ConvergenceError(
+                            f"continuation in theta from {start:g} deg stopped at"
+                            f" {theta_ok:.2f} deg with a dilute top (nu_h = {nu_h:.3f})") from None
+                    raise BranchEnd(f"the flowing branch ends near theta = {theta_ok:.2f} deg"
+                                    f" (continuation from {start:g} deg could not go lower)",
+                                    theta_ok, x) from None
+                continue
+            x, theta_ok = x_new, trial
+            step *= 1.5
+        return x, start
+
+    def deep_bed(self) -> Profile | None:
+        """A deep, cold bed from the M = SHALLOW_HOLDUP state: the flowing layer does not
+        depend on M (docs/model.md), so that state with its bed extended downwards starts
+        next to the solution; where the shallow column is at rest, so is this one (same
+        theta_stop).  None when this route does not work (it is tried once per solve)."""
+        if self._deep_failed:
+            return None
+        shallow_case = self.case.with_overrides(**{"case.mass_holdup": SHALLOW_HOLDUP})
+        try:
+            shallow = SteadySolve(shallow_case, self.cells, self.progress, self.options,
+                                  self.temperature_lag, self.sequencing, deposition=False).solve()
+        except ConvergenceError:
+            self._deep_failed = True
+            return None
+        if shallow.regime == "rest":
+            return self.at_rest(shallow.stats["theta_stop"],
+                                route=f"as for M = {SHALLOW_HOLDUP:g}: {shallow.route}")
+        # on the finest level directly: the extension is close everywhere but at the base
+        problem = self.problem(self.cells)
+        try:
+            x = self.relax(problem, _extended_bed(shallow, problem),
+                           replace(self.options, dtau0=self.options.dtau_refined))
+        except ConvergenceError:
+            self._deep_failed = True
+            return None
+        return self.sequence(problem, x, self.levels[-1:],
+                             f"continuation in M from {SHALLOW_HOLDUP:g} (bed extended)")
+
+    def at_rest(self, theta_stop: float | None, route: str) -> Profile:
+        """The column at rest (:func:`rest_result`) with this solve's statistics; the
+        flowing branch ends at ``theta_stop``."""
+        self._clock()
+        return rest_result(self.case, self.cells, theta_stop, self.stats, route=route)
+
+    def from_neighbour(self, neighbour: Profile, dtau0: float) -> Profile | None:
+        """The steady state relaxed from a neighbouring steady profile (another theta, W,
+        M or N: :func:`~ekt_transient.steady.prolong_profile`), from a first pseudo-step
+        ``dtau0``, with the deposition rule if the solve has it.  None when that
+        relaxation fails or jams: the cold solve (:meth:`solve`) then decides."""
+        problem = self.problem(self.cells)
+        try:
+            x = self.relax(problem, prolong_profile(neighbour, problem),
+                           trial_options(self.options, dtau0=dtau0))
+        except ConvergenceError:
+            return None
+        if jammed(problem, x):
+            return None
+        if self.deposition:
+            x = deposition_branch(problem, x, self.options, self.stats)
+        self._clock()
+        return problem.to_result(x, True, self.stats, label=self.case.name,
+                                 route=f"continued from theta = {neighbour.theta_deg:g} deg")
