@@ -238,31 +238,20 @@ def start_state(problem: TransientProblem, result):
     result on another grid (another N, a BVP) is first carried over as the steady
     solvers do it: its state prolonged onto a steady column of N cells at its own theta
     and W (``steady.prolong_profile``: T and u in the mass coordinate, p hydrostatic) and
-    relaxed there, so that the run starts from that steady state, not from an
-    interpolated one that is out of balance near the dense top."""
-    from dataclasses import replace
-
-    from .steady import SteadyProblem, jammed, prolong_profile, relax, trial_options
-    from .stepper import ContinuationOptions, ContinuationStats, ConvergenceError
+    relaxed there (``routes.SteadySolve.from_neighbour``), so that the run starts from
+    that steady state, not from an interpolated one that is out of balance near the dense
+    top."""
+    from .routes import SteadySolve
 
     same_grid = len(result.m) == problem.N + 2
     if same_grid or result.solver == "physical":
         return problem.from_profile(result)
     case = problem.case.with_overrides(**{"case.inclination_deg": float(result.theta_deg),
                                           "case.wall_spacing": float(result.W)})
-    steady = SteadyProblem.for_case(case, problem.N)
-    options = ContinuationOptions(tolerance=case.numerics.tolerance,
-                                  max_steps=case.numerics.max_steps)
-    stats = ContinuationStats()
-    try:
-        # a state near the solution: start near Newton (a long first pseudo-step)
-        x = relax(steady, prolong_profile(result, steady),
-                  replace(trial_options(options), dtau0=START_DTAU0), stats)
-    except ConvergenceError:
-        return problem.from_profile(result)     # the interpolated profile, as before
-    if jammed(steady, x):
-        return problem.from_profile(result)
-    return problem.from_profile(steady.to_result(x, True, stats, label=case.name))
+    # a state near the solution: start near Newton (a long first pseudo-step); where that
+    # fails or jams, the interpolated profile, as before
+    relaxed = SteadySolve(case, problem.N, deposition=False).from_neighbour(result, START_DTAU0)
+    return problem.from_profile(result if relaxed is None else relaxed)
 
 
 def run_history(case: Case | None = None, t_end: float | None = None,
