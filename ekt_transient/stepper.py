@@ -123,7 +123,7 @@ class ContinuationStats:
     wall_time: float = 0.0
     residual: float = math.inf
     history: list = field(default_factory=list)
-    regime_trials: int = 0           # cells moved across a regime kink (steady.relax)
+    regime_trials: int = 0           # cells moved across a regime kink (routes.relax)
 
 
 @jit
