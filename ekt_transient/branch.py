@@ -31,9 +31,10 @@ PARAMETERS = {"theta": ("case.inclination_deg", "theta_deg", "degree"),
               "M": ("case.mass_holdup", "M", "rho_p d"),
               "W": ("case.wall_spacing", "W", "d")}
 COLUMNS = ("theta_deg", "M", "W", "delta", "h", "flux", "u_top", "s0", "p0", "nu_h", "p_h",
-           "T_base", "regime", "stable", "rightmost_eigenvalue")
+           "T_base", "regime", "stable", "rightmost_eigenvalue", "stability_note")
 UNITS = dict(RESULT_UNITS, stable="1 (stable) / 0 (unstable)",
-             rightmost_eigenvalue="(g/d)^1/2")
+             rightmost_eigenvalue="(g/d)^1/2", stability_note="why stable is NaN")
+TEXT_COLUMNS = ("regime", "stability_note")
 
 
 @dataclass
@@ -86,7 +87,7 @@ class BranchResult:
         if str(path).lower().endswith(".csv"):
             atomic_write_bytes(path, self.csv_text().encode())
         elif str(path).lower().endswith(".nc"):
-            numeric = [k for k in COLUMNS if k != "regime"]
+            numeric = [k for k in COLUMNS if k not in TEXT_COLUMNS]
             variables = {k: (("point",), self.column(k).astype(float), UNITS[k]) for k in numeric}
             codes = {"no bed": 0.0, "bed": 1.0, "rest": 2.0}
             variables["regime"] = (("point",), np.array([codes.get(r, np.nan)
@@ -116,36 +117,47 @@ def state_of(profile) -> np.ndarray:
     return pack(profile.p[1:-1], profile.T[1:-1], profile.u[1:-1], float(profile.T[-1]))
 
 
-def rightmost_eigenvalue(case: Case, problem: SteadyProblem, x) -> float:
-    """Largest real part of the eigenvalues of the physical-time problem linearised at the
-    steady state x (> 0: unstable; ``TransientProblem.linearisation``)."""
+def stability(case: Case, problem: SteadyProblem, x) -> tuple[float, str]:
+    """(rightmost eigenvalue, note): the largest real part of the eigenvalues of the
+    physical-time problem linearised at the steady state x (> 0: unstable;
+    ``TransientProblem.linearisation``, the system ``ekt run`` integrates), or NaN and
+    why it could not be computed."""
     tp = TransientProblem(case, problem.column)
     tp.prm[:] = problem.prm
     tp.prm[kernels.ETA_N_MAX] = case.numerics.normal_viscosity_max
     profile = problem.to_result(x, True, ContinuationStats())
     y = tp.from_profile(profile)
     f = tp.rhs(y)
-    if not np.all(np.isfinite(f)) or np.max(np.abs(f)) > 1e-5:
-        return math.nan     # not an equilibrium of the physical-time problem: unknown
+    if not np.all(np.isfinite(f)):
+        return math.nan, "the physical-time problem is not defined at this state"
+    if np.max(np.abs(f)) > 1e-5:
+        return math.nan, (f"not an equilibrium of the physical-time problem"
+                          f" (max |f| = {np.max(np.abs(f)):.1e})")
     J = tp.linearisation(y)
     if not np.all(np.isfinite(J)):
-        return math.nan     # the physical-time problem is not defined here: stability unknown
-    return float(np.max(np.linalg.eigvals(J).real))
+        return math.nan, "the linearisation is not finite at this state"
+    return float(np.max(np.linalg.eigvals(J).real)), ""
 
 
-def point_record(case: Case, problem: SteadyProblem, x, stability) -> dict:
+def rightmost_eigenvalue(case: Case, problem: SteadyProblem, x) -> float:
+    """The rightmost eigenvalue of :func:`stability` (NaN: unknown)."""
+    return stability(case, problem, x)[0]
+
+
+def point_record(case: Case, problem: SteadyProblem, x, with_stability) -> dict:
     profile = problem.to_result(x, True, ContinuationStats())
     rec = dict(theta_deg=problem.parameter("theta"), M=problem.parameter("M"),
                W=problem.parameter("W"),
                delta=profile.delta, h=profile.h, flux=profile.flux, u_top=profile.u_top,
                s0=profile.s0, p0=profile.p0, nu_h=profile.nu_h, p_h=profile.p_h,
                T_base=profile.T_base, regime=profile.regime)
-    if stability:
-        lam = rightmost_eigenvalue(case, problem, x)
+    if with_stability:
+        lam, note = stability(case, problem, x)
         rec.update(stable=float(lam < 0.0) if math.isfinite(lam) else math.nan,
-                   rightmost_eigenvalue=lam)
+                   rightmost_eigenvalue=lam, stability_note=note)
     else:
-        rec.update(stable=math.nan, rightmost_eigenvalue=math.nan)
+        rec.update(stable=math.nan, rightmost_eigenvalue=math.nan,
+                   stability_note="not computed (--no-stability)")
     return rec
 
 

@@ -29,7 +29,7 @@ from .column import TRANSIENT
 from .dynamics import TransientProblem
 from .history import DIAGNOSTICS, SNAPSHOT_FIELDS, History, output_times
 from .io import Profile, ResultFileError, atomic_write_bytes, load_npz, npz_bytes
-from .steady import rest_result
+from .routes import rest_result
 from .stepper import BDF2, BDF2State, ConvergenceError, TimeOptions
 
 # fault injection for the restart test: SIGKILL this process right after writing this many

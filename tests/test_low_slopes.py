@@ -1,0 +1,101 @@
+"""Low slopes (issue 21, docs/low_slopes.md): the top condition has one root (T continuous
+at h), every mode gives the same answer to "does it flow?", and physical time brings a flow
+below theta_stop to rest by a stated criterion.
+
+Cases at (M, W) = (25, 30), where the paper's flowing branch ends near 22 deg and the
+fixed-load top's near 23.1-23.8 deg (N = 100-200)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ekt_transient import kernels, paper_case
+from ekt_transient.branch import stability, state_of
+from ekt_transient.controller import RestCriterion, RunFailed, run_history
+from ekt_transient.steady import SteadyProblem, solve_steady
+
+N = 100
+
+
+def top_jump(history) -> float:
+    """T of the top cell over that of the cell below, in the last snapshot (the hot
+    artefact had a jump of ~1860 between the top point and the top cell)."""
+    T = np.asarray(history.profiles["T"][-1])
+    return float(T[-1] / T[-2])
+
+
+def test_the_top_temperature_is_the_extrapolation_of_the_cells():
+    """The top condition (kernels.top_extrapolation): T_h from ln T of the two top cells,
+    exact for ln T linear in z; it has one root, so no state with a jump at the top."""
+    dm = np.full(8, 0.5)
+    nu = np.full(8, 0.4)
+    z = np.cumsum(dm / nu) - 0.5 * dm / nu
+    h = float(np.sum(dm / nu))
+    T = np.exp(0.3 - 0.2 * z)
+    lnT1, lnT2, dz1, dz2 = kernels.top_cells(nu, T, dm)
+    assert kernels.top_extrapolation(lnT1, lnT2, dz1, dz2) == pytest.approx(0.3 - 0.2 * h,
+                                                                            rel=1e-12)
+
+
+def test_below_theta_stop_the_paper_top_ends_its_range_without_a_hot_top(tmp_path, ekt):
+    """(25, 20 deg, 30) from the DEM preparation with the paper's top: the flow slows until
+    nu_h reaches nu_c, where (3.12)-(3.14) have no state to go on to.  The run says so, and
+    writes its history to that point; T stays continuous at the top (before the top
+    condition had a second root, T_h ~ 1860 T_N, on which the flow crept for ever)."""
+    case = paper_case(25, 20, 30)
+    with pytest.raises(RunFailed) as info:
+        run_history(case, 3000.0, snapshots=10, cells=N, protocol="dem")
+    exc = info.value
+    assert "end of its range" in str(exc) and 'top = "fixed_load"' in str(exc)
+    assert exc.history.failure == str(exc)
+    assert top_jump(exc.history) < 1.01
+    assert exc.history.t[-1] < 3000.0
+    proc = ekt("run", "--M", "25", "--theta", "20", "--W", "30", "--cells", "50",
+               "--protocol", "dem", "--t-end", "3000", "-o", tmp_path / "h.npz")
+    assert proc.returncode == 1
+    assert "end of its range" in proc.stderr and "h.npz" in proc.stderr
+    data = np.load(tmp_path / "h.npz")
+    assert "end of its range" in str(data["failure"]) and math.isnan(float(data["t_stop"]))
+
+
+@pytest.mark.slow
+def test_a_fixed_load_flow_below_theta_stop_comes_to_rest():
+    """(25, 22 deg, 30) with the fixed-load top: ekt steady says "rest", and physical time
+    from the DEM preparation decelerates to the pile and stops by the rest criterion,
+    with a kinetic energy that falls to the threshold; the final state is the rest state."""
+    case = paper_case(25, 22, 30).with_model(top="fixed_load")
+    steady = solve_steady(case, cells=N)
+    assert steady.regime == "rest"
+    history = run_history(case, 3000.0, snapshots=30, cells=N, protocol="dem")
+    t_stop = history.t_stop
+    assert 50.0 < t_stop < 3000.0
+    final = history.final
+    assert final.regime == "rest" and final.stats["t_stop"] == t_stop
+    assert "came to rest at t_stop" in final.summary()
+    kinetic = np.asarray(history.diagnostics["kinetic"]) / case.M
+    assert kinetic[-1] < RestCriterion().kinetic
+    late = kinetic[np.asarray(history.t) > 0.5 * t_stop]
+    assert np.all(np.diff(late) < 0.0)
+    nu = np.asarray(history.profiles["nu"][-1])
+    assert np.all(nu[1:-1] >= case.material.critical_volume_fraction)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("theta,top", [(23.0, "paper"), (24.0, "paper"), (24.0, "fixed_load"),
+                                       (26.0, "fixed_load")])
+def test_every_mode_gives_the_same_flowing_state_and_it_is_stable(theta, top):
+    """Above theta_stop the DEM-protocol run ends at the steady state of ekt steady (flux
+    within 1 %, delta within one grain), and the branch's linearisation of that state (the
+    system ekt run integrates) calls it stable: an attractor is labelled stable."""
+    case = paper_case(25, theta, 30).with_model(top=top)
+    steady = solve_steady(case, cells=N)
+    assert steady.regime == "bed"
+    final = run_history(case, 3000.0, snapshots=5, cells=N, protocol="dem").final
+    assert final.regime == "bed"
+    assert abs(final.flux / steady.flux - 1.0) < 0.01
+    assert abs(final.delta - steady.delta) < 1.0
+    problem = SteadyProblem.for_case(case, N)
+    lam, note = stability(case, problem, state_of(steady))
+    assert note == "" and lam < 0.0, (lam, note)
