@@ -96,9 +96,17 @@ def compile_notice(*jobs, quiet=False) -> None:
     notice_if_cold(*jobs, quiet=quiet)
 
 
+def headless() -> None:
+    """Select matplotlib's Agg backend before a command draws: its figures go to files, and
+    a display (or its absence) must not matter.  Only the commands that draw call this, so
+    that ``import ekt_transient`` and the other commands never import matplotlib."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+
+
 def cmd_plot(args) -> int:
     from .io import check_output_folder, read_measured, read_result
-    from .plotting import plot_results
 
     if not args.output.lower().endswith((".png", ".pdf", ".svg")):
         raise UsageError(f"plot output {args.output!r} must end in .png, .pdf or .svg")
@@ -115,8 +123,11 @@ def cmd_plot(args) -> int:
     results = [read_result(path) for path in args.results]
     data = [read_measured(path, label)
             for path, label in zip(args.data or [], args.data_label or [None] * len(args.data or []))]
-    plot_results(results, args.output, styles=args.style, labels=args.label, data=data,
-                 title=args.title)
+    headless()
+    from .plotting import profile_figure, save_figure
+
+    save_figure(profile_figure(results, styles=args.style, labels=args.label, data=data,
+                               title=args.title), args.output)
     print(f"wrote {args.output}")
     return EXIT_OK
 
@@ -255,13 +266,15 @@ def _angle(text, name):
 def cmd_animate(args) -> int:
     from .history import read_history
     from .io import check_output_folder
-    from .plotting import animate_history
 
     out = output_path(args, allowed=(".gif", ".mp4"))
     check_output_folder(out)
     fps = int(_positive(args.fps, "--fps", int))
     history = read_history(args.history)
-    frames = animate_history(history, out, fps=fps, title=args.title)
+    headless()
+    from .plotting import save_animation
+
+    frames = save_animation(history, out, fps=fps, title=args.title)
     print(f"wrote {out}: {frames} frames")
     return EXIT_OK
 
@@ -269,11 +282,14 @@ def cmd_animate(args) -> int:
 def cmd_spacetime(args) -> int:
     from .history import read_history
     from .io import check_output_folder
-    from .plotting import spacetime_figure
 
     out = output_path(args, allowed=(".png", ".pdf", ".svg"))
     check_output_folder(out)
-    spacetime_figure(read_history(args.history), out, title=args.title)
+    history = read_history(args.history)
+    headless()
+    from .plotting import save_figure, spacetime_figure
+
+    save_figure(spacetime_figure(history, title=args.title), out)
     print(f"wrote {out}")
     return EXIT_OK
 
@@ -361,9 +377,10 @@ def cmd_branch(args) -> int:
         return EXIT_FAILED
     result.write(path)
     if figure is not None:
-        from .plotting import branch_figure
+        headless()
+        from .plotting import branch_figure, save_figure
 
-        branch_figure(result, figure)
+        save_figure(branch_figure(result), figure)
     print(f"wrote {path}: {result.summary()}; {result.wall_time:.1f} s")
     return EXIT_OK
 
@@ -446,7 +463,7 @@ def cmd_sweep(args) -> int:
 def cmd_plot_sweep(args) -> int:
     from pathlib import Path
 
-    from .plotting import sweep_data_from_records, sweep_figures
+    from .plotting import sweep_data_from_records
     from .sweep import SweepError, read_sweep_csv
 
     out = checked_output(args.output, (".png", ".pdf", ".svg"))
@@ -477,7 +494,10 @@ def cmd_plot_sweep(args) -> int:
                              f" {str(exc).splitlines()[0]}") from None
         if "regime" not in ds or "M" not in ds.dims:
             raise UsageError(f"{source} is not a sweep written by ekt sweep")
-    sweep_figures(ds, out, kind=args.kind)
+    headless()
+    from .plotting import save_figure, sweep_figure
+
+    save_figure(sweep_figure(ds, kind=args.kind), out)
     print(f"wrote {out}")
     return EXIT_OK
 
@@ -548,7 +568,9 @@ def cmd_fit(args) -> int:
         return EXIT_USAGE
     atomic_write_bytes(out, (json.dumps(result.to_dict(), indent=2) + "\n").encode())
     if figure is not None:
+        headless()
         from .plotting import fit_figure, save_figure
+
         save_figure(fit_figure(result), figure)
     print(result.summary())
     print(f"wrote {out}" + (f" and {figure}" if figure else ""))

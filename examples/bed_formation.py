@@ -23,7 +23,7 @@ import numpy as np
 
 from ekt_transient import load_case
 from ekt_transient.controller import Run, RunSettings, dem_protocol
-from ekt_transient.plotting import animate_history, spacetime_figure
+from ekt_transient.plotting import save_animation, save_figure, spacetime_figure
 
 # the case files, next to this folder (the package itself is the installed one)
 # (sphinx-gallery runs an example without __file__, with sys.argv[0] set to it)
@@ -55,8 +55,8 @@ def main(argv=None):
     first = arrays["t"][np.argmax(np.isfinite(d))]
     print(f"bed first seen at t = {first:.1f}; delta = {d[-1]:.2f}, h = {arrays['h'][-1]:.2f} "
           f"at t = {arrays['t'][-1]:.0f}")
-    frames = animate_history(arrays, out / "bed.gif")
-    spacetime_figure(arrays, out / "spacetime.png")
+    frames = save_animation(arrays, out / "bed.gif")
+    save_figure(spacetime_figure(arrays), out / "spacetime.png")
     print(f"wrote {out}/history.npz, bed.gif ({frames} frames), spacetime.png")
 
 

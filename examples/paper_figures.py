@@ -33,7 +33,7 @@ from ekt_transient.plotting import (  # noqa: E402
     NU_C,
     case_text,
     mark_base,
-    plot_results,
+    profile_figure,
     save_figure,
     u_axis_floor,
 )
@@ -139,9 +139,9 @@ def main(argv=None):
     profile_panels(sol, ["u"], [True], out / "fig4_velocity.png")
     profile_panels(sol, ["nu"], [False], out / "fig5_volume_fraction.png", zoom_bed=True)
     results = [r for _, tr, bv in sol for r in (tr, bv)]
-    plot_results(results, out / "overview.png",
-                 title="The paper's three cases: transient steady states (lines) and the"
-                       " two-region BVP (open circles)")
+    save_figure(profile_figure(results, title="The paper's three cases: transient steady"
+                               " states (lines) and the two-region BVP (open circles)"),
+                out / "overview.png")
     print(f"wrote figures to {out}/")
 
 

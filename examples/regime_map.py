@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ekt_transient import paper_case
-from ekt_transient.plotting import sweep_figures
+from ekt_transient.plotting import save_figure, sweep_figure
 from ekt_transient.sweep import sweep
 
 M = [10, 15, 20, 25, 30, 37, 45, 60]
@@ -78,7 +78,7 @@ def main(argv=None):
           " ('' = failed)")
     print_findings(ds)
     for kind in ("all", "map", "flux", "scaling"):
-        sweep_figures(ds, out / f"regime_{kind}.png", kind=kind)
+        save_figure(sweep_figure(ds, kind=kind), out / f"regime_{kind}.png")
     print(f"wrote {out}/regime_map.nc and regime_*.png")
 
 

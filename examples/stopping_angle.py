@@ -97,7 +97,7 @@ def main(argv=None):
         branch = trace(paper_case(args.M, 30.0, W), "theta", 30.0, 15.0, cells=args.cells,
                        stability=True)
         branch.write(out / f"branch_W{W:g}.csv")
-        branch_figure(branch, out / f"branch_W{W:g}.png")
+        save_figure(branch_figure(branch), out / f"branch_W{W:g}.png")
         theta = branch.column("theta_deg")
         stable = branch.column("stable")
         stop = float(theta.min())

@@ -23,7 +23,7 @@ import numpy as np
 from ekt_transient import load_case
 from ekt_transient.controller import Run, RunSettings
 from ekt_transient.history import output_times
-from ekt_transient.plotting import spacetime_figure
+from ekt_transient.plotting import save_figure, spacetime_figure
 from ekt_transient.steady import solve_steady
 
 # the case files, next to this folder (the package itself is the installed one)
@@ -55,7 +55,7 @@ def main(argv=None):
         k = int(np.argmin(np.abs(arrays["t"] - t_mark)))
         print(f"t = {arrays['t'][k]:5.0f}  theta = {arrays['theta_deg'][k]:4.1f}  "
               f"delta = {arrays['delta'][k]:6.2f}  flux = {arrays['flux'][k]:6.2f}")
-    spacetime_figure(arrays, out / "spacetime.png")
+    save_figure(spacetime_figure(arrays), out / "spacetime.png")
     print(f"wrote {out}/history.npz, spacetime.png")
 
 

@@ -38,7 +38,7 @@ import numpy as np
 from ekt_transient import load_case, write_result
 from ekt_transient.bvp import solve_bvp_case
 from ekt_transient.controller import Run, RunSettings, dem_protocol
-from ekt_transient.plotting import plot_results, spacetime_figure
+from ekt_transient.plotting import profile_figure, save_figure, spacetime_figure
 from ekt_transient.progress import Progress
 from ekt_transient.steady import solve_steady
 
@@ -184,17 +184,18 @@ def main(argv=None):
 
     # ------------------------------------------------------------------ step 5
     step("5. Figures")
-    # plot_results draws the layout of the paper's figures 2-5: p, s, T (log), u (log)
+    # profile_figure draws the layout of the paper's figures 2-5: p, s, T (log), u (log)
     # and nu against z, and nu zoomed on the bed, the interface of each result dashed and
     # nu_c dotted.  By default a BVP result is drawn with markers and a transient one
     # with lines, as in the paper's figures (theory lines, DEM symbols).  On the log
     # axes the base is honest: T(0) is drawn; u(0) = 0 is marked by a symbol at z = 0.
+    # It returns the matplotlib Figure; save_figure writes it (atomically) and closes it.
     # (Command line: `ekt plot steady.npz bvp.npz -o fig.png`, with --style, --label,
     # --data for measured profiles and --title.)
     results = [r for pair in zip(steady, bvp) for r in pair]
-    plot_results(results, out / "overview.png",
-                 title="The paper's three cases: transient steady states (lines) and the"
-                       " two-region BVP (markers)")
+    fig = profile_figure(results, title="The paper's three cases: transient steady states"
+                                        " (lines) and the two-region BVP (markers)")
+    save_figure(fig, out / "overview.png")
     say(f"wrote {out / 'overview.png'}")
 
     # ------------------------------------------------------------------ step 6
@@ -226,7 +227,7 @@ def main(argv=None):
     # bed above), delta(t) and h(t) drawn over it, and panels of the flux and theta(t).
     # (Command line: `ekt run CASE --protocol dem --t-end 1500 -o h.npz`, then
     # `ekt spacetime h.npz -o st.png` or `ekt animate h.npz -o bed.gif`.)
-    spacetime_figure(arrays, out / "spacetime.png")
+    save_figure(spacetime_figure(arrays), out / "spacetime.png")
     say(f"wrote {out / 'spacetime.png'}")
 
     # Where has the history arrived?  Compare its last state with the steady state of
@@ -254,8 +255,9 @@ def main(argv=None):
         f"u_top {gap['u_top']:+.2%}, flux {gap['flux']:+.2%} from the steady values")
     reference.label = f"steady state, N = {args.history_cells}"
     final.label = f"DEM-protocol history at t = {args.t_end:g}"
-    plot_results([reference, final], out / "history_vs_steady.png",
-                 styles=["line", "markers"], labels=[reference.label, final.label])
+    fig = profile_figure([reference, final], styles=["line", "markers"],
+                         labels=[reference.label, final.label])
+    save_figure(fig, out / "history_vs_steady.png")
     say(f"wrote {out / 'history_vs_steady.png'}")
 
     # ------------------------------------------------------------------ the table file

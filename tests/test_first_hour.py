@@ -346,15 +346,15 @@ def _branch(parameter, stable):
 def test_branch_figures_use_symbols_and_show_only_what_is_drawn():
     import matplotlib.pyplot as plt
 
-    from ekt_transient.plotting import branch_plot
-    fig = branch_plot(_branch("theta", [np.nan] * 4))          # --no-stability
+    from ekt_transient.plotting import branch_figure
+    fig = branch_figure(_branch("theta", [np.nan] * 4))          # --no-stability
     texts = _texts(fig)
     assert not any("stable" in t.replace("stability not computed", "") for t in texts), texts
     footer = [t for t in texts if t.startswith("end of the trace")][0]
     assert "θ = 21.9822°" in footer and "lam" not in footer
     assert "θ" in fig._suptitle.get_text() and "theta" not in fig._suptitle.get_text()
     plt.close(fig)
-    fig = branch_plot(_branch("M", [1.0, 1.0, 0.0, 0.0]))
+    fig = branch_figure(_branch("M", [1.0, 1.0, 0.0, 0.0]))
     texts = _texts(fig)
     assert "stable" in texts and "unstable (rightmost eigenvalue > 0)" in texts
     assert "stability not known" not in texts
@@ -412,17 +412,17 @@ def test_history_figures_have_no_interface_entry_without_a_bed(tmp_path, ekt):
     import matplotlib.pyplot as plt
 
     from ekt_transient.history import read_history
-    from ekt_transient.plotting import animation_figure, spacetime_plot
+    from ekt_transient.plotting import frame_drawer, spacetime_figure
     h = tmp_path / "h.npz"      # t = 1 from the loose packing: no bed yet
     assert ekt("run", "--M", "25", "--theta", "30", "--W", "30", "--cells", "30", "--t-end", "1",
                "--snapshots", "3", "-o", h, "--quiet").returncode == 0
     history = read_history(h)
     assert not np.isfinite(history["delta"]).any()
-    fig, _ = animation_figure(history)
+    fig, _ = frame_drawer(history)
     assert not any("interface" in t for t in _texts(fig))
     assert fig.texts[0].get_text() == "" or "case" not in fig.texts[0].get_text()
     plt.close(fig)
-    fig = spacetime_plot(history)
+    fig = spacetime_figure(history)
     legend = fig.axes[0].get_legend()
     assert [t.get_text() for t in legend.get_texts()] == ["top of the flow h(t)"]
     assert fig._suptitle.get_text() == "M = 25, W = 30, θ = 30°"      # no "case: " before it

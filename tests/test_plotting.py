@@ -8,12 +8,12 @@ from test_io_plot import synthetic_result
 
 from ekt_transient.cli import main
 from ekt_transient.history import read_history
-from ekt_transient.io import ResultFileError, write_result
+from ekt_transient.io import ResultFileError, read_measured, write_result
 from ekt_transient.plotting import (
-    animation_figure,
+    frame_drawer,
     profile_figure,
-    read_measured,
-    spacetime_plot,
+    save_figure,
+    spacetime_figure,
 )
 
 CASE_TOML = "# resolved case paper_demo\n\n[case]\nmass_holdup = 25.0\n\n[material]\n" \
@@ -42,6 +42,34 @@ def legend_entries(fig):
 def close_figures():
     yield
     plt.close("all")
+
+
+def test_importing_the_package_does_not_import_matplotlib():
+    """matplotlib (a second of imports, and a backend choice) comes with the first figure
+    drawn, not with the package, its figures module or the command line's parser."""
+    import subprocess
+    import sys
+
+    code = ("import sys, ekt_transient, ekt_transient.plotting, ekt_transient.cli;"
+            " print(sorted(m for m in sys.modules if m.split('.')[0] == 'matplotlib'))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]"
+
+
+def test_figures_are_returned_and_save_figure_writes_and_closes_them(tmp_path):
+    fig = profile_figure([result()])
+    assert isinstance(fig, plt.Figure) and plt.fignum_exists(fig.number)
+    assert list(tmp_path.iterdir()) == []                       # drawing saves nothing
+    path = save_figure(fig, tmp_path / "p.svg")
+    assert path == tmp_path / "p.svg" and path.read_text().lstrip().startswith("<?xml")
+    assert not plt.fignum_exists(fig.number)                    # closed
+    assert [p.name for p in tmp_path.iterdir()] == ["p.svg"]    # no temporary file left
+    fig = profile_figure([result()])
+    with pytest.raises(FileNotFoundError):
+        save_figure(fig, tmp_path / "missing" / "p.png")
+    assert not plt.fignum_exists(fig.number)
+    assert [p.name for p in tmp_path.iterdir()] == ["p.svg"]
 
 
 def test_nu_panels_have_the_critical_line_and_a_bed_zoom():
@@ -196,7 +224,7 @@ def with_a_bed(history):
 
 
 def test_spacetime_separates_bed_and_flow(tiny_history):
-    fig = spacetime_plot(with_a_bed(read_history(tiny_history)))
+    fig = spacetime_figure(with_a_bed(read_history(tiny_history)))
     ax = panels(fig)
     title = fig._suptitle.get_text()
     assert "paper_M25_theta30_W30" in title and "M = 25" in title and "W = 30" in title
@@ -216,7 +244,7 @@ def test_spacetime_separates_bed_and_flow(tiny_history):
 
 def test_every_animation_frame_names_the_case(tiny_history):
     history = with_a_bed(read_history(tiny_history))
-    fig, draw = animation_figure(history)
+    fig, draw = frame_drawer(history)
     texts = [t.get_text() for t in fig.legends[0].get_texts()]
     assert any("interface δ" in t for t in texts) and any("ν$_c$ = 0.587" in t for t in texts)
     for k in range(3):
@@ -234,7 +262,7 @@ def test_blitted_animation_frames_are_the_full_drawings(tiny_history):
     history = with_a_bed(read_history(tiny_history))
     frames = animation_frames(history)
     for k in range(len(history["t"])):
-        fig, draw = animation_figure(history)
+        fig, draw = frame_drawer(history)
         fig.set_dpi(100)
         draw(k)
         fig.canvas.draw()

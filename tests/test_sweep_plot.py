@@ -8,7 +8,7 @@ import pytest
 
 xr = pytest.importorskip("xarray")
 
-from ekt_transient.plotting import PlotError, sweep_figure, sweep_figures  # noqa: E402
+from ekt_transient.plotting import PlotError, save_figure, sweep_figure  # noqa: E402
 
 M_VALUES = (10.0, 25.0, 60.0)
 THETAS = tuple(float(t) for t in range(20, 52, 2))
@@ -247,7 +247,7 @@ def test_missing_variable_is_a_plot_error(sweep):
 
 
 def test_saved_atomically_from_a_dataset_or_a_file(sweep, tmp_path):
-    path = sweep_figures(sweep, tmp_path / "sweep.png")
+    path = save_figure(sweep_figure(sweep), tmp_path / "sweep.png")
     assert path.read_bytes()[:4] == b"\x89PNG"
     assert not [p for p in tmp_path.iterdir() if p.name != "sweep.png"]
     nc = tmp_path / "sweep.nc"
@@ -255,4 +255,5 @@ def test_saved_atomically_from_a_dataset_or_a_file(sweep, tmp_path):
         sweep.to_netcdf(nc)
     except (ImportError, ValueError) as exc:       # no netCDF backend installed
         pytest.skip(f"cannot write netCDF here: {exc}")
-    assert sweep_figures(nc, tmp_path / "map.pdf", kind="map").read_bytes()[:4] == b"%PDF"
+    pdf = save_figure(sweep_figure(nc, kind="map"), tmp_path / "map.pdf")
+    assert pdf.read_bytes()[:4] == b"%PDF"

@@ -1,0 +1,89 @@
+"""The bifurcation diagram of a steady branch (:class:`~ekt_transient.branch.BranchResult`)."""
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from .common import _plt
+
+BRANCH_SYMBOLS = {"theta": "θ", "M": "M", "W": "W"}
+
+
+def stop_text(stopped, parameter) -> str:
+    """Why a trace ended, with the parameter as its symbol: ``... at θ = 21.98°`` for the
+    continuation's ``... at lam = 21.9822`` (or ``at theta = ...``)."""
+    symbol = BRANCH_SYMBOLS.get(parameter, parameter)
+    unit = "°" if parameter == "theta" else ""
+
+    def value(match):
+        return f"{symbol} = {float(match.group(1)):.6g}{unit}"
+
+    text = re.sub(r"\b(?:lam|theta|M|W) = ([-+.\deE]+)", value, str(stopped))
+    # the range the trace may not leave, with its 1e-9 margins dropped
+    return re.sub(r"\(([-+.\deE]+), ([-+.\deE]+)\)",
+                  lambda m: f"[{float(m.group(1)):.6g}{unit}, {float(m.group(2)):.6g}{unit}]", text)
+
+
+def branch_figure(result, *, title=None):
+    """Bifurcation diagram of a :class:`~ekt_transient.branch.BranchResult`: the mass flux
+    and the bed thickness delta against the parameter, unstable parts dashed, folds marked;
+    the stability entries of the legend only where eigenvalues were computed.  Returns the
+    Figure."""
+    from ..branch import PARAMETERS
+
+    plt = _plt()
+
+    key = PARAMETERS[result.parameter][1]
+    x = result.column(key)
+    stable = result.column("stable")
+    known = np.isfinite(stable)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2), sharex=True)
+    labels = {"theta_deg": "inclination θ (°)", "M": r"hold-up $M/(\rho_p d)$",
+              "W": r"wall spacing $W/d$"}
+    drawn = set()
+    for ax, name, ylabel in ((axes[0], "flux", r"mass flux $\int\nu u\,dz\,/\,\rho_p d(gd)^{1/2}$"),
+                             (axes[1], "delta", "bed thickness δ/d")):
+        y = result.column(name)
+        # draw segment by segment: solid where stable, dashed where not (or unknown: dotted)
+        for i in range(len(x) - 1):
+            pair = (stable[i], stable[i + 1])
+            if not known.any():
+                ls = "-"                     # not computed (--no-stability): the branch
+            elif 0.0 in pair:
+                ls = "--"                    # unstable at either end
+            elif pair == (1.0, 1.0):
+                ls = "-"
+            else:
+                ls = ":"                     # stability not known at an end
+            drawn.add(ls)
+            ax.plot(x[i:i + 2], y[i:i + 2], color="C0", ls=ls, lw=1.6)
+        ax.plot(x, y, "o", color="C0", ms=2.5)
+        for fold in result.folds:
+            ax.axvline(fold, color="C3", lw=0.9, ls="-.")
+        ax.plot(x[-1:], y[-1:], "s", color="C3", ms=6, mfc="none")
+        ax.set_xlabel(labels[key])
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+    # legend entries for what is drawn only (no stability entries without eigenvalues)
+    styles = ([("-", "steady branch (stability not computed)")] if not known.any() else
+              [("-", "stable"), ("--", "unstable (rightmost eigenvalue > 0)"),
+               (":", "stability not known")])
+    handles = [plt.Line2D([], [], color="C0", ls=ls, label=text) for ls, text in styles
+               if ls in drawn]
+    handles.append(plt.Line2D([], [], color="C3", ls="none", marker="s", mfc="none",
+                              label="end of the trace"))
+    if result.folds:
+        handles.append(plt.Line2D([], [], color="C3", ls="-.", label="fold"))
+    first = result.points[0]
+    fixed = {"theta_deg": f"M = {first['M']:g}, W = {first['W']:g}",
+             "M": f"θ = {first['theta_deg']:g}°, W = {first['W']:g}",
+             "W": f"M = {first['M']:g}, θ = {first['theta_deg']:g}°"}[key]
+    symbol = BRANCH_SYMBOLS.get(result.parameter, result.parameter)
+    fig.suptitle(title or f"Steady branch in {symbol} ({fixed})", y=0.985)
+    fig.legend(handles=handles, loc="upper center", ncol=len(handles), frameon=False,
+               bbox_to_anchor=(0.5, 0.93), fontsize=9)
+    fig.text(0.5, 0.01, f"end of the trace: {stop_text(result.stopped, result.parameter)}",
+             ha="center", fontsize=8)
+    fig.tight_layout(rect=(0, 0.04, 1, 0.86))
+    return fig
