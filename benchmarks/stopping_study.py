@@ -19,7 +19,7 @@ and (c) to all points with a bed.
         [--out benchmarks/results/stopping] [--figure docs/stopping_taberlet.png]
 
 Each trace is cached as one JSON file in ``--out`` (written atomically), so a second call
-only reprints the tables and redraws; delete a file to recompute it.  About 5 min on one
+only reprints the tables and redraws; delete a file to recompute it.  About 2.5 min on one
 core, ``nice``d.  No timings are asserted.
 """
 from __future__ import annotations
