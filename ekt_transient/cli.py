@@ -78,8 +78,37 @@ def model_overrides(items) -> dict:
     return out
 
 
+def slope_schedule(args) -> list | None:
+    """``--ramp FROM:TO:RATE`` or ``--schedule t0:theta0,t1:theta1,...`` as a slope
+    schedule [[t, theta], ...] (None without either); the case validates the angles."""
+    if getattr(args, "ramp", None):
+        parts = args.ramp.split(":")
+        if len(parts) != 3:
+            raise UsageError(f"--ramp {args.ramp!r} must be FROM:TO:RATE (degrees, degrees,"
+                             " degrees per time unit), e.g. --ramp 30:18:0.01")
+        a, b = (_number(x, float, "--ramp angle") for x in parts[:2])
+        rate = _number(parts[2], float, "--ramp rate")
+        if not rate > 0.0 or not math.isfinite(rate):
+            raise UsageError(f"--ramp rate = {parts[2]} is outside (0, inf) (degrees per time unit)")
+        if a == b:
+            raise UsageError(f"--ramp {args.ramp}: FROM and TO are the same angle; use --theta")
+        return [[0.0, a], [abs(b - a) / rate, b]]
+    if getattr(args, "schedule", None):
+        points = []
+        for item in args.schedule.split(","):
+            t, sep, th = item.partition(":")
+            if not sep:
+                raise UsageError(f"--schedule item {item!r} must be t:theta, e.g. --schedule"
+                                 " 0:30,100:30,1300:18")
+            points.append([_number(t, float, "--schedule time"),
+                           _number(th, float, "--schedule angle")])
+        return points
+    return None
+
+
 def case_from_args(args):
-    if not args.case and all(getattr(args, f) is None for f in ("M", "theta", "W")):
+    if not args.case and all(getattr(args, f, None) is None
+                             for f in ("M", "theta", "W", "ramp", "schedule")):
         raise UsageError(f"ekt {args.command} needs a case file (CASE.toml) or --M, --theta"
                          " and --W")
     overrides = {}
@@ -88,6 +117,11 @@ def case_from_args(args):
         if value is not None:
             overrides[field] = _number(value, kind, field)
     overrides.update(model_overrides(getattr(args, "model", None)))
+    schedule = slope_schedule(args)
+    if schedule is not None:
+        if args.theta is not None:
+            raise UsageError("--theta and --ramp/--schedule both set the slope; give one")
+        overrides["case.inclination_deg"] = schedule
     case = load_case(args.case, overrides) if args.case else case_from_overrides(overrides)
     warn_small_angle(case.theta_deg)
     return case
@@ -101,7 +135,8 @@ def cmd_check(args) -> int:
         seconds = warmup.compile_kernels()
         print(f"{'compiled the kernels' if cold else 'the kernels were compiled already'};"
               f" {seconds:.1f} s; Numba cache: {warmup.cache_dir()}")
-        if not args.case and all(getattr(args, f) is None for f in ("M", "theta", "W")):
+        if not args.case and all(getattr(args, f, None) is None
+                             for f in ("M", "theta", "W", "ramp", "schedule")):
             return EXIT_OK   # no case to check
     case = case_from_args(args)
     sys.stdout.write(dump_toml(case))
@@ -207,7 +242,9 @@ def cmd_run(args) -> int:
     if args.restart:
         flags = [(f"--{f}", getattr(args, f)) for f in CASE_FLAGS] + [
             ("--protocol", args.protocol), ("--start", args.start),
-            ("--snapshots", args.snapshots), ("--every", args.every)]
+            ("--snapshots", args.snapshots), ("--every", args.every), ("--ramp", args.ramp),
+            ("--schedule", args.schedule), ("--log-snapshots", args.log_snapshots),
+            ("--model", args.model)]
         given = [name for name, value in [("a case file", args.case)] + flags if value]
         if given:
             raise UsageError(f"--restart takes the case, the protocol and the snapshot cadence"
@@ -218,9 +255,14 @@ def cmd_run(args) -> int:
         job = dict(restart=args.restart, t_end=t_end, checkpoint=checkpoint)
     else:
         case = case_from_args(args)
-        if args.t_end is None:
+        schedule = case.control.schedule
+        if args.protocol == "dem" and schedule is not None:
+            raise UsageError("--protocol dem sets its own slope schedule (a steep start lowered"
+                             " to the case's angle); it cannot follow the case's schedule"
+                             " (--ramp, --schedule or the case file): give one or the other")
+        if args.t_end is None and schedule is None:
             raise UsageError("the following arguments are required: --t-end")
-        t_end = _positive(args.t_end, "--t-end")
+        t_end = _positive(args.t_end, "--t-end") if args.t_end else float(schedule[-1][0])
         snapshots = _positive(args.snapshots, "--snapshots", int) if args.snapshots else None
         if snapshots is not None and snapshots < 2:
             raise UsageError(f"--snapshots = {snapshots} is outside [2, inf)")
@@ -233,7 +275,8 @@ def cmd_run(args) -> int:
             except StartError as exc:
                 raise UsageError(str(exc)) from None
         job = dict(case=case, t_end=t_end, snapshots=snapshots, every=every, start=start,
-                   protocol=args.protocol, checkpoint=checkpoint, checkpoint_every=every_ckpt)
+                   protocol=args.protocol, checkpoint=checkpoint, checkpoint_every=every_ckpt,
+                   log_snapshots=args.log_snapshots)
         if steep is not None:
             job["steep_deg"] = steep
     progress = Progress("run", quiet=args.quiet)
@@ -623,10 +666,21 @@ def build_parser() -> argparse.ArgumentParser:
     plot.set_defaults(func=cmd_plot)
     run = sub.add_parser("run", help="physical-time run of the full unsteady balances")
     add_case_arguments(run)
-    run.add_argument("--t-end", metavar="T", help="end time (units (d/g)^1/2)")
+    run.add_argument("--t-end", metavar="T", help="end time (units (d/g)^1/2; default the end"
+                     " of --ramp/--schedule)")
+    slope = run.add_mutually_exclusive_group()
+    slope.add_argument("--ramp", metavar="FROM:TO:RATE", help="tilt the slope from FROM to TO"
+                       " degrees at RATE degrees per time unit, then hold it (a slope schedule;"
+                       " e.g. --ramp 30:18:0.01); replaces --theta")
+    slope.add_argument("--schedule", metavar="T0:TH0,T1:TH1,...", help="slope schedule:"
+                       " theta(t) piecewise linear through these points, constant after"
+                       " (e.g. --schedule 0:30,100:30,1300:18); replaces --theta")
     cadence = run.add_mutually_exclusive_group()
-    cadence.add_argument("--snapshots", metavar="K", help="number of snapshots (default 50)")
+    cadence.add_argument("--snapshots", metavar="K", help="number of snapshots (default 50;"
+                         " every corner of a slope schedule is one too)")
     cadence.add_argument("--every", metavar="DT", help="snapshot interval")
+    run.add_argument("--log-snapshots", action="store_true", help="space the snapshots evenly"
+                     " in ln t (from t_end/10^4), where a run that settles changes fastest")
     run.add_argument("--protocol", choices=("dem",), help="dem: the DEM preparation, a steep"
                      " slope (--steep-deg, 70) for 10 time units, lowered to the case's over 10")
     run.add_argument("--steep-deg", default="70", metavar="DEG", help="steep angle of --protocol dem")

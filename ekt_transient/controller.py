@@ -26,7 +26,7 @@ import numpy as np
 from . import kernels
 from .case import Case, CaseError, case_from_dict, dump_toml
 from .column import TRANSIENT
-from .dynamics import TransientProblem
+from .dynamics import REST_KINETIC, TransientProblem
 from .history import DIAGNOSTICS, SNAPSHOT_FIELDS, History, output_times
 from .io import Profile, ResultFileError, atomic_write_bytes, load_npz, npz_bytes
 from .routes import rest_result
@@ -61,7 +61,7 @@ class RestCriterion:
     ``falling_steps`` steps.  The bed closures let a stopped column creep with T decaying
     exponentially for ever, so the stop needs a threshold; at t_stop the run ends and its
     final state is the static pile, as ``ekt steady`` gives it (regime "rest")."""
-    kinetic: float = 1e-6
+    kinetic: float = REST_KINETIC
     falling_steps: int = 5
 
     def watcher(self, problem: TransientProblem):
@@ -157,7 +157,17 @@ class Run:
             def report(steps, t, dt, _stop, rate):   # the run's end, not the next stop
                 progress(steps, t, dt, end, rate)
         rest = self.settings.rest
-        until = None if rest is None else rest.watcher(self.problem)
+        until = None
+        if rest is not None:
+            watch = rest.watcher(self.problem)
+            schedule = self.case.control.schedule
+
+            def until(state):
+                # a run ends at rest only where its slope does not rise again later
+                rising = schedule is not None and any(
+                    th > self.case.control.inclination_at(state.t) + 1e-12
+                    for tk, th in schedule if tk > state.t)
+                return watch(state) and not rising
         stop = self.observe(stepper.state)
         try:
             while stepper.t < end * (1 - 1e-14):
@@ -165,6 +175,7 @@ class Run:
                 stepper.advance_to(target, report, until=until)
                 if stepper.t < target * (1 - 1e-14):       # the rest criterion was met
                     self.history.t_stop = stepper.t
+                    self.history.theta_stop = self.case.control.inclination_at(stepper.t)
                     self.history.record(stepper.t, stepper.y)
                     break
                 stop = self.observe(stepper.state)
@@ -200,9 +211,12 @@ class Run:
         """The static pile at the case's final slope, as ``ekt steady`` returns a column at
         rest, with the run's statistics and t_stop."""
         y, t, stats = self.final
-        result = rest_result(self.case, self.problem.N, None, stats,
+        theta = self.case.control.inclination_at(t)
+        case = self.case.with_overrides(**{"case.inclination_deg": theta})
+        result = rest_result(case, self.problem.N, theta, stats,
                              route=f"physical time: at rest at t = {t:.6g}")
         result.solver = "physical"
+        result.label = self.case.name
         result.stats.update(t=float(t), t_stop=float(t), steps=stats.steps,
                             rejected_steps=stats.rejected, wall_time=stats.wall_time,
                             steady_residual=math.nan)
@@ -345,7 +359,8 @@ def run_history(case: Case | None = None, t_end: float | None = None,
                 progress=None, *, steep_deg: float = DEM_STEEP_DEG,
                 checkpoint: str | os.PathLike | None = None,
                 checkpoint_every: float | None = None,
-                restart: str | os.PathLike | None = None, on_start=None) -> History:
+                restart: str | os.PathLike | None = None, on_start=None,
+                log_snapshots: bool = False) -> History:
     """Run physical time and return its :class:`~ekt_transient.history.History`.
 
     Parameters
@@ -356,7 +371,8 @@ def run_history(case: Case | None = None, t_end: float | None = None,
         End time, units (d/g)^1/2.  With ``restart``: optional, a time after the
         checkpointed run's end extends it (:func:`extended_times`).
     snapshots : int, optional
-        Number of snapshots from t = 0 to t_end (default 50), unless ``every`` is given.
+        Number of snapshots from t = 0 to t_end (default 50), unless ``every`` is given;
+        every corner of the case's slope schedule is a snapshot too.
     every : float, optional
         Snapshot interval instead of a count.
     cells : int, optional
@@ -381,6 +397,9 @@ def run_history(case: Case | None = None, t_end: float | None = None,
     on_start : callable, optional
         Called with the :class:`Run` once it is set up, before it integrates (``ekt run``
         labels its progress there).
+    log_snapshots : bool
+        Space the snapshots evenly in ln t (from t_end / 10^4), where a run that settles
+        changes fastest.
 
     Returns
     -------
@@ -392,7 +411,8 @@ def run_history(case: Case | None = None, t_end: float | None = None,
         given = [name for name, value in (("case", case), ("snapshots", snapshots),
                                           ("every", every), ("cells", cells), ("start", start),
                                           ("protocol", protocol),
-                                          ("checkpoint_every", checkpoint_every))
+                                          ("checkpoint_every", checkpoint_every),
+                                          ("log_snapshots", log_snapshots or None))
                  if value is not None]
         if given:
             raise ValueError(f"run_history(restart=...) takes {given[0]} from the checkpoint;"
@@ -410,7 +430,9 @@ def run_history(case: Case | None = None, t_end: float | None = None,
             raise ValueError(f"protocol = {protocol!r}; allowed: 'dem' or None")
         if start is not None:
             check_start(case, start)
-        settings = RunSettings(t_end, output_times(t_end, snapshots, every),
+        corners = [tk for tk, _ in case.control.schedule or ()]
+        settings = RunSettings(t_end, output_times(t_end, snapshots, every, corners=corners,
+                                                   log=log_snapshots),
                                checkpoint=None if checkpoint is None else str(checkpoint),
                                checkpoint_every=checkpoint_every)
         run = Run(case, settings, cells=cells)

@@ -19,6 +19,10 @@ from .io import Profile
 from .problem import ColumnProblem
 from .stepper import BDF2, TimeOptions
 
+#: kinetic energy per unit hold-up below which a column with every cell in the bed is at
+#: rest (controller.RestCriterion; the regime of each snapshot of a history)
+REST_KINETIC = 1e-6
+
 
 class TransientProblem(ColumnProblem):
     """The unsteady column: dy/dt = f(y) for y in the layout ``column.TRANSIENT``.

@@ -18,13 +18,16 @@ import numpy as np
 from . import kernels
 from ._version import __version__
 from .case import dump_toml
+from .dynamics import REST_KINETIC
 from .io import ResultFileError, atomic_write_bytes, load_npz, npz_bytes, write_netcdf
 from .problem import interface_height
 
 SNAPSHOT_FIELDS = ("z", "nu", "u", "T", "p", "s")
 DIAGNOSTICS = ("delta", "h", "flux", "mass", "kinetic", "fluctuation", "production",
                "dissipation", "wall_work", "top_energy_flux", "top_work", "base_energy_flux",
-               "theta_deg", "steady_residual")
+               "theta_deg", "steady_residual", "regime")
+#: the regime of a snapshot (diagnostic "regime"), as branch files code it
+REGIME_CODES = {"no bed": 0.0, "bed": 1.0, "rest": 2.0}
 
 
 def snapshot(problem, y):
@@ -53,6 +56,10 @@ def snapshot(problem, y):
         theta_deg=problem.theta_deg,
         steady_residual=problem.steady_residual(y),
     )
+    kinetic, in_bed = problem.rest_measures(y)
+    regime = "rest" if in_bed and kinetic < REST_KINETIC else (
+        "bed" if math.isfinite(delta) else "no bed")
+    diag["regime"] = REGIME_CODES[regime]
     return prof, diag
 
 
@@ -68,6 +75,7 @@ class History:
         self._next = 0
         self.final = None    # the last state as a Profile (controller.run_history sets it)
         self.t_stop = math.nan   # when the column came to rest (controller.RestCriterion)
+        self.theta_stop = math.nan   # the slope then
         self.failure = ""        # why the run failed, for a history written up to there
 
     def observe(self, t, y, *rest):
@@ -99,6 +107,7 @@ class History:
         out["label"] = np.asarray(self.problem.case.name)
         out["version"] = np.asarray(__version__)
         out["t_stop"] = np.asarray(self.t_stop)
+        out["theta_stop"] = np.asarray(self.theta_stop)
         out["failure"] = np.asarray(self.failure)
         return out
 
@@ -145,7 +154,8 @@ def _read_history_netcdf(path) -> dict:
     data["kind"] = np.asarray("history")
     for key, name in (("M", "mass_holdup"), ("W", "wall_spacing"), ("cells", "cells"),
                       ("case_toml", "case_toml"), ("label", "label"), ("version", "version"),
-                      ("t_stop", "t_stop"), ("failure", "failure")):
+                      ("t_stop", "t_stop"), ("theta_stop", "theta_stop"),
+                      ("failure", "failure")):
         if name in attrs:
             data[key] = np.asarray(attribute(name))
     return data
@@ -173,6 +183,9 @@ def read_history(path) -> dict:
     if "base_energy_flux" not in data and "t" in data:
         # written before the base had options: the paper's adiabatic base fed nothing
         data["base_energy_flux"] = np.zeros(np.shape(data["t"]))
+    if "regime" not in data and "t" in data and "delta" in data:
+        # written before snapshots carried their regime: bed or not, from delta
+        data["regime"] = np.where(np.isfinite(data["delta"]), 1.0, 0.0)
     missing = [k for k in ("t",) + SNAPSHOT_FIELDS + DIAGNOSTICS if k not in data]
     if missing:
         raise ResultFileError(f"history {path} lacks {', '.join(missing)}")
@@ -181,13 +194,21 @@ def read_history(path) -> dict:
     return data
 
 
-def output_times(t_end: float, snapshots: int | None = None, every: float | None = None):
-    """Snapshot times including t = 0 and t_end."""
+def output_times(t_end: float, snapshots: int | None = None, every: float | None = None,
+                 corners=(), log: bool = False):
+    """Snapshot times including t = 0 and t_end: ``snapshots`` evenly spaced (default 50),
+    or every ``every``, or (``log``) ``snapshots`` spaced evenly in ln t from t_end / 10^4,
+    where a run that settles changes fastest; with the ``corners`` of a slope schedule
+    inside (0, t_end) added, so that every change of the schedule is a snapshot."""
     if every is not None:
         times = list(np.arange(0.0, t_end, every)) + [t_end]
+    elif log:
+        k = snapshots or 50
+        times = [0.0] + list(np.geomspace(t_end * 1e-4, t_end, k - 1))
     else:
         k = snapshots or 50
         times = list(np.linspace(0.0, t_end, k))
+    times += [float(c) for c in corners if 0.0 < c < t_end]
     return sorted(set(float(t) for t in times))
 
 
@@ -197,7 +218,7 @@ UNITS = dict(t="(d/g)^1/2", z="d", nu="1", u="(g d)^1/2", T="g d", p="rho_p g d"
              dissipation="rho_p (g d)^3/2", wall_work="rho_p (g d)^3/2",
              top_energy_flux="rho_p (g d)^3/2", top_work="rho_p (g d)^3/2",
              base_energy_flux="rho_p (g d)^3/2", theta_deg="degree",
-             steady_residual="1")
+             steady_residual="1", regime="0 no bed, 1 bed, 2 rest")
 
 
 def _history_attributes(arrays: dict) -> dict:
@@ -208,8 +229,9 @@ def _history_attributes(arrays: dict) -> dict:
     for key in ("case_toml", "label", "version", "failure"):
         if key in arrays and str(arrays[key]):
             attrs[key] = str(arrays[key])
-    if "t_stop" in arrays:
-        attrs["t_stop"] = float(arrays["t_stop"])
+    for key in ("t_stop", "theta_stop"):
+        if key in arrays:
+            attrs[key] = float(arrays[key])
     if "case_toml" in arrays:
         import tomllib
 

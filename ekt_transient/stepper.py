@@ -291,6 +291,7 @@ class TimeStats:
     factorizations: int = 0          # LU factorizations of the Newton matrix
     newton_failures: int = 0         # rejected steps whose corrector failed (the rest
                                      # failed the error test)
+    jump_steps: int = 0              # steps accepted over a jump (BDF2.step)
     wall_time: float = 0.0           # seconds spent in BDF2.advance_to
 
 
@@ -492,6 +493,24 @@ def corrector(problem, newton, z, history, gamma, w, tol, options, stats):
     return False, z, None
 
 
+def jump(trials) -> bool:
+    """Whether the error estimates of a step's failed trials (dt, err) show a jump, not a
+    truncation error: since a trial with an eightfold or longer dt, the estimate has not
+    halved (BDF2's would have fallen ~500-fold), and it stays below 10.  A component in
+    quasi-equilibrium whose equilibrium moves discontinuously (v where a cell crosses the
+    regime kink of a slowly migrating bed surface) changes by the same amount at any dt;
+    cutting dt further only ends the run (it did, at 1.2-1.4 over a 400-fold cut, in a
+    slow tilt).  Such a step is accepted: its error is that of the jump, at the
+    tolerance's order."""
+    dt1, e1 = trials[-1]
+    if e1 >= 10.0:
+        return False
+    for dt0, e0 in reversed(trials[:-1]):
+        if dt0 >= 8.0 * dt1:
+            return e1 > 0.5 * e0
+    return False
+
+
 class BDF2:
     """Variable-step BDF2 on  mass * dy/dt = f(y)  (rows of zero mass are algebraic: a DAE
     of index 1), its state on itself, as scipy's ``integrate._ivp.BDF`` keeps t, y, the
@@ -596,6 +615,7 @@ class BDF2:
         tol = options.newton_tol / options.rtol
         dt = s.dt
         cuts = 0
+        trials = []                   # (dt, err) of the steps that failed the error test
         while True:
             if stats.steps >= options.max_steps:
                 raise ConvergenceError(f"physical-time run stopped after {stats.steps} steps"
@@ -656,6 +676,10 @@ class BDF2:
                                       z, y_pred, w, options.error_filter)
                 err = 0.5 * gap if first else 0.4 * gap
                 ok = err <= 1.0
+                if not ok:
+                    trials.append((dt, err))
+                    ok = jump(trials)
+                    stats.jump_steps += int(ok)
             else:
                 stats.newton_failures += 1
                 err = math.inf

@@ -99,3 +99,55 @@ def test_every_mode_gives_the_same_flowing_state_and_it_is_stable(theta, top):
     problem = SteadyProblem.for_case(case, N)
     lam, note = stability(case, problem, state_of(steady))
     assert note == "" and lam < 0.0, (lam, note)
+
+
+# ------------------------------------------------------------------ the tilting table
+@pytest.mark.parametrize("flags,fragment", [
+    (["--ramp", "30:18"], "must be FROM:TO:RATE"),
+    (["--ramp", "30:18:0"], "--ramp rate = 0 is outside (0, inf)"),
+    (["--ramp", "30:95:0.1"], "is outside (0, 90)"),
+    (["--schedule", "0:30,10"], "must be t:theta"),
+    (["--schedule", "0:30,0:20"], "must be after"),
+    (["--ramp", "30:18:0.1", "--protocol", "dem"], "--protocol dem sets its own slope schedule"),
+    (["--ramp", "30:18:0.1", "--theta", "25"], "--theta and --ramp/--schedule both set the slope"),
+])
+def test_bad_slope_schedules_are_refused(tmp_path, ekt, flags, fragment):
+    proc = ekt("run", "--M", "25", "--W", "30", "--cells", "30", *flags, "-o", tmp_path / "h.npz")
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.count("\n") == 1 and fragment in proc.stderr, proc.stderr
+    assert not (tmp_path / "h.npz").exists()
+
+
+def test_output_times_follow_the_schedule():
+    from ekt_transient.history import output_times
+
+    times = output_times(1200.0, 5, corners=[0.0, 100.0, 1100.0])
+    assert {0.0, 100.0, 1100.0, 1200.0} <= set(times) and len(times) == 7
+    log = output_times(1000.0, 6, log=True)
+    assert log[0] == 0.0 and log[1] == pytest.approx(0.1) and log[-1] == 1000.0
+    assert np.allclose(np.diff(np.log(log[1:])), math.log(10.0))
+
+
+@pytest.mark.slow
+def test_a_slow_lowering_ramp_stops_near_the_end_of_the_steady_branch(tmp_path, ekt):
+    """The tilting table: from the 30 deg steady state, lowered at 0.003 deg per time unit,
+    the fixed-load flow comes to rest a little below theta_stop of the steady branch (the
+    flow lags the slope), and the history says when and at what slope; every snapshot
+    carries its regime, and the schedule's corner is one of them."""
+    steady = tmp_path / "s30.npz"
+    assert ekt("steady", "--M", "25", "--theta", "30", "--W", "30", "--cells", str(N),
+               "--model", "top=fixed_load", "-o", steady).returncode == 0
+    out = tmp_path / "ramp.npz"
+    proc = ekt("run", "--M", "25", "--W", "30", "--cells", str(N), "--model", "top=fixed_load",
+               "--start", steady, "--ramp", "30:18:0.003", "--snapshots", "20", "-o", out)
+    assert proc.returncode == 0, proc.stderr
+    assert "came to rest at t_stop" in proc.stdout
+    data = np.load(out)
+    t_stop, theta_stop = float(data["t_stop"]), float(data["theta_stop"])
+    branch_end = solve_steady(paper_case(25, 21, 30, cells=N).with_model(top="fixed_load")
+                              ).stats["theta_stop"]
+    assert branch_end - 1.0 < theta_stop < branch_end
+    assert theta_stop == pytest.approx(30.0 - 0.003 * t_stop, abs=1e-9)
+    regime = data["regime"]
+    assert regime[0] == 1.0 and regime[-1] == 2.0
+    assert np.all(np.diff(data["theta_deg"]) <= 0.0)
