@@ -1,4 +1,7 @@
-"""Files: the result contract (.npz / .csv / .nc) and the one atomic writer.
+"""Files: the result contract (.npz / .csv / .nc), the one units table of the package's
+results (:data:`UNITS`) and measured profiles; the primitives under them (the atomic
+writer, NetCDF, the CSV tables and their JSON sidecars) are in :mod:`ekt_transient.files`
+and re-exported here.
 
 A result (:class:`Profile`) holds 1-D profiles from base to top::
 
@@ -9,15 +12,13 @@ its scalars ``delta`` (bed-flow interface; NaN when there is no bed), ``h`` (top
 (int nu u dz, trapezoid rule on the profile), ``u_top``, ``s0``, ``p0``, ``nu_h``,
 ``T_base``; its provenance (``case_toml``: the fully resolved case, loadable again;
 ``version``; ``solver``; ``route``) and solver statistics (``cells``, ``steps``,
-``residual``, ``wall_time`` ...).  Every file is written through :func:`atomic_output`.
+``residual``, ``wall_time`` ...), every one of them an attribute.  Every file is written
+through :func:`atomic_output`; a ``.csv`` is a plain table whose metadata is in the
+sidecar ``x.csv.json`` (:func:`write_csv`).
 """
 from __future__ import annotations
 
-import contextlib
-import io as _io
 import math
-import os
-import tempfile
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,21 +27,47 @@ import numpy as np
 
 from ._version import __version__
 from .case import Model
+from .files import (  # noqa: F401  (re-exported: the package's writers import them from io)
+    ResultFileError,
+    atomic_output,
+    atomic_write_bytes,
+    check_output_folder,
+    load_npz,
+    netcdf_attribute,
+    npz_bytes,
+    read_sidecar,
+    read_table,
+    sidecar_path,
+    write_csv,
+    write_netcdf,
+)
 
 PROFILE_FIELDS = ("z", "nu", "u", "T", "p", "s", "Q", "m")
 SCALAR_FIELDS = ("delta", "h", "p_h", "M", "theta_deg", "W", "converged")
-HEADLINE_FIELDS = ("flux", "u_top", "s0", "p0", "nu_h", "T_base", "dense_top")
+#: the numbers computed from the profiles (files carry them; reading recomputes them)
+DERIVED_FIELDS = ("flux", "u_top", "s0", "p0", "nu_h", "T_base", "dense_top")
+#: the headline record of a state (:meth:`Profile.headline`): a sweep's or a branch's row
+HEADLINE_FIELDS = (("M", "theta_deg", "W", "delta", "h", "p_h") + DERIVED_FIELDS
+                   + ("theta_stop", "regime", "route", "converged"))
 PROVENANCE_FIELDS = ("case_toml", "version", "solver", "route", "regime")
 REGIMES = ("bed", "no bed", "rest")
-UNITS = dict(z="d", nu="1", u="(g d)^1/2", T="g d", p="rho_p g d", s="rho_p g d",
-             Q="rho_p (g d)^3/2", m="rho_p d", delta="d", h="d", p_h="rho_p g d",
-             M="rho_p d", theta_deg="degree", W="d", flux="rho_p d (g d)^1/2",
-             u_top="(g d)^1/2", s0="rho_p g d", p0="rho_p g d", nu_h="1", T_base="g d")
+#: units of every named number of the package's results (profiles, scalars, headline
+#: numbers, history diagnostics, sweep and branch columns): the one table they all use
+UNITS = dict(
+    z="d", nu="1", u="(g d)^1/2", T="g d", p="rho_p g d", s="rho_p g d", Q="rho_p (g d)^3/2",
+    m="rho_p d", delta="d", h="d", p_h="rho_p g d", M="rho_p d", theta_deg="degree", W="d",
+    flux="rho_p d (g d)^1/2", u_top="(g d)^1/2", s0="rho_p g d", p0="rho_p g d", nu_h="1",
+    T_base="g d", dense_top="1 (nu_h > 0.3)", converged="1", theta_stop="degree",
+    wall_time="s", residual="1",
+    # histories (history.py)
+    t="(d/g)^1/2", mass="rho_p d", kinetic="rho_p g d^2", fluctuation="rho_p g d^2",
+    production="rho_p (g d)^3/2", dissipation="rho_p (g d)^3/2",
+    wall_work="rho_p (g d)^3/2", top_energy_flux="rho_p (g d)^3/2",
+    top_work="rho_p (g d)^3/2", base_energy_flux="rho_p (g d)^3/2", steady_residual="1",
+    # branches (branch.py)
+    stable="1 (stable) / 0 (unstable)", rightmost_eigenvalue="(g/d)^1/2",
+)
 DENSE_TOP = 0.3   # nu_h above this: outside the dilute-top assumption of (3.12)-(3.14)
-
-
-class ResultFileError(ValueError):
-    """A result file that is missing, unreadable or breaks the contract."""
 
 
 @dataclass
@@ -68,6 +95,13 @@ class Profile:
     case_toml, solver, route, version : str
         Provenance: the resolved case, the solver (``steady``, ``bvp``, ``physical``), the
         route it took, the package version.
+    regime : str
+        ``"bed"``, ``"no bed"`` or ``"rest"``.
+
+    Every named number is an attribute: the headline numbers (``flux``, ``u_top``,
+    ``s0``, ``p0``, ``nu_h``, ``T_base``, ``dense_top``) are computed from the profiles,
+    ``theta_stop`` and ``steps`` read ``stats``, and any other entry of ``stats`` reads as
+    an attribute too (``r.wall_time``, ``r.residual``, ``r.cells``, ``r.nodes`` ...).
     """
     z: np.ndarray
     nu: np.ndarray
@@ -96,7 +130,27 @@ class Profile:
         if not self.regime:
             self.regime = "bed" if math.isfinite(self.delta) else "no bed"
 
+    def __getattr__(self, name):
+        # only called when the normal lookup fails: the solver statistics as attributes
+        stats = self.__dict__.get("stats")
+        if stats is not None and not name.startswith("__") and name in stats:
+            return stats[name]
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
     # ---------------------------------------------------------- headline numbers
+    @property
+    def theta_stop(self) -> float:
+        """For a column at rest: the angle (degrees) where the flowing branch of this
+        (M, W) ends on lowering theta.  NaN for a flowing state, and for a column at rest
+        whose branch end was not found above its slope."""
+        return float(self.stats.get("theta_stop", math.nan))
+
+    @property
+    def steps(self) -> int | None:
+        """Pseudo-time (steady) or physical-time steps taken; None for the BVP."""
+        steps = self.stats.get("steps")
+        return None if steps is None else int(steps)
+
     @property
     def flux(self) -> float:
         """Mass flux int nu u dz (trapezoid rule on the profile), units rho_p d (g d)^1/2."""
@@ -153,12 +207,25 @@ class Profile:
         return {k: np.asarray(getattr(self, k), dtype=float) for k in PROFILE_FIELDS}
 
     def headline(self) -> dict:
-        return {k: getattr(self, k) for k in HEADLINE_FIELDS}
+        """The headline record (keys ``HEADLINE_FIELDS``): control parameters, bed and
+        top, the numbers computed from the profiles, ``theta_stop``, regime, route and
+        convergence, as plain Python numbers, booleans and strings.  A sweep's and a
+        branch's rows are made of it."""
+        out = {}
+        for k in HEADLINE_FIELDS:
+            value = getattr(self, k)
+            if isinstance(value, (bool, np.bool_)):
+                out[k] = bool(value)
+            elif isinstance(value, str):
+                out[k] = value
+            else:
+                out[k] = float(value)
+        return out
 
     def scalars(self) -> dict:
         """Every scalar the files carry: contract, headline, provenance, statistics."""
         out = {k: getattr(self, k) for k in SCALAR_FIELDS}
-        out.update(self.headline())
+        out.update({k: getattr(self, k) for k in DERIVED_FIELDS})
         out.update({k: getattr(self, k) for k in PROVENANCE_FIELDS})
         out.update(self.stats)
         return out
@@ -184,14 +251,23 @@ class Profile:
                 f"{self.summary()}, converged={self.converged})")
 
     def to_xarray(self):
-        """The profile as an ``xarray.Dataset`` (dimension ``point`` from base to top; the
-        scalars as attributes).  Needs xarray (``pip install xarray``)."""
+        """The profile as an ``xarray.Dataset``: the profiles along the dimension
+        ``point`` (base to top) with the height ``z`` as their coordinate, the scalars as
+        attributes.  Needs xarray (``pip install xarray``).
+
+        ``z`` is a coordinate but not the dimension because it need not be unique (the
+        BVP keeps both sides of the interface, two points at z = delta);
+        ``ds.swap_dims(point="z")`` indexes by height where it is.
+        """
         try:
             import xarray as xr
         except ImportError:
             raise ImportError("to_xarray needs xarray: pip install xarray") from None
-        data = {k: ("point", v, {"units": UNITS[k]}) for k, v in self.profiles().items()}
-        return xr.Dataset(data, attrs=_attributes(self))
+        profiles = self.profiles()
+        z = profiles.pop("z")
+        data = {k: ("point", v, {"units": UNITS[k]}) for k, v in profiles.items()}
+        return xr.Dataset(data, coords={"z": ("point", z, {"units": UNITS["z"]})},
+                          attrs=_attributes(self))
 
 
 #: the measured fields a data file may hold (z first), and their standard deviations
@@ -231,10 +307,12 @@ class MeasuredProfile:
 def read_measured(path, label=None) -> MeasuredProfile:
     """Read a measured profile: a CSV whose first non-comment line is a header naming any
     of ``z, nu, u, T, p, s`` (``z`` required) and standard deviations ``nu_sd, u_sd, ...``,
-    in the package's units (z/d, u/(g d)^1/2, T/(g d), p and s /(rho_p g d)); ``#`` lines
-    are comments, ``# key = value`` lines are metadata: ``# label = TEXT`` names the data in
-    the legend (else the file name), ``# M = 25``, ``# theta = 30``, ``# W = 30`` give the
-    run's control parameters (``ekt fit``); empty fields are missing values.
+    in the package's units (z/d, u/(g d)^1/2, T/(g d), p and s /(rho_p g d)); empty
+    fields are missing values.  Metadata: ``label`` names the data in the legend (else the
+    file name), ``M``, ``theta``, ``W`` give the run's control parameters (``ekt fit``).
+    They are read from the sidecar ``FILE.csv.json`` that :func:`write_measured` writes,
+    or from ``# key = value`` lines (``# M = 25``) in a file written by hand (other ``#``
+    lines are comments).
 
     Raises
     ------
@@ -242,117 +320,52 @@ def read_measured(path, label=None) -> MeasuredProfile:
         Missing file, unknown or repeated columns, no z, or a row that is not numbers.
     """
     path = Path(path)
-    if not path.is_file():
-        raise ResultFileError(f"data file {path} does not exist")
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ResultFileError(f"data file {path} cannot be read: {exc}") from None
-    header, rows, meta = None, [], {}
-    for number, raw in enumerate(text.splitlines(), start=1):
-        line = raw.strip()
-        if not line:
-            continue
-        if line.startswith("#"):
-            key, sep, value = line[1:].partition("=")
-            if sep:
-                meta[key.strip()] = value.strip()
-            continue
-        cells = [c.strip() for c in line.split(",")]
-        if header is None:
-            header = cells
-            unknown = [c for c in header if c not in DATA_COLUMNS]
-            if unknown:
-                raise ResultFileError(
-                    f"data file {path}: unknown column{'s' * (len(unknown) > 1)} "
-                    f"{', '.join(repr(c) for c in unknown)}; columns are any of "
-                    f"{', '.join(DATA_COLUMNS)} (z required)")
-            if len(set(header)) != len(header):
-                raise ResultFileError(f"data file {path}: a column is named twice in {line!r}")
-            if "z" not in header:
-                raise ResultFileError(f"data file {path}: no z column in the header {line!r}"
-                                      f" (columns are z and any of {', '.join(DATA_COLUMNS[1:])})")
-            continue
+    header, rows, meta = read_table(path, "data file")
+    unknown = [c for c in header if c not in DATA_COLUMNS]
+    if unknown:
+        raise ResultFileError(
+            f"data file {path}: unknown column{'s' * (len(unknown) > 1)} "
+            f"{', '.join(repr(c) for c in unknown)}; columns are any of "
+            f"{', '.join(DATA_COLUMNS)} (z required)")
+    if len(set(header)) != len(header):
+        raise ResultFileError(f"data file {path}: a column is named twice in {','.join(header)!r}")
+    if "z" not in header:
+        raise ResultFileError(f"data file {path}: no z column in the header {','.join(header)!r}"
+                              f" (columns are z and any of {', '.join(DATA_COLUMNS[1:])})")
+    table = []
+    for number, cells in rows:
         if len(cells) != len(header):
             raise ResultFileError(f"data file {path} line {number}: {len(cells)} values for"
                                   f" {len(header)} columns")
         try:
-            rows.append([float(c) if c else math.nan for c in cells])
+            table.append([float(c) if c else math.nan for c in cells])
         except ValueError:
-            raise ResultFileError(f"data file {path} line {number}: {line!r} is not numbers"
-                                  ) from None
-    if header is None:
-        raise ResultFileError(f"data file {path} has no header line (e.g. z,nu,u)")
-    if not rows:
+            raise ResultFileError(f"data file {path} line {number}: {','.join(cells)!r} is"
+                                  " not numbers") from None
+    if not table:
         raise ResultFileError(f"data file {path} has no data rows")
     if len(header) < 2:
         raise ResultFileError(f"data file {path}: only z; add a column of nu, u, T, p or s")
-    table = np.asarray(rows, dtype=float)
-    columns = {key: table[:, i] for i, key in enumerate(header)}
+    columns = {key: np.asarray(table, dtype=float)[:, i] for i, key in enumerate(header)}
     if not np.all(np.isfinite(columns["z"])):
         raise ResultFileError(f"data file {path}: every row needs a finite z")
-    return MeasuredProfile(columns, label or meta.get("label") or path.stem, str(path), meta)
-
+    for key in ("format", "kind", "columns", "units"):
+        meta.pop(key, None)
+    return MeasuredProfile(columns, label or str(meta.get("label") or path.stem), str(path), meta)
 
 
 def write_measured(path, data: MeasuredProfile) -> Path:
-    """Write measured profiles as :func:`read_measured` reads them: ``# key = value``
-    lines from ``data.meta`` (and the label), a header of its columns, one row per height."""
+    """Write measured profiles as :func:`read_measured` reads them: a header of the
+    columns, one row per height (:func:`write_csv`); the label and ``data.meta`` in the
+    sidecar ``path.json``."""
     keys = [k for k in DATA_COLUMNS if k in data.columns]
-    lines = [f"# label = {data.label}"] + [f"# {k} = {v}" for k, v in data.meta.items()
-                                           if k != "label"]
-    lines.append(",".join(keys))
-    table = np.column_stack([np.asarray(data.columns[k], dtype=float) for k in keys])
-    lines += [",".join("" if not math.isfinite(v) else repr(float(v)) for v in row) for row in table]
-    atomic_write_bytes(path, ("\n".join(lines) + "\n").encode())
-    return Path(path)
+    meta = {**data.meta, "kind": "measured", "label": data.label}
+    return write_csv(path, {k: np.asarray(data.columns[k], dtype=float) for k in keys}, meta,
+                     units=UNITS)
 
 
 #: the former name of :class:`Profile` (it is also what physical time and the BVP return)
 SteadyResult = Profile
-
-
-# ------------------------------------------------------------------ writing
-@contextlib.contextmanager
-def atomic_output(path):
-    """Yield a temporary path in the folder of ``path``; on success it is synced and renamed
-    to ``path``, so that a reader (or a killed run) never sees a truncated file; on error
-    it is removed.  The one place in the package where files are committed."""
-    path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix, dir=folder)
-    os.close(fd)
-    try:
-        yield Path(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual mode
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
-
-def atomic_write_bytes(path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (:func:`atomic_output`)."""
-    with atomic_output(path) as tmp, open(tmp, "wb") as fh:
-        fh.write(data)
-
-
-def npz_bytes(arrays: dict) -> bytes:
-    buffer = _io.BytesIO()
-    np.savez(buffer, **arrays)
-    return buffer.getvalue()
-
-
-def check_output_folder(path) -> None:
-    """ResultFileError unless the folder of ``path`` exists (checked before any work)."""
-    parent = Path(path).parent
-    if str(parent) and not parent.is_dir():
-        raise ResultFileError(f"output folder {parent} does not exist")
 
 
 def write_result(path, result: Profile) -> Path:
@@ -381,28 +394,13 @@ def write_result(path, result: Profile) -> Path:
         arrays["label"] = np.asarray(result.label)
         atomic_write_bytes(path, npz_bytes(arrays))
     elif suffix == ".csv":
-        atomic_write_bytes(path, csv_text(result).encode())
+        meta = {"kind": "result", "label": result.label, **result.scalars()}
+        write_csv(path, result.profiles(), meta, units=UNITS)
     elif suffix == ".nc":
         write_netcdf_result(path, result)
     else:
         raise ResultFileError(f"output {path}: unknown format {suffix!r}; use .npz, .csv or .nc")
     return path
-
-
-def csv_text(result: Profile) -> str:
-    lines = []
-    for key, value in result.scalars().items():
-        if key == "case_toml":
-            continue
-        lines.append(f"# {key} = {value}")
-    if result.label:
-        lines.append(f"# label = {result.label}")
-    lines += [f"# case_toml | {line}" for line in result.case_toml.splitlines()]
-    lines.append(",".join(PROFILE_FIELDS))
-    table = np.column_stack([result.profiles()[k] for k in PROFILE_FIELDS])
-    buffer = _io.StringIO()
-    np.savetxt(buffer, table, delimiter=",", fmt="%.17g")
-    return "\n".join(lines) + "\n" + buffer.getvalue()
 
 
 def _attributes(result: Profile) -> dict:
@@ -420,52 +418,16 @@ def _attributes(result: Profile) -> dict:
     return attrs
 
 
-def netcdf_attribute(value):
-    """A value as scipy's NetCDF writer keeps it (float64 stays float64)."""
-    if isinstance(value, (float, np.floating)):
-        return np.array([value], dtype=np.float64)
-    if isinstance(value, (bool, np.bool_, int, np.integer)):
-        return np.array([int(value)], dtype=np.int32)
-    return str(value)
-
-
-def write_netcdf(path, dimensions: dict, variables: dict, attributes: dict) -> None:
-    """Write NetCDF 3 (scipy.io) atomically: ``dimensions`` name -> size, ``variables``
-    name -> (dims, array, units), ``attributes`` name -> value."""
-    from scipy.io import netcdf_file
-
-    with atomic_output(path) as tmp:
-        with netcdf_file(tmp, "w") as nc:
-            for key, value in attributes.items():
-                setattr(nc, key, netcdf_attribute(value))
-            for name, size in dimensions.items():
-                nc.createDimension(name, size)
-            for name, (dims, values, units) in variables.items():
-                var = nc.createVariable(name, "d", dims)
-                var[:] = np.asarray(values, dtype=float)
-                var.units = units
-
-
 def write_netcdf_result(path, result: Profile) -> None:
     profiles = result.profiles()
+    # "coordinates": xarray.open_dataset makes z the coordinate of the profiles (CF)
     write_netcdf(path, {"point": len(result.z)},
-                 {k: (("point",), v, UNITS[k]) for k, v in profiles.items()},
+                 {k: (("point",), v, UNITS[k], {} if k == "z" else {"coordinates": "z"})
+                  for k, v in profiles.items()},
                  _attributes(result))
 
 
 # ------------------------------------------------------------------ reading
-def load_npz(path, what: str) -> dict:
-    """All arrays of an .npz, or ResultFileError naming ``what`` if missing or unreadable."""
-    path = Path(path)
-    if not path.exists():
-        raise ResultFileError(f"{what} {path} does not exist")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            return {k: data[k] for k in data.files}
-    except Exception as exc:  # zipfile, pickle, value errors: all mean "not our file"
-        raise ResultFileError(f"{what} {path} cannot be read: {exc}") from None
-
-
 def _scalar(value):
     value = np.asarray(value)
     if value.size == 1 and value.ndim == 1:
@@ -490,7 +452,7 @@ def _profile_from(path, profiles: dict, scalars: dict, label: str) -> Profile:
     core = {k: scalars.pop(k) for k in SCALAR_FIELDS}
     core["converged"] = bool(core["converged"])
     provenance = {k: str(scalars.pop(k)) for k in PROVENANCE_FIELDS if k in scalars}
-    for k in HEADLINE_FIELDS + ("label", "title"):
+    for k in DERIVED_FIELDS + ("label", "title"):
         scalars.pop(k, None)   # derived from the profiles on reading
     return Profile(**profiles, **core, **provenance, stats=scalars, label=label)
 
@@ -544,45 +506,19 @@ def read_result(path) -> Profile:
     return _profile_from(path, profiles, scalars, label)
 
 
-def _parse(value: str):
-    if value in ("True", "False"):
-        return value == "True"
-    try:
-        number = float(value)
-    except ValueError:
-        return value
-    return int(number) if value.lstrip("-").isdigit() else number
-
-
 def _read_csv(path: Path) -> Profile:
-    text = path.read_text()
-    scalars, label, toml_lines = {}, path.stem, []
-    header_line = None
-    body = []
-    for line in text.splitlines():
-        if line.startswith("# case_toml |"):
-            toml_lines.append(line[len("# case_toml | "):])
-        elif line.startswith("#"):
-            key, _, value = line[1:].partition("=")
-            key, value = key.strip(), value.strip()
-            if key == "label":
-                label = value
-            else:
-                scalars[key] = _parse(value)
-        elif header_line is None:
-            header_line = line
-        elif line.strip():
-            body.append(line)
-    if header_line is None or tuple(header_line.split(",")) != PROFILE_FIELDS:
+    header, rows, meta = read_table(path, "result file")
+    if tuple(header) != PROFILE_FIELDS:
         raise ResultFileError(f"result file {path}: header must be {','.join(PROFILE_FIELDS)}")
-    table = np.loadtxt(_io.StringIO("\n".join(body)), delimiter=",", ndmin=2)
+    table = np.array([cells for _, cells in rows], dtype=float).reshape(-1, len(PROFILE_FIELDS))
     profiles = {k: table[:, i] for i, k in enumerate(PROFILE_FIELDS)}
-    if toml_lines:
-        scalars["case_toml"] = "\n".join(toml_lines) + "\n"
+    for key in ("format", "kind", "columns", "units"):
+        meta.pop(key, None)
+    label = str(meta.pop("label", "") or path.stem)
     for key in ("solver", "route", "version"):
-        if key in scalars:
-            scalars[key] = str(scalars[key])
-    return _profile_from(path, profiles, scalars, label)
+        if key in meta:
+            meta[key] = str(meta[key])
+    return _profile_from(path, profiles, meta, label)
 
 
 def _read_netcdf(path: Path) -> Profile:

@@ -35,8 +35,9 @@ def test_round_trip(tmp_path, suffix):
         assert getattr(back, key) == getattr(result, key)
     assert back.stats["steps"] == 17 and back.stats["wall_time"] == 0.25
     assert back.label == "synthetic"
-    # nothing but the file itself is left behind (no temporaries)
-    assert [p.name for p in tmp_path.iterdir()] == [f"r{suffix}"]
+    # nothing but the file (and a CSV's metadata sidecar) is left behind: no temporaries
+    sidecar = [f"r{suffix}.json"] if suffix == ".csv" else []
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f"r{suffix}"] + sidecar
 
 
 def test_npz_holds_the_contract_keys(tmp_path):
@@ -64,7 +65,7 @@ def test_bad_result_files_are_refused(tmp_path):
 
 
 def test_failed_write_leaves_nothing(tmp_path, monkeypatch):
-    import ekt_transient.io as eio
+    import ekt_transient.files as eio  # where io's atomic writer lives
 
     def boom(*a, **k):
         raise RuntimeError("disk full")

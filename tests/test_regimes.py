@@ -79,7 +79,7 @@ def test_at_rest_below_the_end_of_the_flowing_branch(tmp_path, ekt):
     assert "at rest: the flowing branch for M = 25, W = 30 ends at theta = " in proc.stdout
     r = read_result(out)
     assert r.regime == "rest" and not r.dense_top
-    assert 21.0 < r.stats["theta_stop"] < 23.0
+    assert 21.0 < r.theta_stop < 23.0 and r.theta_stop == r.stats["theta_stop"]
     # the static pile: no motion, no agitation, hydrostatic, nu from the elastic law
     assert np.all(r.u == 0.0) and np.all(r.T == 0.0)
     th = math.radians(20.0)
@@ -87,8 +87,9 @@ def test_at_rest_below_the_end_of_the_flowing_branch(tmp_path, ekt):
     np.testing.assert_allclose(r.nu, 0.587 + r.p / (0.0006 * 2.94e6), rtol=1e-12)
     assert np.trapezoid(r.nu, r.z) == pytest.approx(25.0, rel=1e-6)
     # ... and just above theta_stop the flow is there
-    flowing = solve_steady(paper_case(25.0, r.stats["theta_stop"] + 0.5, 30.0), cells=100)
+    flowing = solve_steady(paper_case(25.0, r.theta_stop + 0.5, 30.0), cells=100)
     assert flowing.regime == "bed" and flowing.u_top > 1.0
+    assert math.isnan(flowing.theta_stop)          # a flowing state has no stopping angle
 
 
 @pytest.mark.slow
