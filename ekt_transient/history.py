@@ -8,6 +8,9 @@ int (3/2) nu T dz, the energy-budget terms ``production``, ``dissipation``, ``wa
 ``top_energy_flux`` (energy fed through the top, -Q_h), ``top_work`` (s_h u_h) and
 ``base_energy_flux`` (fed through the base, Q_0: zero on the paper's adiabatic base),
 ``theta_deg`` and ``steady_residual``; scalars ``M``, ``W``, ``cells``.
+
+A :class:`History` is both what a run records and what :func:`read_history` returns: its
+arrays read by name (``h["t"]``, ``h["nu"]``, ``h.keys()``), ``h.to_xarray()``.
 """
 from __future__ import annotations
 
@@ -16,7 +19,7 @@ import numpy as np
 from . import kernels
 from ._version import __version__
 from .case import dump_toml
-from .io import ResultFileError, atomic_write_bytes, load_npz, npz_bytes, write_netcdf
+from .io import UNITS, ResultFileError, atomic_write_bytes, load_npz, npz_bytes, write_netcdf
 from .problem import interface_height
 
 SNAPSHOT_FIELDS = ("z", "nu", "u", "T", "p", "s")
@@ -55,7 +58,16 @@ def snapshot(problem, y):
 
 
 class History:
-    """Collects snapshots; ``times`` are the output times (the integrator stops on them)."""
+    """The snapshots of a physical-time run: recorded during the run (``History(problem,
+    times)``: ``times`` are the output times, the integrator stops on them) or read from a
+    file (:func:`read_history`).
+
+    Its arrays (the history contract, module docstring) read by name as from a dict:
+    ``h["t"]``, ``h["nu"][k]``, ``"delta" in h``, ``h.keys()``, ``dict(h)``;
+    :meth:`arrays` gives them all, :meth:`to_xarray` as a Dataset, :meth:`write` to a file.
+    ``final`` is the last state as a :class:`~ekt_transient.io.Profile` after
+    ``controller.run_history`` (None for a history read from a file).
+    """
 
     def __init__(self, problem, times):
         self.problem = problem
@@ -64,7 +76,60 @@ class History:
         self.profiles = {k: [] for k in SNAPSHOT_FIELDS}
         self.diagnostics = {k: [] for k in DIAGNOSTICS}
         self._next = 0
+        self._stored = None  # the arrays of a history read from a file
         self.final = None    # the last state as a Profile (controller.run_history sets it)
+
+    @classmethod
+    def from_arrays(cls, arrays: dict) -> History:
+        """A history of the arrays of the contract (as a file holds them)."""
+        history = cls(None, np.asarray(arrays["t"], dtype=float))
+        history._stored = dict(arrays)
+        history.t = np.asarray(arrays["t"], dtype=float)
+        history._next = len(history.t)
+        return history
+
+    # ---------------------------------------------------------- mapping access
+    def keys(self):
+        if self._stored is not None:
+            return list(self._stored)
+        return ["kind", "t", *SNAPSHOT_FIELDS, *DIAGNOSTICS, *self._metadata()]
+
+    def __getitem__(self, key):
+        if self._stored is not None:
+            return self._stored[key]
+        if key == "t":
+            return np.asarray(self.t)
+        if key in self.profiles:
+            return np.asarray(self.profiles[key])
+        if key in self.diagnostics:
+            return np.asarray(self.diagnostics[key], dtype=float)
+        if key == "kind":
+            return np.asarray("history")
+        return self._metadata()[key]
+
+    def __contains__(self, key) -> bool:
+        return key in self.keys()
+
+    def __iter__(self):
+        return iter(self.keys())
+
+    def get(self, key, default=None):
+        return self[key] if key in self else default
+
+    def __repr__(self) -> str:
+        t = np.asarray(self["t"], dtype=float)
+        span = f"t = {t[0]:.4g} .. {t[-1]:.4g}" if t.size else "no snapshots"
+        label = str(self["label"]) if "label" in self else "history"
+        case = "".join(f", {key}={float(self[key]):g}" for key in ("M", "W", "cells")
+                       if key in self)
+        return f"History({label}: {t.size} snapshots, {span}{case})"
+
+    def _metadata(self) -> dict:
+        return {"M": np.asarray(self.problem.M), "W": np.asarray(self.problem.case.W),
+                "cells": np.asarray(self.problem.N),
+                "case_toml": np.asarray(dump_toml(self.problem.case)),
+                "label": np.asarray(self.problem.case.name),
+                "version": np.asarray(__version__)}
 
     def observe(self, t, y, *rest):
         """bdf2 observer: record when an output time is reached; return the next one."""
@@ -83,17 +148,14 @@ class History:
 
     def arrays(self) -> dict:
         """The history contract as arrays (what :meth:`write` stores)."""
+        if self._stored is not None:
+            return dict(self._stored)
         out = {"kind": np.asarray("history"), "t": np.asarray(self.t)}
         for k in SNAPSHOT_FIELDS:
             out[k] = np.asarray(self.profiles[k])
         for k in DIAGNOSTICS:
             out[k] = np.asarray(self.diagnostics[k], dtype=float)
-        out["M"] = np.asarray(self.problem.M)
-        out["W"] = np.asarray(self.problem.case.W)
-        out["cells"] = np.asarray(self.problem.N)
-        out["case_toml"] = np.asarray(dump_toml(self.problem.case))
-        out["label"] = np.asarray(self.problem.case.name)
-        out["version"] = np.asarray(__version__)
+        out.update(self._metadata())
         return out
 
     def write(self, path) -> None:
@@ -107,7 +169,7 @@ class History:
             raise ResultFileError(f"history output {path} must end in .npz or .nc")
 
     def to_xarray(self):
-        """The history as an ``xarray.Dataset`` with dimensions (time, cell)."""
+        """The history as an ``xarray.Dataset`` (:func:`history_to_xarray`)."""
         return history_to_xarray(self.arrays())
 
 
@@ -122,8 +184,9 @@ def _read_history_netcdf(path) -> dict:
         raise ResultFileError(f"history {path} does not exist")
     try:
         with netcdf_file(path, "r", mmap=False) as nc:
-            if "time" not in nc.dimensions:
-                raise ResultFileError(f"{path} is not a history (no 'time' dimension; a steady"
+            # the time dimension is "t" (its coordinate); files written before called it "time"
+            if "t" not in nc.dimensions and "time" not in nc.dimensions:
+                raise ResultFileError(f"{path} is not a history (no time dimension 't'; a steady"
                                       " result? use ekt plot)")
             data = {k: np.array(v[:], dtype=float) for k, v in nc.variables.items()}
             attrs = dict(nc._attributes)
@@ -144,9 +207,14 @@ def _read_history_netcdf(path) -> dict:
     return data
 
 
-def read_history(path) -> dict:
+def read_history(path) -> History:
     """Read a history written by ``ekt run``: ``.npz`` (``-o``) or NetCDF ``.nc``
     (``--netcdf``); checks the contract.
+
+    Returns
+    -------
+    History
+        Its arrays by name (``h["t"]``, ``h["nu"]`` ...), ``h.to_xarray()``.
 
     Raises
     ------
@@ -171,7 +239,7 @@ def read_history(path) -> dict:
         raise ResultFileError(f"history {path} lacks {', '.join(missing)}")
     if data["t"].size == 0:
         raise ResultFileError(f"history {path} has no snapshots")
-    return data
+    return History.from_arrays(data)
 
 
 def output_times(t_end: float, snapshots: int | None = None, every: float | None = None):
@@ -182,15 +250,6 @@ def output_times(t_end: float, snapshots: int | None = None, every: float | None
         k = snapshots or 50
         times = list(np.linspace(0.0, t_end, k))
     return sorted(set(float(t) for t in times))
-
-
-UNITS = dict(t="(d/g)^1/2", z="d", nu="1", u="(g d)^1/2", T="g d", p="rho_p g d", s="rho_p g d",
-             delta="d", h="d", flux="rho_p d (g d)^1/2", mass="rho_p d",
-             kinetic="rho_p g d^2", fluctuation="rho_p g d^2", production="rho_p (g d)^3/2",
-             dissipation="rho_p (g d)^3/2", wall_work="rho_p (g d)^3/2",
-             top_energy_flux="rho_p (g d)^3/2", top_work="rho_p (g d)^3/2",
-             base_energy_flux="rho_p (g d)^3/2", theta_deg="degree",
-             steady_residual="1")
 
 
 def _history_attributes(arrays: dict) -> dict:
@@ -211,23 +270,31 @@ def _history_attributes(arrays: dict) -> dict:
 
 
 def write_history_netcdf(path, arrays: dict) -> None:
-    """The history as NetCDF 3 (scipy.io): dimensions (time, cell), units per variable,
-    theta(t) as the variable ``theta_deg``, the case (``case_toml``), the material and the
-    control parameters as float64 attributes; written atomically."""
+    """The history as NetCDF 3 (scipy.io): dimensions (t, cell) with ``t`` the coordinate
+    variable of its dimension and ``z`` (t, cell) named as the coordinate of the profiles
+    (CF ``coordinates``), units per variable, theta(t) as the variable ``theta_deg``, the
+    case (``case_toml``), the material and the control parameters as float64 attributes;
+    written atomically.  ``xarray.open_dataset`` gives the Dataset of :meth:`History.to_xarray`."""
     snapshots, cells = arrays["z"].shape
-    variables = {"t": (("time",), arrays["t"], UNITS["t"])}
-    variables.update({k: (("time", "cell"), arrays[k], UNITS[k]) for k in SNAPSHOT_FIELDS})
-    variables.update({k: (("time",), arrays[k], UNITS[k]) for k in DIAGNOSTICS})
-    write_netcdf(path, {"time": snapshots, "cell": cells}, variables, _history_attributes(arrays))
+    variables = {"t": (("t",), arrays["t"], UNITS["t"])}
+    variables.update({k: (("t", "cell"), arrays[k], UNITS[k],
+                          {} if k == "z" else {"coordinates": "z"}) for k in SNAPSHOT_FIELDS})
+    variables.update({k: (("t",), arrays[k], UNITS[k]) for k in DIAGNOSTICS})
+    write_netcdf(path, {"t": snapshots, "cell": cells}, variables, _history_attributes(arrays))
 
 
 def history_to_xarray(arrays: dict):
-    """A history's arrays as an ``xarray.Dataset`` (needs xarray)."""
+    """A history's arrays as an ``xarray.Dataset`` (needs xarray): dimensions (t, cell);
+    ``t`` is the coordinate of its own dimension (``ds.sel(t=10.0)``, ``ds.interp(t=...)``)
+    and ``z`` (t, cell), the heights of the cell centres, the coordinate of the profiles
+    (it moves with the column, so it cannot be a dimension)."""
     try:
         import xarray as xr
     except ImportError:
         raise ImportError("to_xarray needs xarray: pip install xarray") from None
-    data = {k: (("time", "cell"), arrays[k], {"units": UNITS[k]}) for k in SNAPSHOT_FIELDS}
-    data.update({k: ("time", arrays[k], {"units": UNITS[k]}) for k in DIAGNOSTICS})
-    return xr.Dataset(data, coords={"t": ("time", arrays["t"], {"units": UNITS["t"]})},
-                      attrs=_history_attributes(arrays))
+    data = {k: (("t", "cell"), arrays[k], {"units": UNITS[k]})
+            for k in SNAPSHOT_FIELDS if k != "z"}
+    data.update({k: ("t", arrays[k], {"units": UNITS[k]}) for k in DIAGNOSTICS})
+    coords = {"t": ("t", arrays["t"], {"units": UNITS["t"]}),
+              "z": (("t", "cell"), arrays["z"], {"units": UNITS["z"]})}
+    return xr.Dataset(data, coords=coords, attrs=_history_attributes(arrays))

@@ -250,8 +250,9 @@ def test_netcdf_history_has_named_dimensions_and_units(tmp_path, ekt):
                "--netcdf", nc, "--quiet")
     assert proc.returncode == 0, proc.stderr
     with netcdf_file(nc, "r", mmap=False) as f:
-        assert f.dimensions == {"time": 4, "cell": 20}
-        assert f.variables["nu"].dimensions == ("time", "cell")
+        assert f.dimensions == {"t": 4, "cell": 20}
+        assert f.variables["nu"].dimensions == ("t", "cell")
+        assert f.variables["t"].dimensions == ("t",)        # the coordinate of its dimension
         assert f.variables["T"].units == b"g d" and f.variables["t"].units == b"(d/g)^1/2"
         np.testing.assert_allclose(f.variables["nu"][:], read_history(out)["nu"])
     proc = ekt("run", CASE30, "--t-end", 1, "--netcdf", tmp_path / "x.cdf", "-o", tmp_path / "y.npz")

@@ -2,6 +2,7 @@
 format (read back by the package and by hand), quiet progress on a pipe, one-line errors,
 help text for every option, and the Python views (repr, xarray, run_history)."""
 import argparse
+import json
 import math
 import re
 
@@ -34,19 +35,13 @@ def raw_npz(path):
 
 
 def raw_csv(path):
-    scalars, toml, rows = {}, [], []
-    for line in path.read_text().splitlines():
-        if line.startswith("# case_toml |"):
-            toml.append(line[len("# case_toml | "):])
-        elif line.startswith("#"):
-            key, _, value = line[1:].partition("=")
-            scalars[key.strip()] = value.strip()
-        elif line.strip():
-            rows.append(line)
-    header = rows[0].split(",")
-    table = np.array([[float(x) for x in r.split(",")] for r in rows[1:]])
+    """The profiles from the CSV and the scalars from its JSON sidecar, read by hand."""
+    lines = [line for line in path.read_text().splitlines() if line.strip()]
+    header = lines[0].split(",")
+    table = np.array([[float(x) for x in r.split(",")] for r in lines[1:]])
     arrays = {k: table[:, i] for i, k in enumerate(header)}
-    scalars["case_toml"] = "\n".join(toml) + "\n"
+    scalars = json.loads(path.with_name(path.name + ".json").read_text())
+    assert scalars["columns"] == header
     return arrays, scalars
 
 
@@ -258,6 +253,11 @@ def test_profile_to_xarray(written):
     ds = result.to_xarray()
     for key in ("z", "nu", "u", "T", "p", "s", "Q", "m"):
         np.testing.assert_array_equal(ds[key].values, getattr(result, key))
+    assert "z" in ds.coords and ds["nu"].dims == ("point",) and ds["z"].attrs["units"] == "d"
+    # the NetCDF file names z as the profiles' coordinate as well
+    xr = pytest.importorskip("xarray")
+    with xr.open_dataset(written[".nc"]) as opened:
+        assert "z" in opened["nu"].coords
     for key in ("delta", "h", "p_h", "M", "theta_deg", "W", "flux", "u_top", "s0", "p0", "nu_h"):
         assert ds.attrs[key] == pytest.approx(getattr(result, key), rel=1e-15), key
     for key in ("solver", "route", "version", "regime", "case_toml"):
@@ -274,5 +274,9 @@ def test_run_history_returns_a_final_profile_and_a_dataset():
     xr = pytest.importorskip("xarray")
     ds = history.to_xarray()
     assert isinstance(ds, xr.Dataset)
-    assert ds["nu"].dims == ("time", "cell") and ds.sizes["time"] == 5 and ds.sizes["cell"] == 40
-    assert ds["flux"].dims == ("time",)
+    assert ds["nu"].dims == ("t", "cell") and ds.sizes["t"] == 5 and ds.sizes["cell"] == 40
+    assert ds["flux"].dims == ("t",)
+    # t indexes its dimension; z (moving with the column) is the profiles' coordinate
+    assert "t" in ds.indexes and ds["z"].dims == ("t", "cell") and "z" in ds.coords
+    np.testing.assert_array_equal(ds["t"].values, history["t"])
+    np.testing.assert_array_equal(ds.sel(t=history.t[-1])["nu"].values, history["nu"][-1])
