@@ -20,8 +20,7 @@ from .case import Case
 from .column import STEADY, pack
 from .continuation import ArclengthSystem, trace_branch
 from .dynamics import TransientProblem
-from .io import UNITS as RESULT_UNITS
-from .io import ResultFileError, atomic_write_bytes, check_output_folder, write_netcdf
+from .io import UNITS, ResultFileError, check_output_folder, read_table, write_csv, write_netcdf
 from .steady import SteadyProblem, relax, solve_steady, trial_options
 from .stepper import ContinuationOptions, ContinuationStats, ConvergenceError
 
@@ -30,8 +29,6 @@ PARAMETERS = {"theta": ("case.inclination_deg", "theta_deg", "degree"),
               "W": ("case.wall_spacing", "W", "d")}
 COLUMNS = ("theta_deg", "M", "W", "delta", "h", "flux", "u_top", "s0", "p0", "nu_h", "p_h",
            "T_base", "regime", "stable", "rightmost_eigenvalue")
-UNITS = dict(RESULT_UNITS, stable="1 (stable) / 0 (unstable)",
-             rightmost_eigenvalue="(g/d)^1/2")
 
 
 @dataclass
@@ -66,20 +63,22 @@ class BranchResult:
         parts.append(f"ended: {self.stopped}")
         return "; ".join(parts)
 
-    def csv_text(self) -> str:
-        lines = [f"# parameter = {self.parameter}", f"# case = {self.case_name}",
-                 f"# folds = {' '.join(repr(float(f)) for f in self.folds)}",
-                 f"# stopped = {self.stopped}", ",".join(COLUMNS)]
-        for p in self.points:
-            lines.append(",".join(str(p[k]) if isinstance(p[k], str) else repr(float(p[k]))
-                                  for k in COLUMNS))
-        return "\n".join(lines) + "\n"
+    def metadata(self) -> dict:
+        """What the table's rows do not say: the parameter, the case, the folds, the bed
+        events, why the trace ended, its wall time."""
+        return {"kind": "branch", "parameter": self.parameter, "case": self.case_name,
+                "folds": [float(f) for f in self.folds],
+                "bed_events": [[float(v), kind] for v, kind in self.bed_events],
+                "stopped": self.stopped, "wall_time": float(self.wall_time)}
 
     def write(self, path) -> None:
-        """CSV (one row per point) or NetCDF (dimension ``point``)."""
+        """CSV (one row per point, keys ``COLUMNS``; the rest in the sidecar
+        ``path.json``: :func:`~ekt_transient.io.write_csv`) or NetCDF (dimension
+        ``point``)."""
         check_output_folder(path)
         if str(path).lower().endswith(".csv"):
-            atomic_write_bytes(path, self.csv_text().encode())
+            columns = {k: [p[k] for p in self.points] for k in COLUMNS}
+            write_csv(path, columns, self.metadata(), units=UNITS)
         elif str(path).lower().endswith(".nc"):
             numeric = [k for k in COLUMNS if k != "regime"]
             variables = {k: (("point",), self.column(k).astype(float), UNITS[k]) for k in numeric}
@@ -93,6 +92,41 @@ class BranchResult:
                           "folds": " ".join(repr(float(f)) for f in self.folds)})
         else:
             raise ResultFileError(f"branch output {path} must end in .csv or .nc")
+
+
+def read_branch(path) -> BranchResult:
+    """A branch written by ``ekt branch -o branch.csv`` (:meth:`BranchResult.write`); a
+    table written before sidecars gives the parameter, case, folds and end from its
+    ``#`` lines.
+
+    Raises
+    ------
+    ResultFileError
+        Missing file, or not a branch table.
+    """
+    header, rows, meta = read_table(path, "branch file")
+    missing = [k for k in COLUMNS if k not in header]
+    if missing or meta.get("parameter") not in PARAMETERS:
+        raise ResultFileError(f"{path} is not a branch table written by ekt branch (no"
+                              f" {', '.join(missing) or 'parameter'})")
+    points = []
+    for number, cells in rows:
+        if len(cells) != len(header):
+            raise ResultFileError(f"branch file {path} line {number}: {len(cells)} values"
+                                  f" for {len(header)} columns")
+        try:
+            points.append({k: v if k == "regime" else float(v) for k, v in zip(header, cells)})
+        except ValueError:
+            raise ResultFileError(f"branch file {path} line {number} is not numbers") from None
+    folds = meta.get("folds", [])
+    if isinstance(folds, str):    # a "# folds = a b" line
+        folds = [float(f) for f in folds.split()]
+    elif not isinstance(folds, list):
+        folds = [float(folds)]
+    return BranchResult(str(meta["parameter"]), points=points, folds=[float(f) for f in folds],
+                        bed_events=[(float(v), str(k)) for v, k in meta.get("bed_events", [])],
+                        stopped=str(meta.get("stopped", "")), case_name=str(meta.get("case", "")),
+                        wall_time=float(meta.get("wall_time", 0.0)))
 
 
 def set_parameter(problem: SteadyProblem, parameter: str, value: float) -> SteadyProblem:
@@ -133,11 +167,13 @@ def rightmost_eigenvalue(case: Case, problem: SteadyProblem, x) -> float:
 
 
 def point_record(case: Case, problem: SteadyProblem, x, stability) -> dict:
+    """One row of the branch: the state's headline record (``Profile.headline``) in the
+    columns ``COLUMNS``, with its stability."""
     profile = problem.to_result(x, True, ContinuationStats())
-    rec = dict(theta_deg=problem.theta_deg, M=problem.M, W=float(problem.prm[kernels.WALL]),
-               delta=profile.delta, h=profile.h, flux=profile.flux, u_top=profile.u_top,
-               s0=profile.s0, p0=profile.p0, nu_h=profile.nu_h, p_h=profile.p_h,
-               T_base=profile.T_base, regime=profile.regime)
+    headline = profile.headline()
+    rec = {k: headline[k] for k in COLUMNS if k in headline}
+    # the parameters as the kernels hold them (the profile's case may lag for W)
+    rec.update(theta_deg=problem.theta_deg, M=problem.M, W=float(problem.prm[kernels.WALL]))
     if stability:
         lam = rightmost_eigenvalue(case, problem, x)
         rec.update(stable=float(lam < 0.0) if math.isfinite(lam) else math.nan,

@@ -447,7 +447,7 @@ def cmd_plot_sweep(args) -> int:
     from pathlib import Path
 
     from .plotting import sweep_data_from_records, sweep_figures
-    from .sweep import SweepError, read_sweep_csv
+    from .sweep import SweepError, read_sweep_table
 
     out = checked_output(args.output, (".png", ".pdf", ".svg"))
     source = Path(args.sweep)
@@ -459,11 +459,11 @@ def cmd_plot_sweep(args) -> int:
         raise UsageError(f"sweep file {source} does not exist")
     if suffix == ".csv":
         try:
-            records = read_sweep_csv(source)
+            records, meta = read_sweep_table(source)
         except SweepError as exc:
             raise UsageError(str(exc)) from None
-        # the table has no case or resolution: the title names the file
-        ds = sweep_data_from_records(records, {"title": f"ekt_transient sweep {source.name}"})
+        # the sidecar gives the case and resolution; a table without one: the file's name
+        ds = sweep_data_from_records(records, meta or {"title": f"ekt_transient sweep {source.name}"})
     else:
         try:
             import xarray as xr

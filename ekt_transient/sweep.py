@@ -15,9 +15,7 @@ files -> Dataset / CSV.
 from __future__ import annotations
 
 import contextlib
-import csv
 import hashlib
-import io
 import json
 import math
 import os
@@ -31,8 +29,7 @@ import numpy as np
 
 from ._version import __version__
 from .case import Case, Control, case_from_dict, dump_toml
-from .io import UNITS as RESULT_UNITS
-from .io import ResultFileError, atomic_write_bytes, check_output_folder
+from .io import UNITS, ResultFileError, atomic_write_bytes, check_output_folder, read_table, write_csv
 from .steady import (
     SteadyProblem,
     deposition_branch,
@@ -50,8 +47,6 @@ FLOATS = ("delta", "h", "flux", "u_top", "s0", "p0", "nu_h", "p_h", "T_base", "t
 FLAGS = ("dense_top", "converged")
 STRINGS = ("regime", "route", "error")
 VARIABLES = FLOATS + FLAGS + STRINGS
-UNITS = dict(RESULT_UNITS, theta_stop="degree", wall_time="s", dense_top="1 (nu_h > 0.3)",
-             converged="1")
 NEIGHBOUR_DTAU0 = 1e3     # first pseudo-step from a neighbouring state
 # fault injection for the restart test: SIGKILL the sweep after writing this many parts
 KILL_AFTER_LINES = "EKT_KILL_AFTER_LINES"
@@ -98,13 +93,9 @@ class Line:
 
 
 def record_of(result, wall_time: float, M: float, theta: float, W: float) -> dict:
-    rec = dict(M=M, theta_deg=theta, W=W, delta=result.delta, h=result.h, flux=result.flux,
-               u_top=result.u_top, s0=result.s0, p0=result.p0, nu_h=result.nu_h,
-               p_h=result.p_h, T_base=result.T_base,
-               theta_stop=float(result.stats.get("theta_stop", math.nan)),
-               wall_time=wall_time, dense_top=bool(result.dense_top),
-               converged=bool(result.converged), regime=result.regime, route=result.route,
-               error="")
+    """One row of the sweep: the result's headline record (``Profile.headline``) at the
+    grid's (M, theta, W), its wall time, no error."""
+    rec = dict(result.headline(), M=M, theta_deg=theta, W=W, wall_time=wall_time, error="")
     return rec
 
 
@@ -319,68 +310,66 @@ def to_dataset(records: list[dict], case: Case, cells: int):
                       coords={"M": ("M", Ms, {"units": "rho_p d"}),
                               "theta_deg": ("theta_deg", ths, {"units": "degree"}),
                               "W": ("W", Ws, {"units": "d"})},
-                      attrs={"title": "ekt_transient sweep", "case": case.name,
-                             "case_toml": dump_toml(case), "cells": int(cells),
-                             "version": __version__})
+                      attrs=attributes(case, cells))
 
 
-def csv_text(records: list[dict]) -> str:
-    columns = ("M", "theta_deg", "W") + VARIABLES
-    lines = [",".join(columns)]
-    for r in records:
-        cells = []
-        for key in columns:
-            value = r[key]
-            if key in STRINGS:
-                cells.append('"' + str(value).replace('"', "'") + '"')
-            elif key in FLAGS:
-                cells.append(str(int(bool(value))))
-            else:
-                cells.append(repr(float(value)))
-        lines.append(",".join(cells))
-    return "\n".join(lines) + "\n"
+COLUMNS = ("M", "theta_deg", "W") + VARIABLES
 
 
-def read_sweep_csv(path) -> list[dict]:
-    """The records of a sweep table written by ``ekt sweep -o sweep.csv`` (the columns
-    of ``csv_text``); SweepError when it is not one."""
+def attributes(case: Case, cells: int) -> dict:
+    """What a sweep's rows do not say (the Dataset's attributes, the CSV's sidecar)."""
+    return {"title": "ekt_transient sweep", "case": case.name, "case_toml": dump_toml(case),
+            "cells": int(cells), "version": __version__}
+
+
+def read_sweep_table(path) -> tuple[list[dict], dict]:
+    """The records of a sweep table written by ``ekt sweep -o sweep.csv`` (columns
+    ``COLUMNS``) and its metadata (the sidecar ``sweep.csv.json``: title, case,
+    case_toml, cells, version; empty for a table written before sidecars); SweepError
+    when it is not one."""
     path = Path(path)
     try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise SweepError(f"sweep file {path} does not exist") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SweepError(f"sweep file {path} cannot be read: {exc}") from None
-    reader = csv.DictReader(io.StringIO(text))
-    needed = ("M", "theta_deg", "W", "regime")
-    missing = [k for k in needed if k not in (reader.fieldnames or ())]
+        header, rows, meta = read_table(path, "sweep file")
+    except ResultFileError as exc:
+        raise SweepError(str(exc)) from None
+    missing = [k for k in ("M", "theta_deg", "W", "regime") if k not in header]
     if missing:
         raise SweepError(f"{path} is not a sweep table written by ekt sweep (no column"
                          f" {', '.join(missing)})")
     records = []
-    try:
-        for row in reader:
-            rec = {}
-            for key, value in row.items():
+    for number, cells in rows:
+        rec = {}
+        try:
+            if len(cells) != len(header):
+                raise ValueError(f"{len(cells)} values for {len(header)} columns")
+            for key, value in zip(header, cells):
                 if key in STRINGS:
-                    rec[key] = value or ""
+                    rec[key] = value
                 elif key in FLAGS:
                     rec[key] = bool(int(float(value)))
-                elif key is not None:
+                else:
                     rec[key] = float(value)
-            records.append(rec)
-    except (TypeError, ValueError) as exc:
-        raise SweepError(f"sweep file {path}, line {reader.line_num}: {exc}") from None
+        except ValueError as exc:
+            raise SweepError(f"sweep file {path}, line {number}: {exc}") from None
+        records.append(rec)
     if not records:
         raise SweepError(f"sweep file {path} has no cases")
-    return records
+    for key in ("format", "kind", "columns", "units"):
+        meta.pop(key, None)
+    return records, meta
+
+
+def read_sweep_csv(path) -> list[dict]:
+    """The records of a sweep table (:func:`read_sweep_table` without the metadata)."""
+    return read_sweep_table(path)[0]
 
 
 def write_sweep(path, records, case: Case, cells: int) -> None:
     path = Path(path)
     check_output_folder(path)
     if path.suffix.lower() == ".csv":
-        atomic_write_bytes(path, csv_text(records).encode())
+        columns = {k: [r[k] for r in records] for k in COLUMNS}
+        write_csv(path, columns, {"kind": "sweep", **attributes(case, cells)}, units=UNITS)
     elif path.suffix.lower() == ".nc":
         from .io import atomic_output
 
