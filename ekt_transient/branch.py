@@ -30,8 +30,11 @@ PARAMETERS = {"theta": ("case.inclination_deg", "theta_deg", "degree"),
               "M": ("case.mass_holdup", "M", "rho_p d"),
               "W": ("case.wall_spacing", "W", "d")}
 COLUMNS = ("theta_deg", "M", "W", "delta", "h", "flux", "u_top", "s0", "p0", "nu_h", "p_h",
-           "T_base", "regime", "stable", "rightmost_eigenvalue", "stability_note")
+           "T_base", "top_load", "top_supply", "top_jump", "regime", "stable",
+           "rightmost_eigenvalue", "stability_note")
 TEXT_COLUMNS = ("regime", "stability_note")
+#: columns a table written by an earlier version may lack (read as NaN or "")
+LATER_COLUMNS = ("top_load", "top_supply", "top_jump", "stability_note")
 
 
 @dataclass
@@ -122,7 +125,7 @@ def read_branch(path) -> BranchResult:
         Missing file, or not a branch table.
     """
     header, rows, meta = read_table(path, "branch file")
-    missing = [k for k in COLUMNS if k not in header and k != "stability_note"]
+    missing = [k for k in COLUMNS if k not in header and k not in LATER_COLUMNS]
     if missing or meta.get("parameter") not in PARAMETERS:
         raise ResultFileError(f"{path} is not a branch table written by ekt branch (no"
                               f" {', '.join(missing) or 'parameter'})")
@@ -133,7 +136,8 @@ def read_branch(path) -> BranchResult:
                                   f" for {len(header)} columns")
         try:
             point = {k: v if k in TEXT_COLUMNS else float(v) for k, v in zip(header, cells)}
-            point.setdefault("stability_note", "")      # written before the notes
+            for k in LATER_COLUMNS:                      # written before these existed
+                point.setdefault(k, "" if k in TEXT_COLUMNS else math.nan)
             points.append(point)
         except ValueError:
             raise ResultFileError(f"branch file {path} line {number} is not numbers") from None
@@ -168,7 +172,9 @@ def stability(case: Case, problem: SteadyProblem, x) -> tuple[float, str]:
     f = tp.rhs(y)
     if not np.all(np.isfinite(f)):
         return math.nan, "the physical-time problem is not defined at this state"
-    if np.max(np.abs(f)) > 1e-5:
+    # the steady tolerance is relative: so is the test (the top load can be 100 x the
+    # column's weight low on the paper's branch)
+    if np.max(np.abs(f)) > 1e-5 * max(1.0, float(np.max(profile.p))):
         return math.nan, (f"not an equilibrium of the physical-time problem"
                           f" (max |f| = {np.max(np.abs(f)):.1e})")
     J = tp.linearisation(y)

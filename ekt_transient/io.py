@@ -45,7 +45,8 @@ from .files import (  # noqa: F401  (re-exported: the package's writers import t
 PROFILE_FIELDS = ("z", "nu", "u", "T", "p", "s", "Q", "m")
 SCALAR_FIELDS = ("delta", "h", "p_h", "M", "theta_deg", "W", "converged")
 #: the numbers computed from the profiles (files carry them; reading recomputes them)
-DERIVED_FIELDS = ("flux", "u_top", "s0", "p0", "nu_h", "T_base", "dense_top")
+DERIVED_FIELDS = ("flux", "u_top", "s0", "p0", "nu_h", "T_base", "dense_top", "top_load",
+                  "top_supply", "top_jump", "outside_top_range")
 #: the headline record of a state (:meth:`Profile.headline`): a sweep's or a branch's row
 HEADLINE_FIELDS = (("M", "theta_deg", "W", "delta", "h", "p_h") + DERIVED_FIELDS
                    + ("theta_stop", "regime", "route", "converged"))
@@ -58,6 +59,8 @@ UNITS = dict(
     m="rho_p d", delta="d", h="d", p_h="rho_p g d", M="rho_p d", theta_deg="degree", W="d",
     flux="rho_p d (g d)^1/2", u_top="(g d)^1/2", s0="rho_p g d", p0="rho_p g d", nu_h="1",
     T_base="g d", dense_top="1 (nu_h > 0.3)", converged="1", theta_stop="degree",
+    top_load="1 (p_h / (M cos theta))", top_supply="1 (-Q_h / shear production)",
+    top_jump="1 (T_h / T_N)", outside_top_range="1 (a validity number past its bound)",
     wall_time="s", residual="1",
     # histories (history.py)
     t="(d/g)^1/2", mass="rho_p d", kinetic="rho_p g d^2", fluctuation="rho_p g d^2",
@@ -70,6 +73,14 @@ UNITS = dict(
     stable="1 (stable) / 0 (unstable)", rightmost_eigenvalue="(g/d)^1/2",
 )
 DENSE_TOP = 0.3   # nu_h above this: outside the dilute-top assumption of (3.12)-(3.14)
+#: bounds of the validity numbers (docs/model.md section 8, "Validity"): beyond them a
+#: state lies outside the range in which the top condition was derived
+TOP_BOUNDS = dict(
+    top_load=0.1,     # p_h / (M cos theta): the ballistic layer (3.15) neglects would be
+                      # over a tenth of the column's weight
+    top_supply=1.0,   # -Q_h / shear production: the top feeds more energy than the shear
+    top_jump=2.0,     # T_h / T_N: a jump of T across the top half cell
+)
 
 
 @dataclass
@@ -188,6 +199,47 @@ class Profile:
         for a column at rest)."""
         return self.regime != "rest" and self.nu_h > DENSE_TOP
 
+    # ------------------------------------------------ validity of the top condition
+    @property
+    def top_load(self) -> float:
+        """p_h / (M cos theta): the top load against the column's weight."""
+        return float(self.p_h / (self.M * math.cos(math.radians(self.theta_deg))))
+
+    @property
+    def top_supply(self) -> float:
+        """-Q_h over the shear production int s du/dz dz: the energy the top feeds in
+        against what the shear produces (NaN without shear)."""
+        s, u = np.asarray(self.s, dtype=float), np.asarray(self.u, dtype=float)
+        with np.errstate(invalid="ignore"):
+            production = float(np.nansum(0.5 * (s[1:] + s[:-1]) * np.diff(u)))
+        supply = -float(self.Q[-1])
+        return supply / production if production > 0.0 else math.nan
+
+    @property
+    def top_jump(self) -> float:
+        """T_h / T_N: the top point's temperature over the top cell's (NaN at rest)."""
+        T = np.asarray(self.T, dtype=float)
+        return float(T[-1] / T[-2]) if T[-2] > 0.0 else math.nan
+
+    def top_range_violations(self) -> list[str]:
+        """What puts the state outside the range of its top condition, with the numbers
+        (bounds ``TOP_BOUNDS``); [] inside it, and for a column at rest."""
+        if self.regime == "rest":
+            return []
+        out = []
+        if self.top_load > TOP_BOUNDS["top_load"]:
+            out.append(f"p_h = {self.top_load:.2g} x the weight")
+        if self.top_supply > TOP_BOUNDS["top_supply"]:
+            out.append(f"the top feeds {self.top_supply:.2g} x the shear work")
+        if self.top_jump > TOP_BOUNDS["top_jump"]:
+            out.append(f"T jumps {self.top_jump:.3g} x across the top half cell")
+        return out
+
+    @property
+    def outside_top_range(self) -> bool:
+        """Whether any validity number passes its bound (:meth:`top_range_violations`)."""
+        return bool(self.top_range_violations())
+
     @property
     def model_options(self) -> str:
         """The options of the case's ``[model]`` table that differ from the paper's
@@ -248,6 +300,11 @@ class Profile:
                     f" (theta = {self.theta_deg:g} deg); h = {self.h:.3f}, p(0) = {self.p0:.4f}{model}")
         bed = f"delta = {self.delta:.3f}" if self.has_bed else "no bed"
         dense = f", dense top (nu_h = {self.nu_h:.2f})" if self.dense_top else ""
+        violations = self.top_range_violations()
+        if violations:
+            which = ("(3.12)-(3.14)" if "top = fixed_load" not in options
+                     else "(the fixed load)")
+            dense += f"; outside the range of the top condition {which}: {', '.join(violations)}"
         return (f"{bed}, h = {self.h:.3f}, flux = {self.flux:.4f}, u_top = {self.u_top:.4f}, "
                 f"s(0) = {self.s0:.4f}, p(0) = {self.p0:.4f}{dense}{model}")
 

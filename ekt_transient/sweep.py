@@ -33,8 +33,8 @@ from .io import UNITS, ResultFileError, atomic_write_bytes, check_output_folder,
 from .routes import SteadySolve
 
 FLOATS = ("delta", "h", "flux", "u_top", "s0", "p0", "nu_h", "p_h", "T_base", "theta_stop",
-          "wall_time")
-FLAGS = ("dense_top", "converged")
+          "top_load", "top_supply", "top_jump", "wall_time")
+FLAGS = ("dense_top", "outside_top_range", "converged")
 STRINGS = ("regime", "route", "error")
 VARIABLES = FLOATS + FLAGS + STRINGS
 NEIGHBOUR_DTAU0 = 1e3     # first pseudo-step from a neighbouring state
@@ -92,7 +92,8 @@ def record_of(result, wall_time: float, M: float, theta: float, W: float) -> dic
 def failed_record(exc, wall_time, M, theta, W) -> dict:
     rec = {k: math.nan for k in FLOATS}
     rec.update(M=M, theta_deg=theta, W=W, wall_time=wall_time, dense_top=False,
-               converged=False, regime="", route="", error=str(exc).splitlines()[0][:500])
+               outside_top_range=False, converged=False, regime="", route="",
+               error=str(exc).splitlines()[0][:500])
     return rec
 
 

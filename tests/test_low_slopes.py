@@ -151,3 +151,22 @@ def test_a_slow_lowering_ramp_stops_near_the_end_of_the_steady_branch(tmp_path, 
     regime = data["regime"]
     assert regime[0] == 1.0 and regime[-1] == 2.0
     assert np.all(np.diff(data["theta_deg"]) <= 0.0)
+
+
+# ------------------------------------------------------------------ validity numbers
+def test_states_outside_the_range_of_the_top_condition_say_so():
+    """The validity numbers (io.TOP_BOUNDS): the paper's top at 23 deg carries several
+    times the weight and says so on its summary line, in its headline record and in the
+    tables; the fixed load at the same slope, and the paper's top at 30 deg, do not."""
+    from ekt_transient.io import TOP_BOUNDS
+
+    dense = solve_steady(paper_case(25, 23, 30), cells=N)
+    assert dense.top_load > TOP_BOUNDS["top_load"] and dense.outside_top_range
+    assert "outside the range of the top condition (3.12)-(3.14): p_h = " in dense.summary()
+    head = dense.headline()
+    assert head["outside_top_range"] is True and head["top_load"] == dense.top_load
+    assert abs(dense.top_jump - 1.0) < 0.05          # T continuous at h
+    for case in (paper_case(25, 30, 30), paper_case(25, 24, 30).with_model(top="fixed_load")):
+        r = solve_steady(case, cells=N)
+        assert r.regime == "bed" and not r.outside_top_range, r.summary()
+        assert r.top_load < TOP_BOUNDS["top_load"] and r.top_supply < 1.0

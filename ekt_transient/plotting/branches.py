@@ -5,6 +5,7 @@ import re
 
 import numpy as np
 
+from ..io import TOP_BOUNDS
 from .common import _plt
 
 BRANCH_SYMBOLS = {"theta": "θ", "M": "M", "W": "W"}
@@ -59,6 +60,13 @@ def branch_figure(result, *, title=None):
             drawn.add(ls)
             ax.plot(x[i:i + 2], y[i:i + 2], color="C0", ls=ls, lw=1.6)
         ax.plot(x, y, "o", color="C0", ms=2.5)
+        outside = np.array([bool(p.get("top_load", 0.0) > TOP_BOUNDS["top_load"]
+                                 or p.get("top_supply", 0.0) > TOP_BOUNDS["top_supply"]
+                                 or p.get("top_jump", 0.0) > TOP_BOUNDS["top_jump"])
+                            for p in result.points])
+        if outside.any():
+            ax.plot(x[outside], y[outside], "x", color="C1", ms=5)
+            drawn.add("x")
         for fold in result.folds:
             ax.axvline(fold, color="C3", lw=0.9, ls="-.")
         ax.plot(x[-1:], y[-1:], "s", color="C3", ms=6, mfc="none")
@@ -71,6 +79,9 @@ def branch_figure(result, *, title=None):
                (":", "stability not known")])
     handles = [plt.Line2D([], [], color="C0", ls=ls, label=text) for ls, text in styles
                if ls in drawn]
+    if "x" in drawn:
+        handles.append(plt.Line2D([], [], color="C1", ls="none", marker="x",
+                                  label="outside the top condition's range"))
     handles.append(plt.Line2D([], [], color="C3", ls="none", marker="s", mfc="none",
                               label="end of the trace"))
     if result.folds:
@@ -83,7 +94,15 @@ def branch_figure(result, *, title=None):
     fig.suptitle(title or f"Steady branch in {symbol} ({fixed})", y=0.985)
     fig.legend(handles=handles, loc="upper center", ncol=len(handles), frameon=False,
                bbox_to_anchor=(0.5, 0.93), fontsize=9)
-    fig.text(0.5, 0.01, f"end of the trace: {stop_text(result.stopped, result.parameter)}",
-             ha="center", fontsize=8)
+    # why stability is not known, by kind (the notes' numbers left out), with a count
+    kinds: dict = {}
+    for p in result.points:
+        note = re.sub(r"\s*\(.*\)$", "", str(p.get("stability_note", "")))
+        if note and note != "not computed (--no-stability)":
+            kinds[note] = kinds.get(note, 0) + 1
+    unknown = ("; stability not known: " + "; ".join(f"{k} ({n} points)" for k, n in kinds.items())
+               if kinds else "")
+    fig.text(0.5, 0.01, f"end of the trace: {stop_text(result.stopped, result.parameter)}"
+             + unknown, ha="center", fontsize=8, wrap=True)
     fig.tight_layout(rect=(0, 0.04, 1, 0.86))
     return fig

@@ -285,8 +285,17 @@ def spacetime_figure(history, *, title=None):
         cax.text(-0.6, 0.25, "flow", rotation=90, transform=cax.transAxes, ha="center",
                  va="center", fontsize=10)
         ax_f = fig.add_subplot(grid[1, 0], sharex=ax)
-        ax_f.plot(t, history["flux"], "k-", lw=1.4)
+        # on a log axis, so that a creeping or stopping flow stays visible
+        flux = np.asarray(history["flux"], dtype=float)
+        positive = flux > 0.0
+        ax_f.semilogy(np.asarray(t)[positive], flux[positive], "k-", lw=1.4)
         ax_f.set_ylabel("flux\n" + r"$\int\nu u\,dz\,/\,d(gd)^{1/2}$")
+        t_stop = float(history["t_stop"]) if "t_stop" in history else float("nan")
+        if np.isfinite(t_stop):
+            for a in (ax, ax_f):
+                a.axvline(t_stop, color="C3", lw=1.0, ls="--")
+            ax_f.text(t_stop, 0.95, "at rest  ", transform=ax_f.get_xaxis_transform(),
+                      color="C3", fontsize=8, va="top", ha="right")
         ax_t = fig.add_subplot(grid[2, 0], sharex=ax)
         ax_t.plot(t, history["theta_deg"], "k-", lw=1.4)
         ax_t.set_ylabel("slope θ (°)")

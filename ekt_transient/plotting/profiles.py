@@ -60,7 +60,8 @@ def result_label(result: Profile) -> str:
     ``M = 25, θ = 30°, W = 30 (transient)``."""
     solver = solver_of(result)
     method = "at rest" if result.regime == "rest" else SOLVER_NAMES.get(solver, solver)
-    return f"{case_text(result.M, result.theta_deg, result.W)} ({method})"
+    mark = "; outside the top condition's range" if result.outside_top_range else ""
+    return f"{case_text(result.M, result.theta_deg, result.W)} ({method}{mark})"
 
 
 def default_style(result: Profile) -> str:

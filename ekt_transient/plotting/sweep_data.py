@@ -38,6 +38,7 @@ class SweepData:
     converged: np.ndarray
     values: dict
     attrs: dict
+    outside: np.ndarray | None = None   # outside the top condition's range (io.TOP_BOUNDS)
 
     @property
     def flowing(self):
@@ -117,12 +118,13 @@ def _sweep_arrays(coords, get, attrs) -> SweepData:
     regime = np.where(failed, "", regime)
     values = {name: np.asarray(get(name), dtype=float)
               for name in ("delta", "h", "flux", "u_top", "s0", "p0", "nu_h", "p_h", "T_base",
-                           "theta_stop", "wall_time")}
+                           "theta_stop", "top_load", "top_supply", "top_jump", "wall_time")}
     converged = get("converged", 1.0)
     return SweepData(M=coords["M"], theta=coords["theta_deg"], W=coords["W"], regime=regime,
                      failed=failed, dense=_sweep_flags(get("dense_top", 0.0)),
                      converged=_sweep_flags(converged) | ~np.isfinite(np.asarray(converged, float)),
-                     values=values, attrs=attrs)
+                     values=values, attrs=attrs,
+                     outside=_sweep_flags(get("outside_top_range", 0.0)))
 
 
 def _material_text(case_toml) -> str:

@@ -83,6 +83,15 @@ def _map_panel(ax, sw, k, log, legend):
     if (sw.dense & sw.flowing).any():
         handles.append(Patch(facecolor="white", edgecolor="0.35", hatch="////",
                                                 lw=0.5, label=r"dense top ($\nu_h > 0.3$)"))
+    if sw.outside is not None:
+        outside = np.broadcast_to(sw.outside, sw.regime.shape)[:, :, k] & sw.flowing[:, :, k]
+        if outside.any():
+            i, j = np.nonzero(outside)
+            ax.scatter(sw.theta[j], sw.M[i], marker="o", s=14, c="C1", lw=0, gid="outside_top",
+                       zorder=3)
+        if (np.broadcast_to(sw.outside, sw.regime.shape) & sw.flowing).any():
+            handles.append(Line2D([], [], ls="none", marker="o", ms=4, color="C1",
+                                  label="outside the top condition's range"))
     failed = sw.failed[:, :, k]
     if failed.any():
         i, j = np.nonzero(failed)
