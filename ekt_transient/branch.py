@@ -30,7 +30,11 @@ PARAMETERS = {"theta": ("case.inclination_deg", "theta_deg", "degree"),
               "M": ("case.mass_holdup", "M", "rho_p d"),
               "W": ("case.wall_spacing", "W", "d")}
 COLUMNS = ("theta_deg", "M", "W", "delta", "h", "flux", "u_top", "s0", "p0", "nu_h", "p_h",
-           "T_base", "regime", "stable", "rightmost_eigenvalue")
+           "T_base", "top_load", "top_supply", "top_jump", "regime", "stable",
+           "rightmost_eigenvalue", "stability_note")
+TEXT_COLUMNS = ("regime", "stability_note")
+#: columns a table written by an earlier version may lack (read as NaN or "")
+LATER_COLUMNS = ("top_load", "top_supply", "top_jump", "stability_note")
 
 
 @dataclass
@@ -85,7 +89,7 @@ class BranchResult:
             columns = {k: [p[k] for p in self.points] for k in COLUMNS}
             write_csv(path, columns, self.metadata(), units=UNITS)
         elif str(path).lower().endswith(".nc"):
-            numeric = [k for k in COLUMNS if k != "regime"]
+            numeric = [k for k in COLUMNS if k not in TEXT_COLUMNS]
             variables = {k: (("point",), self.column(k).astype(float), UNITS[k]) for k in numeric}
             codes = {"no bed": 0.0, "bed": 1.0, "rest": 2.0}
             variables["regime"] = (("point",), np.array([codes.get(r, np.nan)
@@ -121,7 +125,7 @@ def read_branch(path) -> BranchResult:
         Missing file, or not a branch table.
     """
     header, rows, meta = read_table(path, "branch file")
-    missing = [k for k in COLUMNS if k not in header]
+    missing = [k for k in COLUMNS if k not in header and k not in LATER_COLUMNS]
     if missing or meta.get("parameter") not in PARAMETERS:
         raise ResultFileError(f"{path} is not a branch table written by ekt branch (no"
                               f" {', '.join(missing) or 'parameter'})")
@@ -131,7 +135,10 @@ def read_branch(path) -> BranchResult:
             raise ResultFileError(f"branch file {path} line {number}: {len(cells)} values"
                                   f" for {len(header)} columns")
         try:
-            points.append({k: v if k == "regime" else float(v) for k, v in zip(header, cells)})
+            point = {k: v if k in TEXT_COLUMNS else float(v) for k, v in zip(header, cells)}
+            for k in LATER_COLUMNS:                      # written before these existed
+                point.setdefault(k, "" if k in TEXT_COLUMNS else math.nan)
+            points.append(point)
         except ValueError:
             raise ResultFileError(f"branch file {path} line {number} is not numbers") from None
     folds = meta.get("folds", [])
@@ -152,38 +159,51 @@ def state_of(profile) -> np.ndarray:
     return pack(profile.p[1:-1], profile.T[1:-1], profile.u[1:-1], float(profile.T[-1]))
 
 
-def rightmost_eigenvalue(case: Case, problem: SteadyProblem, x) -> float:
-    """Largest real part of the eigenvalues of the physical-time problem linearised at the
-    steady state x (> 0: unstable; ``TransientProblem.linearisation``)."""
+def stability(case: Case, problem: SteadyProblem, x) -> tuple[float, str]:
+    """(rightmost eigenvalue, note): the largest real part of the eigenvalues of the
+    physical-time problem linearised at the steady state x (> 0: unstable;
+    ``TransientProblem.linearisation``, the system ``ekt run`` integrates), or NaN and
+    why it could not be computed."""
     tp = TransientProblem(case, problem.column)
     tp.prm[:] = problem.prm
     tp.prm[kernels.ETA_N_MAX] = case.numerics.normal_viscosity_max
     profile = problem.to_result(x, True, ContinuationStats())
     y = tp.from_profile(profile)
     f = tp.rhs(y)
-    if not np.all(np.isfinite(f)) or np.max(np.abs(f)) > 1e-5:
-        return math.nan     # not an equilibrium of the physical-time problem: unknown
+    if not np.all(np.isfinite(f)):
+        return math.nan, "the physical-time problem is not defined at this state"
+    # the steady tolerance is relative: so is the test (the top load can be 100 x the
+    # column's weight low on the paper's branch)
+    if np.max(np.abs(f)) > 1e-5 * max(1.0, float(np.max(profile.p))):
+        return math.nan, (f"not an equilibrium of the physical-time problem"
+                          f" (max |f| = {np.max(np.abs(f)):.1e})")
     J = tp.linearisation(y)
     if not np.all(np.isfinite(J)):
-        return math.nan     # the physical-time problem is not defined here: stability unknown
-    return float(np.max(np.linalg.eigvals(J).real))
+        return math.nan, "the linearisation is not finite at this state"
+    return float(np.max(np.linalg.eigvals(J).real)), ""
 
 
-def point_record(case: Case, problem: SteadyProblem, x, stability) -> dict:
+def rightmost_eigenvalue(case: Case, problem: SteadyProblem, x) -> float:
+    """The rightmost eigenvalue of :func:`stability` (NaN: unknown)."""
+    return stability(case, problem, x)[0]
+
+
+def point_record(case: Case, problem: SteadyProblem, x, with_stability) -> dict:
     """One row of the branch: the state's headline record (``Profile.headline``) in the
-    columns ``COLUMNS``, with its stability."""
+    columns ``COLUMNS``, with its stability (and why it is unknown, where it is)."""
     profile = problem.to_result(x, True, ContinuationStats())
     headline = profile.headline()
     rec = {k: headline[k] for k in COLUMNS if k in headline}
     # the parameters as the problem holds them (its case follows them: set_parameter)
     rec.update(theta_deg=problem.parameter("theta"), M=problem.parameter("M"),
                W=problem.parameter("W"))
-    if stability:
-        lam = rightmost_eigenvalue(case, problem, x)
+    if with_stability:
+        lam, note = stability(case, problem, x)
         rec.update(stable=float(lam < 0.0) if math.isfinite(lam) else math.nan,
-                   rightmost_eigenvalue=lam)
+                   rightmost_eigenvalue=lam, stability_note=note)
     else:
-        rec.update(stable=math.nan, rightmost_eigenvalue=math.nan)
+        rec.update(stable=math.nan, rightmost_eigenvalue=math.nan,
+                   stability_note="not computed (--no-stability)")
     return rec
 
 
