@@ -87,6 +87,14 @@ from .kernels import (
     E,
 )
 
+# offsets of the blocks of terms_jacobian's per-cell scratch vector (module constants:
+# Numba folds them at compile time)
+L_UGRAD, L_PROD, L_ENERGY, L_SHEAR = 0, 9, 18, 27   # 9 each: cells i-1, i, i+1 x q_v
+L_PHI = 36                                          # 3: d phi by cell
+L_WALL = 39                                         # 3: the wall friction by q_v
+L_GAMMA = 42                                        # 3: the cell's dissipation by q_v
+LOC_SIZE = 45
+
 # the unknowns of a cell in the basis q = (ln nu, ln T, u) (and v) of the Jacobians
 SQ = (S_LNP, S_LNT, S_U)
 TQ = (T_LNNU, T_LNT, T_U, T_V)
@@ -246,9 +254,10 @@ def terms_jacobian(nu, T, u, dm, prm, cell_diag, face_diag, top, dE, dX, dP, dEt
             # the top face: s_h and Q_h depend on T_h alone, the shear rate s_h / eta_{N-1}
             fG[6 * N + 3 * s + v] = -sf * s_h * dEta[3 * c + v] / eta[N - 1] ** 2
 
-    # cell sources.  loc: d ugrad, d produced, the face parts of E and X (9 each), d phi
-    # (3), the wall friction's partials (3), the cell's own dissipation partials (3)
-    loc = np.empty(45)
+    # cell sources: the per-cell scratch vector loc, in blocks at these offsets (compile-time
+    # constants): d ugrad, d produced, the face parts of E and X (9 each: 3 cells x q_v),
+    # d phi (3 cells), the wall friction's partials (3), the cell's own dissipation's (3)
+    loc = np.empty(LOC_SIZE)
     phi = g_du = 0.0
     for i in range(N):
         loc[:] = 0.0
@@ -260,10 +269,10 @@ def terms_jacobian(nu, T, u, dm, prm, cell_diag, face_diag, top, dE, dX, dP, dEt
                 for v in range(3):
                     j = 6 * f + 3 * s + v
                     o = 3 * (c0 + s - i + 1) + v
-                    loc[o] += 0.5 * fG[j]
-                    loc[9 + o] += ww * fW[j]
-                    loc[18 + o] += (1.0 - 2.0 * t) * fQ[j]
-                    loc[27 + o] -= (1.0 - 2.0 * t) * fS[j]
+                    loc[L_UGRAD + o] += 0.5 * fG[j]
+                    loc[L_PROD + o] += ww * fW[j]
+                    loc[L_ENERGY + o] += (1.0 - 2.0 * t) * fQ[j]
+                    loc[L_SHEAR + o] -= (1.0 - 2.0 * t) * fS[j]
         phi = cell_diag[i, PHI]
         if 0.0 < phi < 1.0:
             # dnu = (nu_hi - nu_lo) dz_i / Z, Z = sum_c w_c dz_c (kernels.column_terms)
@@ -277,7 +286,7 @@ def terms_jacobian(nu, T, u, dm, prm, cell_diag, face_diag, top, dE, dX, dP, dEt
                 own = np.float64(c == i)
                 dd = (dnu * (0.5 + 0.5 * np.float64((c == i) & (lo < i) & (i < hi))) * dz[c] / Z
                       + (np.float64(c == hi) - np.float64(c == lo)) * nu[c] * dz[i] / Z - own * dnu)
-                loc[36 + c - i + 1] = (-(nu_c - nu[i]) / (dnu * dnu) * sg * dd
+                loc[L_PHI + c - i + 1] = (-(nu_c - nu[i]) / (dnu * dnu) * sg * dd
                                        - own * nu[i] / (sg * dnu))
         ugrad = 0.5 * (gu[i] + gu[i + 1])
         gc = g_du = 0.0
@@ -285,11 +294,11 @@ def terms_jacobian(nu, T, u, dm, prm, cell_diag, face_diag, top, dE, dX, dP, dEt
             nuk = min(nu[i], nus_c[i])
             gc, g_nu, g_T, g_du = cl.gamma_coll_derivatives(nuk, T[i], ugrad, e, eps, kn, nu_c)
             um = np.float64(nu[i] <= nus_c[i])
-            loc[42] = phi * g_nu * nu[i] * um
-            loc[43] = phi * (g_T + (1.0 - um) * g_nu * dnus_c[i]) * T[i]
+            loc[L_GAMMA] = phi * g_nu * nu[i] * um
+            loc[L_GAMMA + 1] = phi * (g_T + (1.0 - um) * g_nu * dnus_c[i]) * T[i]
         gb = cl.gamma_bed(nu[i], T[i], eps, kn, nu_c)
-        loc[42] += (1.0 - phi) * gb
-        loc[43] += (1.0 - phi) * gb
+        loc[L_GAMMA] += (1.0 - phi) * gb
+        loc[L_GAMMA + 1] += (1.0 - phi) * gb
         gamma = phi * gc + (1.0 - phi) * gb
         produced = (0.5 + 0.5 * np.float64(i == 0)) * face_diag[i, WORK] + 0.5 * face_diag[i + 1, WORK]
         # sidewall friction 2 mu_w(u, w) P dz / W: its partials in q of the cell
@@ -297,19 +306,20 @@ def terms_jacobian(nu, T, u, dm, prm, cell_diag, face_diag, top, dE, dX, dP, dEt
         mw, dmw = k.wall_mu(u[i], w, prm)
         ex = dmw * cell_diag[i, PCELL]
         fac = 2.0 * dz[i] / prm[WALL]
-        loc[39] = fac * mw * (dP[3 * i] - cell_diag[i, PCELL])
-        loc[40] = fac * (-0.5 * ex * u[i] + mw * dP[3 * i + 1])
-        loc[41] = fac * ex
+        loc[L_WALL] = fac * mw * (dP[3 * i] - cell_diag[i, PCELL])
+        loc[L_WALL + 1] = fac * (-0.5 * ex * u[i] + mw * dP[3 * i + 1])
+        loc[L_WALL + 2] = fac * ex
         for o in range(9):
             kk = o // 3
             v = o - 3 * kk
             own = np.float64(kk == 1)
             lnnu = np.float64(v == 0)
-            dE[9 * i + o] = (loc[18 + o] + phi * loc[9 + o]
-                             - dz[i] * (phi * g_du * loc[o] + lnnu * loc[36 + kk] * (gc - gb)
-                                        + own * loc[42 + v])
-                             + lnnu * (loc[36 + kk] * produced + own * gamma * dz[i]))
-            dX[9 * i + o] = loc[27 + o] - own * loc[39 + v]
+            dE[9 * i + o] = (loc[L_ENERGY + o] + phi * loc[L_PROD + o]
+                             - dz[i] * (phi * g_du * loc[L_UGRAD + o]
+                                        + lnnu * loc[L_PHI + kk] * (gc - gb)
+                                        + own * loc[L_GAMMA + v])
+                             + lnnu * (loc[L_PHI + kk] * produced + own * gamma * dz[i]))
+            dX[9 * i + o] = loc[L_SHEAR + o] - own * loc[L_WALL + v]
     # ln T_h: Q_h, s_h (and grad_u at the top through it) in the top cell's rows, p_h
     dtop[2] = T_h * dph_dT
     dtop[3] = 1.0
