@@ -1,6 +1,6 @@
 """Benchmark: a theta line of 31 angles (20..50 deg) at (M, W) = (25, 30), N = 200, by
-`ekt sweep` (continuation along the line) against 31 separate steady solves, all in one
-run on this machine.  Timings are not tests: report the ratios.
+`ekt sweep` (stepping along the line, each state relaxed from its neighbour) against 31
+separate steady solves, all in one run on this machine.  Timings are not tests: report the ratios.
 
     python benchmarks/bench_sweep.py [--cells 200] [--cli]
 
@@ -43,7 +43,7 @@ def main(argv=None):
     for r in records:
         regimes[r["regime"]] = regimes.get(r["regime"], 0) + 1
     print(f"theta line of {len(THETAS)} angles, N = {args.cells} ({regimes}):")
-    print(f"  sweep (continuation along the line): {line:7.2f} s  {len(THETAS) / line:6.1f} cases/s")
+    print(f"  sweep (stepping along the line):     {line:7.2f} s  {len(THETAS) / line:6.1f} cases/s")
     print(f"  31 separate solve_steady calls:      {separate:7.2f} s  {len(THETAS) / separate:6.1f}"
           f" cases/s  (ratio {separate / line:.1f})")
     if args.cli:

@@ -4,7 +4,7 @@ energy budgets, a grid study and the two-region BVP (issue 21, item 1; docs/low_
 Families:
 
 * ``dense``: the branch the steady solver follows down in theta (``ekt steady``:
-  relaxation, else continuation in theta from a steeper slope); a dense top carrying a
+  relaxation, else stepping in theta from a steeper slope); a dense top carrying a
   load p_h of the order of the column's weight or more;
 * ``hot``: the end state of physical time after the DEM preparation
   (``ekt run --protocol dem --t-end 3000``); below ~22.5 deg a hot, dilute top point over a
@@ -288,9 +288,9 @@ def bvp_try(theta: float, guess, seconds: int = 120) -> dict:
                 T_below_top=float(sol.T[-2]))
 
 
-def bvp_continue(data: dict, start: float, stop: float, steps=(0.5, 0.1, 0.02),
-                 seconds: int = 120) -> dict:
-    """Continue the BVP down in theta from its solution at ``start`` (seeded by the dense
+def bvp_step_down(data: dict, start: float, stop: float, steps=(0.5, 0.1, 0.02),
+                  seconds: int = 120) -> dict:
+    """Step the BVP down in theta from its solution at ``start`` (seeded by the dense
     family at N = 400) towards ``stop``: each solve seeded by the last; the step is cut
     (``steps``) on failure.  Returns the solved angles with flux, T_h, nu_h, p_h and the
     last failure."""
@@ -367,8 +367,9 @@ def compute(args, path: Path) -> dict:
             print(key, data[key], flush=True)
             save(path, data)
     if args.bvp:
+        # "bvp/continued": the key earlier study files have
         if "bvp/continued" not in data:
-            data["bvp/continued"] = bvp_continue(data, max(args.thetas), min(args.thetas))
+            data["bvp/continued"] = bvp_step_down(data, max(args.thetas), min(args.thetas))
             save(path, data)
         for th in args.thetas:
             for fam in ("dense", "hot"):
@@ -452,7 +453,7 @@ def tables(data: dict, thetas, grid_thetas, cells) -> str:
     cont = data.get("bvp/continued")
     if cont:
         out.append("")
-        out.append("| BVP continued down in θ | flux | T_h | ν_h | p_h / (M cos θ) | h | δ |")
+        out.append("| BVP stepped down in θ | flux | T_h | ν_h | p_h / (M cos θ) | h | δ |")
         out.append("|---|---|---|---|---|---|---|")
         for r in cont["path"]:
             load = r["p_h"] / (M * math.cos(math.radians(r["theta"])))

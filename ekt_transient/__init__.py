@@ -1,5 +1,6 @@
 """ekt_transient: Extended Kinetic Theory of granular flow over and within an erodible bed,
-solved as a transient finite-volume column marched implicitly to steady state.
+solved as a finite-volume column marched implicitly in pseudo-time to steady state and in
+physical time.
 
 The equations are stated in ``docs/model.md``; the command line is ``ekt``.
 """

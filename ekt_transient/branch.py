@@ -5,7 +5,7 @@ stopping angle theta_stop, hysteresis) and where the bed appears or vanishes.
 case -> routes.SteadySolve (start) -> continuation.trace_branch on the steady residual
 and its parameter derivative (SteadyProblem.parameter_derivative) ->
 per point: headline numbers, regime, the rightmost eigenvalue of the physical-time
-Jacobian (dynamics.TransientProblem) -> BranchResult (CSV / NetCDF / figure).
+Jacobian (dynamics.PhysicalTimeProblem) -> BranchResult (CSV / NetCDF / figure).
 """
 from __future__ import annotations
 
@@ -20,11 +20,11 @@ from . import kernels
 from .case import Case, CaseError
 from .column import STEADY, pack
 from .continuation import ArclengthSystem, trace_branch
-from .dynamics import TransientProblem
+from .dynamics import PhysicalTimeProblem
 from .io import UNITS, ResultFileError, check_output_folder, read_table, write_csv, write_netcdf
 from .routes import SteadySolve, default_options, relax, trial_options
 from .steady import SteadyProblem
-from .stepper import ContinuationStats, ConvergenceError
+from .stepper import ConvergenceError, PseudoTimeStats
 
 PARAMETERS = {"theta": ("case.inclination_deg", "theta_deg", "degree"),
               "M": ("case.mass_holdup", "M", "rho_p d"),
@@ -162,12 +162,12 @@ def state_of(profile) -> np.ndarray:
 def stability(case: Case, problem: SteadyProblem, x) -> tuple[float, str]:
     """(rightmost eigenvalue, note): the largest real part of the eigenvalues of the
     physical-time problem linearised at the steady state x (> 0: unstable;
-    ``TransientProblem.linearisation``, the system ``ekt run`` integrates), or NaN and
+    ``PhysicalTimeProblem.linearisation``, the system ``ekt run`` integrates), or NaN and
     why it could not be computed."""
-    tp = TransientProblem(case, problem.column)
+    tp = PhysicalTimeProblem(case, problem.column)
     tp.prm[:] = problem.prm
     tp.prm[kernels.ETA_N_MAX] = case.numerics.normal_viscosity_max
-    profile = problem.to_result(x, True, ContinuationStats())
+    profile = problem.to_result(x, True, PseudoTimeStats())
     y = tp.from_profile(profile)
     f = tp.rhs(y)
     if not np.all(np.isfinite(f)):
@@ -191,7 +191,7 @@ def rightmost_eigenvalue(case: Case, problem: SteadyProblem, x) -> float:
 def point_record(case: Case, problem: SteadyProblem, x, with_stability) -> dict:
     """One row of the branch: the state's headline record (``Profile.headline``) in the
     columns ``COLUMNS``, with its stability (and why it is unknown, where it is)."""
-    profile = problem.to_result(x, True, ContinuationStats())
+    profile = problem.to_result(x, True, PseudoTimeStats())
     headline = profile.headline()
     rec = {k: headline[k] for k in COLUMNS if k in headline}
     # the parameters as the problem holds them (its case follows them: set_parameter)
@@ -288,7 +288,7 @@ def trace(case: Case, parameter: str, start: float, end: float, cells: int | Non
                 return None
             problem = problem_at(target)
             try:
-                x_new = relax(problem, x, trial_options(options, dtau0=1.0), ContinuationStats())
+                x_new = relax(problem, x, trial_options(options, dtau0=1.0), PseudoTimeStats())
             except ConvergenceError:
                 continue
             if problem.admissible(x_new):
@@ -308,7 +308,7 @@ def trace(case: Case, parameter: str, start: float, end: float, cells: int | Non
         rec = point_record(problem.case, problem, point.x, stability)
         result.points.append(rec)
         if profiles:
-            result.profiles.append(problem.to_result(point.x, True, ContinuationStats(),
+            result.profiles.append(problem.to_result(point.x, True, PseudoTimeStats(),
                                                      label=problem.case.name,
                                                      route=f"branch in {parameter}"))
         if progress is not None:

@@ -14,7 +14,7 @@ collisional region starts at nu = nu_c - eps_i; and at the interface
   continuous, which leaves a pressure jump at delta (stat ``pressure_jump`` = bed side
   minus collisional side).
 
-The default initial guess is the transient's steady state for the same case.
+The default initial guess is the pseudo-time steady state for the same case.
 """
 from __future__ import annotations
 
@@ -296,7 +296,7 @@ class TwoRegionBVP:
                             label=label or f"{self.case.name} (BVP)")
 
 
-START_TOL = 1e-6   # what a transient guess is good for in one solve
+START_TOL = 1e-6   # what a pseudo-time guess is good for in one solve
 
 
 def solve_bvp_case(case: Case, guess: Profile | None = None, eps_i: float | None = None,
@@ -318,7 +318,7 @@ def solve_bvp_case(case: Case, guess: Profile | None = None, eps_i: float | None
     tol, max_nodes : float, int
         ``solve_bvp``'s tolerance and node budget.
     guess_cells : int
-        N of the default transient guess.
+        N of the default pseudo-time guess.
     eps_factor : float
         Multiple (> 1) of the singular gap.
 
@@ -353,20 +353,20 @@ def solve_bvp_case(case: Case, guess: Profile | None = None, eps_i: float | None
     return problem.to_result(sol, time.perf_counter() - start)
 
 
-def solve_bvp_continued(case: Case, step_deg: float = 1.0, max_raise_deg: float = 12.0,
-                        guess_cells: int = 400, progress=None, **kw) -> Profile:
-    """The BVP where the transient guess alone does not converge: find the nearest steeper
+def solve_bvp_stepped(case: Case, step_deg: float = 1.0, max_raise_deg: float = 12.0,
+                      guess_cells: int = 400, progress=None, **kw) -> Profile:
+    """The BVP where the pseudo-time guess alone does not converge: find the nearest steeper
     slope (up to ``max_raise_deg``) at which ``ekt steady`` converges with a bed, solve the
-    BVP there, then continue it down to the case's slope in steps of ``step_deg``, each
+    BVP there, then step it down to the case's slope in steps of ``step_deg``, each
     solve seeded by the last.  Raises BVPError with the reason when that fails too.
-    ``progress`` (``progress.Progress.pseudo``) follows the transient guesses."""
+    ``progress`` (``progress.Progress.pseudo``) follows the pseudo-time guesses."""
     from .stepper import ConvergenceError
 
     theta0 = case.theta_deg
     try:
         guess = solve_steady(case, cells=guess_cells, progress=progress)
     except ConvergenceError as exc:
-        reason = f"the transient did not converge: {exc}"
+        reason = f"the pseudo-time relaxation did not converge: {exc}"
     else:
         if not math.isfinite(guess.delta):
             raise BVPError(f"{case.name}: the steady state has no erodible bed (h = {guess.h:.2f});"
@@ -397,7 +397,7 @@ def solve_bvp_continued(case: Case, step_deg: float = 1.0, max_raise_deg: float 
         try:
             result = solve_bvp_case(here, guess=result, **kw)
         except BVPError as exc:
-            raise BVPError(f"{case.name}: continuation in theta stopped at "
+            raise BVPError(f"{case.name}: stepping in theta stopped at "
                            f"{theta0 + raise_deg:g} deg: {exc}") from None
-    result.stats["continued_from_deg"] = theta0 + start[0]
+    result.stats["stepped_from_deg"] = theta0 + start[0]
     return result

@@ -353,7 +353,7 @@ def cmd_spacetime(args) -> int:
 
 
 def cmd_bvp(args) -> int:
-    from .bvp import BVPError, solve_bvp_case, solve_bvp_continued
+    from .bvp import BVPError, solve_bvp_case, solve_bvp_stepped
     from .io import read_result, write_result
     from .progress import Progress
     from .stepper import ConvergenceError
@@ -370,11 +370,11 @@ def cmd_bvp(args) -> int:
         if guess is not None:
             result = solve_bvp_case(case, guess=guess, eps_i=eps_i, interface=args.interface,
                                     eps_factor=factor)
-        else:  # the transient's steady state, continued in theta where that is not enough
-            progress = Progress(f"bvp {case.name}: transient guess N=400", quiet=args.quiet)
+        else:  # the pseudo-time steady state, stepped in theta where that is not enough
+            progress = Progress(f"bvp {case.name}: pseudo-time guess N=400", quiet=args.quiet)
             try:
-                result = solve_bvp_continued(case, eps_i=eps_i, interface=args.interface,
-                                             eps_factor=factor, progress=progress.pseudo)
+                result = solve_bvp_stepped(case, eps_i=eps_i, interface=args.interface,
+                                           eps_factor=factor, progress=progress.pseudo)
             finally:
                 progress.close()
     except (BVPError, ConvergenceError) as exc:
@@ -639,7 +639,8 @@ def build_parser() -> argparse.ArgumentParser:
     from ._version import __version__
 
     parser = _Parser(prog="ekt", description="Extended kinetic theory of granular flow over"
-                     " and within an erodible bed: transient column solver (docs/model.md).")
+                     " and within an erodible bed: a column solver in pseudo-time and in"
+                     " physical time (docs/model.md).")
     parser.add_argument("--version", action="version", version=f"ekt_transient {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     check = sub.add_parser("check", help="validate a case and print it fully resolved;"
@@ -717,7 +718,7 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--title", metavar="TEXT", help="figure title (default: the case)")
     st.set_defaults(func=cmd_spacetime)
     bvp = sub.add_parser("bvp", help="the paper's two-region steady BVP (solve_bvp), seeded by"
-                         " the transient")
+                         " the pseudo-time steady state")
     add_case_arguments(bvp)
     bvp.add_argument("--guess", metavar="FILE", help="initial guess: any steady result"
                      " (default: ekt steady at N = 400)")
@@ -729,7 +730,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="continuity of p (consistent, default) or of nu (the paper's literal form)")
     bvp.add_argument("-o", "--output", default="bvp.npz", help="result (.npz, .csv or .nc;"
                      " default bvp.npz)")
-    bvp.add_argument("--quiet", action="store_true", help="no progress bar (of the transient"
+    bvp.add_argument("--quiet", action="store_true", help="no progress bar (of the pseudo-time"
                      " guess)")
     bvp.set_defaults(func=cmd_bvp)
     steady = sub.add_parser("steady", help="steady state by pseudo-time relaxation from the"
@@ -757,7 +758,7 @@ def build_parser() -> argparse.ArgumentParser:
                         " default branch.csv)")
     branch.add_argument("--quiet", action="store_true", help="no line per point")
     branch.set_defaults(func=cmd_branch)
-    sw = sub.add_parser("sweep", help="steady states over a grid of M, theta, W (continuation"
+    sw = sub.add_parser("sweep", help="steady states over a grid of M, theta, W (stepping"
                         " along each theta line, process pool or Dask), resumable")
     sw.add_argument("case", nargs="?", help="case file (TOML; material, numerics, optional"
                     " [sweep] table with M, theta, W)")

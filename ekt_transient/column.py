@@ -5,7 +5,7 @@ exactly.  The mass grid is graded smoothly (a fixed analytic map, the same for e
 that the dilute top (small nu, where a unit of mass is many diameters tall) gets finer
 mass cells than the dense bed.
 
-State layouts (:data:`STEADY`, :data:`TRANSIENT`): the unknowns of each cell, cell-major in
+State layouts (:data:`STEADY`, :data:`PHYSICAL`): the unknowns of each cell, cell-major in
 one vector, so that every residual of cell i depends on cells i-1, i, i+1 only and the
 Jacobian is banded with bandwidth 2 n - 1 on either side of the diagonal.
 """
@@ -84,9 +84,9 @@ STEADY = Layout(fields=("ln_p", "ln_T", "u"),
                 extras=("ln_T_h",), extra_equations=("top condition (T continuous at h)",))
 #: physical time: ln nu, ln T, u per cell and the vertical velocity v at its upper face;
 #: ln T_h with the top condition as an algebraic equation (a DAE of index 1)
-TRANSIENT = Layout(fields=("ln_nu", "ln_T", "u", "v"),
-                   equations=("mass", "fluctuation energy", "x-momentum", "z-momentum"),
-                   extras=("ln_T_h",), extra_equations=("top condition (T continuous at h)",))
+PHYSICAL = Layout(fields=("ln_nu", "ln_T", "u", "v"),
+                  equations=("mass", "fluctuation energy", "x-momentum", "z-momentum"),
+                  extras=("ln_T_h",), extra_equations=("top condition (T continuous at h)",))
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """The run loop of physical-time runs: output cadence, checkpoints and restarts.
 
-case -> TransientProblem -> BDF2 (stepper) -> History (snapshots) -> files.
+case -> PhysicalTimeProblem -> BDF2 (stepper) -> History (snapshots) -> files.
 
 :class:`Run` advances a :class:`~ekt_transient.stepper.BDF2` stepper from one stopping
 point (a snapshot or checkpoint time, the end) to the next, as PyClaw's controller calls
@@ -25,8 +25,8 @@ import numpy as np
 
 from . import kernels
 from .case import Case, CaseError, case_from_dict, dump_toml
-from .column import TRANSIENT
-from .dynamics import REST_KINETIC, TransientProblem
+from .column import PHYSICAL
+from .dynamics import REST_KINETIC, PhysicalTimeProblem
 from .history import DIAGNOSTICS, SNAPSHOT_FIELDS, History, output_times
 from .io import Profile, ResultFileError, atomic_write_bytes, load_npz, npz_bytes
 from .routes import rest_result
@@ -64,7 +64,7 @@ class RestCriterion:
     kinetic: float = REST_KINETIC
     falling_steps: int = 5
 
-    def watcher(self, problem: TransientProblem):
+    def watcher(self, problem: PhysicalTimeProblem):
         """A callable ``until(state)`` for :meth:`BDF2.advance_to`: True at rest."""
         recent: list[float] = []
 
@@ -117,7 +117,7 @@ class Run:
     def __init__(self, case: Case, settings: RunSettings, cells: int | None = None):
         self.case = case
         self.settings = settings
-        self.problem = TransientProblem.for_case(case, cells)
+        self.problem = PhysicalTimeProblem.for_case(case, cells)
         self.history = History(self.problem, settings.output_times)
         self.next_checkpoint = (settings.checkpoint_every if settings.checkpoint_every
                                 else math.inf)
@@ -265,7 +265,7 @@ class Run:
         settings = RunSettings(end, times, checkpoint=checkpoint or str(path),
                                checkpoint_every=every if math.isfinite(every) else None)
         run = cls(case, settings, cells=int(data["cells"]))
-        if data["y"].size != TRANSIENT.size(run.problem.N) or "ydot" not in data:
+        if data["y"].size != PHYSICAL.size(run.problem.N) or "ydot" not in data:
             raise ResultFileError(f"checkpoint {path} was written by an older version"
                                   " (without the top temperature unknown); run again")
         run.next_checkpoint = float(data["next_checkpoint"])
@@ -329,11 +329,11 @@ def check_start(case: Case, result, name: str = "start file") -> None:
                                      f" {b.get(key)!r}: start from a result of this {table}")
 
 
-def start_state(problem: TransientProblem, result):
+def start_state(problem: PhysicalTimeProblem, result):
     """The state vector a run of ``problem`` starts from, given a result.
 
     On a result with as many cells, and on any physical-time state, the profile is
-    interpolated in the mass coordinate (``TransientProblem.from_profile``).  A steady
+    interpolated in the mass coordinate (``PhysicalTimeProblem.from_profile``).  A steady
     result on another grid (another N, a BVP) is first carried over as the steady
     solvers do it: its state prolonged onto a steady column of N cells at its own theta
     and W (``steady.prolong_profile``: T and u in the mass coordinate, p hydrostatic) and

@@ -1,6 +1,6 @@
 """Physical time: the full unsteady balances of the Lagrangian column, marched by BDF2.
 
-Unknowns per cell (layout ``column.TRANSIENT``): ln nu, ln T, u and the vertical velocity
+Unknowns per cell (layout ``column.PHYSICAL``): ln nu, ln T, u and the vertical velocity
 v at the cell's upper face (v = 0 at the impermeable base); then ln T_h, whose equation,
 the top condition (T continuous at h), is algebraic: the system is a DAE of index 1 (BDF2 treats
 rows of zero ``mass``).  Mass is conserved exactly: cells keep their mass and z follows
@@ -14,7 +14,7 @@ import numpy as np
 
 from . import jacobian, kernels
 from .case import Case
-from .column import TRANSIENT, Column
+from .column import PHYSICAL, Column
 from .io import Profile
 from .problem import ColumnProblem
 from .stepper import BDF2, TimeOptions
@@ -24,8 +24,8 @@ from .stepper import BDF2, TimeOptions
 REST_KINETIC = 1e-6
 
 
-class TransientProblem(ColumnProblem):
-    """The unsteady column: dy/dt = f(y) for y in the layout ``column.TRANSIENT``.
+class PhysicalTimeProblem(ColumnProblem):
+    """The unsteady column: dy/dt = f(y) for y in the layout ``column.PHYSICAL``.
 
     Parameters
     ----------
@@ -35,19 +35,19 @@ class TransientProblem(ColumnProblem):
         The Lagrangian mass grid.
     """
 
-    layout = TRANSIENT
-    bands = TRANSIENT.bands
+    layout = PHYSICAL
+    bands = PHYSICAL.bands
 
     def __init__(self, case: Case, column: Column):
         super().__init__(case, column, eta_n_max=case.numerics.normal_viscosity_max)
         # 1 for the differential rows, 0 for the algebraic one (the top condition)
-        self.mass = np.ones(TRANSIENT.size(self.N))
-        TRANSIENT.view(self.mass, "ln_T_h")[:] = 0.0
-        self._ln_T_h = TRANSIENT.n * self.N + TRANSIENT.extras.index("ln_T_h")
+        self.mass = np.ones(PHYSICAL.size(self.N))
+        PHYSICAL.view(self.mass, "ln_T_h")[:] = 0.0
+        self._ln_T_h = PHYSICAL.n * self.N + PHYSICAL.extras.index("ln_T_h")
         self.set_time(0.0)
 
     @classmethod
-    def for_case(cls, case: Case, cells: int | None = None) -> TransientProblem:
+    def for_case(cls, case: Case, cells: int | None = None) -> PhysicalTimeProblem:
         N = cells or case.numerics.cells
         return cls(case, Column.graded(case.M, N, case.numerics.grading, math.cos(case.theta)))
 
@@ -61,18 +61,18 @@ class TransientProblem(ColumnProblem):
     def rhs(self, y):
         """f(y); NaN for a state outside the closures' domain (the integrator cuts dt)."""
         f = np.empty_like(y)
-        kernels.dynamic_rhs(y, self.dm, self.mc, self.M, self.prm, f)
+        kernels.physical_rhs(y, self.dm, self.mc, self.M, self.prm, f)
         return f
 
     def rhs_and_jacobian(self, y):
         """(f, df/dy): f bit-identical to :meth:`rhs`, df/dy exact in band storage with
-        ``bands``, from one call (``jacobian.dynamic_rhs_jacobian``;
-        ``kernels.dynamic_jacobian_fd`` is the finite-difference oracle of
+        ``bands``, from one call (``jacobian.physical_rhs_jacobian``;
+        ``kernels.physical_jacobian_fd`` is the finite-difference oracle of
         tests/test_jacobian.py)."""
         l, u = self.bands
         f = np.empty_like(y)
         ab = np.empty((l + u + 1, y.size))
-        jacobian.dynamic_rhs_jacobian(y, self.dm, self.mc, self.M, self.prm, f, ab)
+        jacobian.physical_rhs_jacobian(y, self.dm, self.mc, self.M, self.prm, f, ab)
         return f, ab
 
     def linearisation(self, y) -> np.ndarray:
@@ -92,37 +92,37 @@ class TransientProblem(ColumnProblem):
 
     def error_weights(self, y, rtol):
         """ln nu, ln T, ln T_h: absolute (i.e. relative in nu, T); u, v: relative to the
-        flow speed (``kernels.transient_error_weights``)."""
+        flow speed (``kernels.physical_error_weights``)."""
         w = np.empty_like(y)
-        kernels.transient_error_weights(y, rtol, w)
+        kernels.physical_error_weights(y, rtol, w)
         return w
 
     def admissible(self, y):
-        """nu < 0.75, T within (1e-40, 1e6) (``kernels.transient_admissible``: any y) and a
+        """nu < 0.75, T within (1e-40, 1e6) (``kernels.physical_admissible``: any y) and a
         collisional top, nu_h < nu_c."""
-        return bool(kernels.transient_admissible(y)) and self.collisional_top(y[self._ln_T_h])
+        return bool(kernels.physical_admissible(y)) and self.collisional_top(y[self._ln_T_h])
 
     def describe(self, row):
-        return TRANSIENT.describe(row, self.N)
+        return PHYSICAL.describe(row, self.N)
 
     # ---------------------------------------------------------------- states
     def cell_states(self, y):
         """(nu, T, u, v) per cell of a state vector."""
-        L = TRANSIENT
+        L = PHYSICAL
         return (np.exp(L.view(y, "ln_nu")), np.exp(L.view(y, "ln_T")), L.view(y, "u").copy(),
                 L.view(y, "v").copy())
 
     @staticmethod
     def top_temperature_of(y) -> float:
         """T_h of a state vector."""
-        return float(np.exp(TRANSIENT.view(y, "ln_T_h")[0]))
+        return float(np.exp(PHYSICAL.view(y, "ln_T_h")[0]))
 
     def state_terms(self, y):
         """Diagnostics of ``kernels.column_terms`` at a state vector: (cell, face, top)."""
         cell = np.empty((self.N, kernels.NDIAG_CELL))
         face = np.empty((self.N + 1, kernels.NDIAG_FACE))
         top = np.empty(kernels.NTOP)
-        if not kernels.dynamic_diagnostics(y, self.dm, self.prm, cell, face, top):
+        if not kernels.physical_diagnostics(y, self.dm, self.prm, cell, face, top):
             for a in (cell, face, top):       # outside the closures' domain
                 a[...] = math.nan
         return cell, face, top
@@ -130,10 +130,10 @@ class TransientProblem(ColumnProblem):
     def with_top_root(self, **cells):
         """A state vector from cell values, T_h from them by the top condition (the
         temperature of the top cell where that is not finite)."""
-        y = TRANSIENT.pack(self.N, ln_T_h=0.0, **cells)
+        y = PHYSICAL.pack(self.N, ln_T_h=0.0, **cells)
         nu, T, _, _ = self.cell_states(y)
         T_h = self.top_temperature(nu, T)
-        TRANSIENT.view(y, "ln_T_h")[:] = math.log(T_h) if math.isfinite(T_h) else math.log(T[-1])
+        PHYSICAL.view(y, "ln_T_h")[:] = math.log(T_h) if math.isfinite(T_h) else math.log(T[-1])
         return y
 
     def loose_packing(self):
@@ -145,7 +145,7 @@ class TransientProblem(ColumnProblem):
     def from_profile(self, result: Profile):
         """Start from a steady profile (any N): nu, T, u interpolated in the mass
         coordinate, at rest vertically, T_h the profile's."""
-        return TRANSIENT.pack(
+        return PHYSICAL.pack(
             self.N, ln_nu=np.log(np.interp(self.mc, result.m, result.nu)),
             ln_T=np.interp(self.mc, result.m, np.log(result.T)),
             u=np.interp(self.mc, result.m, result.u), v=0.0, ln_T_h=math.log(result.T[-1]))
@@ -202,11 +202,11 @@ def run_physical(case: Case, t_end: float, cells: int | None = None, start=None,
 
     Returns
     -------
-    (Profile, TransientProblem, numpy.ndarray)
+    (Profile, PhysicalTimeProblem, numpy.ndarray)
         The final state as a profile, the problem and the final state vector.
         :func:`~ekt_transient.controller.run_history` returns the snapshots as well.
     """
-    problem = TransientProblem.for_case(case, cells)
+    problem = PhysicalTimeProblem.for_case(case, cells)
     y0 = problem.loose_packing() if start is None else problem.from_profile(start)
     state = BDF2.start(problem, y0, 0.0, options).advance_to(t_end, progress)
     return problem.to_result(state.y, state.t, state.stats, label=case.name), problem, state.y

@@ -36,7 +36,7 @@ from .case import Case, CaseError, Material, Model
 from .io import CONTROL_META, DATA_FIELDS, MeasuredProfile, Profile
 from .routes import relax_from
 from .steady import SteadyProblem, solve_steady
-from .stepper import ContinuationOptions, ContinuationStats, ConvergenceError
+from .stepper import ConvergenceError, PseudoTimeOptions, PseudoTimeStats
 
 _SPECS = {f.name: (section, f.metadata) for section, cls in (("material", Material), ("model", Model))
           for f in fields(cls) if f.metadata.get("kind") == "float"}
@@ -297,7 +297,7 @@ class _Fit:
             else:
                 problem = SteadyProblem(run_case, run.problem.column, run.problem.temperature_lag)
                 x = relax_from(problem, run.x, self.options)
-                profile = problem.to_result(x, True, ContinuationStats())
+                profile = problem.to_result(x, True, PseudoTimeStats())
             self.counts["solves"] += 1
             if profile.regime == "rest":
                 raise ConvergenceError(f"{run.data.label} is at rest: no flowing profile to fit")
@@ -355,8 +355,8 @@ def fit(case: Case, data: list[MeasuredProfile], params: list[str], fields_: lis
     p0 = np.array([float(getattr(getattr(case, parameter_spec(n)[0]), n)) for n in params])
     lo, hi = bounds_of(params, case)
     state = _Fit(runs, params, cells or case.numerics.cells,
-                 ContinuationOptions(tolerance=case.numerics.tolerance,
-                                     max_steps=case.numerics.max_steps))
+                 PseudoTimeOptions(tolerance=case.numerics.tolerance,
+                                   max_steps=case.numerics.max_steps))
     try:
         state.ensure(p0)
     except ConvergenceError as exc:
@@ -443,7 +443,7 @@ def sensitivities(run: Run, params, p, lo, hi) -> np.ndarray:
     problem, x = run.problem, run.x
     _, _, ab = problem.residual_and_jacobian(x)
     l, u = problem.bands
-    stats = ContinuationStats()
+    stats = PseudoTimeStats()
     columns = []
     for k in range(len(params)):
         h = RELATIVE_STEP * max(abs(p[k]), 1e-3)

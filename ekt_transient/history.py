@@ -34,7 +34,7 @@ REGIME_CODES = {"no bed": 0.0, "bed": 1.0, "rest": 2.0}
 
 
 def snapshot(problem, y):
-    """Profiles and diagnostics of one state of a TransientProblem."""
+    """Profiles and diagnostics of one state of a PhysicalTimeProblem."""
     N = problem.N
     nu, T, u, v = problem.cell_states(y)
     cell, face, top = problem.state_terms(y)

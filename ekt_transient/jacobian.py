@@ -8,7 +8,7 @@ closures depend on its own (nu, T, u), a face's fluxes on its two cells, a cell'
 two top cells.  So the Jacobian is assembled from a few partial derivatives per cell and
 per face in one O(N) sweep, in the basis q = (ln nu, ln T, u) of each cell, and then mapped
 to the unknowns of the problem (``column.STEADY``: nu from the equation of state;
-``column.TRANSIENT``: q plus v).  Dual numbers were rejected because
+``column.PHYSICAL``: q plus v).  Dual numbers were rejected because
 
 * the kernels are scalar float code that may not change: duals would need a second, generic
   copy of the residual (a Numba struct type or tuples), much larger to compile;
@@ -29,7 +29,7 @@ far more than with arithmetic: the kernels use flat work arrays, one loop over a
 faces, and 0/1 masks instead of conditional expressions where both sides are finite.
 
 The residual, its scale and the diagnostics come from the calls ``kernels.evaluate`` and
-``kernels.dynamic_rhs`` make (cell states, ``column_terms``, rows), repeated here rather
+``kernels.physical_rhs`` make (cell states, ``column_terms``, rows), repeated here rather
 than calling those entry points (the rule in ``_numba``), so R and f are bit-identical to
 theirs (tests/test_jacobian.py checks it); the Jacobian reads the states and diagnostics
 they leave.
@@ -381,15 +381,15 @@ def steady_residual_jacobian(x, dm, mc, M, prm, R, scale, cell_diag, face_diag, 
 
 
 @jit
-def dynamic_rhs_jacobian(y, dm, mc, M, prm, f, ab):
-    """``kernels.dynamic_rhs`` (f, bit-identical) and df/dy in LAPACK band storage
-    ``column.TRANSIENT.bands`` (l, u) = (8, 7).  Returns False (f = NaN, ab = 0) for a
+def physical_rhs_jacobian(y, dm, mc, M, prm, f, ab):
+    """``kernels.physical_rhs`` (f, bit-identical) and df/dy in LAPACK band storage
+    ``column.PHYSICAL.bands`` (l, u) = (8, 7).  Returns False (f = NaN, ab = 0) for a
     state outside the domain."""
     N = dm.shape[0]
     ab[:, :] = 0.0
-    # --- f as kernels.dynamic_rhs computes it (its calls, see there), keeping the states
+    # --- f as kernels.physical_rhs computes it (its calls, see there), keeping the states
     # and diagnostics used below
-    if not k.transient_state_in_domain(y):
+    if not k.physical_state_in_domain(y):
         f[:] = np.nan
         return False
     nu, T, u, dv, sig, rate_p = (np.empty(N), np.empty(N), np.empty(N), np.empty(N),
@@ -397,9 +397,9 @@ def dynamic_rhs_jacobian(y, dm, mc, M, prm, f, ab):
     cell_diag = np.empty((N, k.NDIAG_CELL))
     face_diag = np.empty((N + 1, k.NDIAG_FACE))
     top = np.empty(k.NTOP)
-    k.dynamic_cell_states(y, nu, T, u, dv)
+    k.physical_cell_states(y, nu, T, u, dv)
     k.column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, math.exp(y[NT * N]))
-    k.dynamic_rows(dm, prm, nu, T, dv, sig, rate_p, cell_diag, face_diag, top, f)
+    k.physical_rows(dm, prm, nu, T, dv, sig, rate_p, cell_diag, face_diag, top, f)
     # --- df/dy
     dE = np.empty(9 * N)
     dX = np.empty(9 * N)

@@ -27,7 +27,7 @@ import numpy as np
 from . import closures as cl
 from ._numba import jit, subroutine
 from .case import BASE_CONDITIONS, TOP_CONDITIONS, WALL_FRICTION_LAWS, Model
-from .column import STEADY, TRANSIENT
+from .column import PHYSICAL, STEADY
 
 # the kernel parameter vector: one record of names; the index constants below follow it
 PARAM_NAMES = ("e", "eps", "kn", "nu_c", "a_el", "mu", "C", "W", "sin", "cos", "c_s", "tan",
@@ -46,13 +46,13 @@ NDIAG_FACE = len(FACE_DIAGNOSTICS)
 TOP_DIAGNOSTICS = ("T_h", "nu_h", "p_h", "u_h", "top_mismatch", "top_scale")
 TOP_TH, TOP_NUH, TOP_PH, TOP_UH, TOP_F, TOP_FSCALE = range(len(TOP_DIAGNOSTICS))
 NTOP = len(TOP_DIAGNOSTICS)
-# state layouts (column.STEADY, column.TRANSIENT) as compile-time constants
+# state layouts (column.STEADY, column.PHYSICAL) as compile-time constants
 NS = STEADY.n
 S_LNP, S_LNT, S_U = (STEADY.index(f) for f in ("ln_p", "ln_T", "u"))
 NS_EXTRA = len(STEADY.extras)         # ln T_h after the cells
-NT = TRANSIENT.n
-NT_EXTRA = len(TRANSIENT.extras)      # ln T_h after the cells
-T_LNNU, T_LNT, T_U, T_V = (TRANSIENT.index(f) for f in ("ln_nu", "ln_T", "u", "v"))
+NT = PHYSICAL.n
+NT_EXTRA = len(PHYSICAL.extras)       # ln T_h after the cells
+T_LNNU, T_LNT, T_U, T_V = (PHYSICAL.index(f) for f in ("ln_nu", "ln_T", "u", "v"))
 # a state outside this range of ln T (or ln p, ln nu) is outside the closures' domain
 LN_LIMIT = 690.0
 
@@ -87,8 +87,8 @@ def make_params(material, theta: float, W: float, eta_n_max: float = 1e300,
 
 
 def set_inclination(prm: np.ndarray, theta_deg: float) -> None:
-    """Change the slope in place (slope protocols, continuation): only sin, cos and tan of
-    theta enter the kernels."""
+    """Change the slope in place (slope protocols, theta steps, continuation): only sin, cos and
+    tan of theta enter the kernels."""
     theta = math.radians(theta_deg)
     prm[SIN], prm[COS], prm[TAN] = math.sin(theta), math.cos(theta), math.tan(theta)
 
@@ -191,8 +191,8 @@ def column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, T_h):
     problems.  Both carry ln T_h as an unknown and the top condition as an equation:
     top[TOP_F] is its mismatch.
 
-    Only entry points call it (:func:`evaluate`, :func:`dynamic_rhs`,
-    :func:`dynamic_diagnostics` and the exact Jacobians), so Numba compiles it once (the
+    Only entry points call it (:func:`evaluate`, :func:`physical_rhs`,
+    :func:`physical_diagnostics` and the exact Jacobians), so Numba compiles it once (the
     rule in ``_numba``).
 
     cell_diag[i]: DZ, PCELL (P(nu, T)), GAMMA (dissipation in the cell), PROD (shear
@@ -318,7 +318,7 @@ def steady_state_in_domain(x):
 
 
 @subroutine
-def transient_state_in_domain(y):
+def physical_state_in_domain(y):
     """Explicit domain check of a physical-time state vector: every entry finite, ln nu,
     ln T and ln T_h within +-LN_LIMIT."""
     cells = NT * ((y.shape[0] - NT_EXTRA) // NT)
@@ -338,7 +338,7 @@ LN_T_MIN, LN_T_MAX = math.log(1e-40), math.log(1e6)
 
 
 @jit
-def transient_admissible(y):
+def physical_admissible(y):
     """The state bounds of :data:`LN_NU_MAX` etc., tested in logarithms (any y; NaN is not
     admissible).  The collisional top, nu_h < nu_c, is the caller's to test (a closure
     of ln T_h alone: plain Python, see ``_numba`` for why not here)."""
@@ -351,7 +351,7 @@ def transient_admissible(y):
 
 
 @jit
-def transient_error_weights(y, rtol, w):
+def physical_error_weights(y, rtol, w):
     """Weights of the local-error norm of physical time, into w: ln nu absolute (relative
     in nu), ln T and ln T_h absolute at 10 rtol, u and v relative to |u|, |v| with a floor
     of 1e-3 of the flow speed max(1, max |u|)."""
@@ -441,9 +441,9 @@ def steady_residual(x, dm, mc, M, prm, R):
 
 
 @jit
-def dynamic_rhs(y, dm, mc, M, prm, f):
+def physical_rhs(y, dm, mc, M, prm, f):
     """Right-hand side f of dy/dt = f(y) for the full unsteady balances in the mass
-    coordinate, y = (ln nu_i, ln T_i, u_i, v_{i+1/2}) per cell (layout column.TRANSIENT,
+    coordinate, y = (ln nu_i, ln T_i, u_i, v_{i+1/2}) per cell (layout column.PHYSICAL,
     v at the upper face), then ln T_h:
 
         d ln nu / dt = -nu dv/dm
@@ -464,34 +464,34 @@ def dynamic_rhs(y, dm, mc, M, prm, f):
     stores its work reversibly in the contacts (docs/model.md, departures).
     Returns False (f = NaN) for a state outside the domain."""
     N = dm.shape[0]
-    if not transient_state_in_domain(y):
+    if not physical_state_in_domain(y):
         f[:] = np.nan
         return False
     nu, T, u, dv = np.empty(N), np.empty(N), np.empty(N), np.empty(N)
     cell_diag, face_diag = np.empty((N, NDIAG_CELL)), np.empty((N + 1, NDIAG_FACE))
     top = np.empty(NTOP)
-    dynamic_cell_states(y, nu, T, u, dv)
+    physical_cell_states(y, nu, T, u, dv)
     column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, math.exp(y[NT * N]))
-    dynamic_rows(dm, prm, nu, T, dv, np.empty(N), np.empty(N), cell_diag, face_diag, top, f)
+    physical_rows(dm, prm, nu, T, dv, np.empty(N), np.empty(N), cell_diag, face_diag, top, f)
     return True
 
 
 @jit
-def dynamic_diagnostics(y, dm, prm, cell_diag, face_diag, top):
+def physical_diagnostics(y, dm, prm, cell_diag, face_diag, top):
     """The diagnostics of :func:`column_terms` at a physical-time state y.  Returns False
     for a state outside the domain."""
     N = dm.shape[0]
-    if not transient_state_in_domain(y):
+    if not physical_state_in_domain(y):
         return False
     nu, T, u, dv = np.empty(N), np.empty(N), np.empty(N), np.empty(N)
-    dynamic_cell_states(y, nu, T, u, dv)
+    physical_cell_states(y, nu, T, u, dv)
     column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, math.exp(y[NT * N]))
     return True
 
 
 @subroutine
-def dynamic_cell_states(y, nu, T, u, dv):
-    """The cell states of y (layout column.TRANSIENT) and the jumps dv_i = v_{i+1/2} -
+def physical_cell_states(y, nu, T, u, dv):
+    """The cell states of y (layout column.PHYSICAL) and the jumps dv_i = v_{i+1/2} -
     v_{i-1/2} of the face velocities across each cell (v = 0 at the impermeable base)."""
     for i in range(nu.shape[0]):
         nu[i] = math.exp(y[NT * i + T_LNNU])
@@ -502,8 +502,8 @@ def dynamic_cell_states(y, nu, T, u, dv):
 
 
 @subroutine
-def dynamic_rows(dm, prm, nu, T, dv, sig, rate_p, cell_diag, face_diag, top, f):
-    """f of :func:`dynamic_rhs` from the cell states and the terms of
+def physical_rows(dm, prm, nu, T, dv, sig, rate_p, cell_diag, face_diag, top, f):
+    """f of :func:`physical_rhs` from the cell states and the terms of
     :func:`column_terms`; sig and rate_p receive the viscous normal stresses and the
     pressures that work on the fluctuations, p - p_elastic - sigma (the exact Jacobian
     reads them)."""
@@ -511,7 +511,7 @@ def dynamic_rows(dm, prm, nu, T, dv, sig, rate_p, cell_diag, face_diag, top, f):
     f[NT * N] = top[TOP_F]
     for i in range(N):
         eta = cell_diag[i, ETA]
-        eta_n = eta / (1.0 + eta / prm[ETA_N_MAX])     # bounded: see dynamic_rhs
+        eta_n = eta / (1.0 + eta / prm[ETA_N_MAX])     # bounded: see physical_rhs
         sig[i] = (4.0 / 3.0) * eta_n * nu[i] * dv[i] / dm[i]
     for i in range(N):
         normal = cell_diag[i, PCELL] - sig[i]
@@ -538,7 +538,7 @@ def dynamic_rows(dm, prm, nu, T, dv, sig, rate_p, cell_diag, face_diag, top, f):
 @subroutine
 def fd_step(xj, var, is_log, fine_log):
     """Finite-difference increment: absolute for ln variables (``fine_log`` for ln nu of
-    the transient: the near-singular zone below nu_c is ~2e-7 wide in nu), relative for
+    physical time: the near-singular zone below nu_c is ~2e-7 wide in nu), relative for
     velocities."""
     if not is_log:
         return 1e-7 * (abs(xj) + 1e-6)
@@ -607,17 +607,17 @@ def fd_scatter_extra(x, xp, j, nvar, R0, R1, ab):
 
 
 @jit
-def dynamic_jacobian_fd(y, dm, mc, M, prm, f0, ab):
-    """df/dy of :func:`dynamic_rhs` in LAPACK band storage (l = 2 NT, u = 2 NT - 1: the
+def physical_jacobian_fd(y, dm, mc, M, prm, f0, ab):
+    """df/dy of :func:`physical_rhs` in LAPACK band storage (l = 2 NT, u = 2 NT - 1: the
     top condition after the cells reaches back two cells)."""
     ab[:, :] = 0.0
     f1 = np.empty(y.shape[0])
     yp = y.copy()
     for colour in range(3 * NT):
         fd_perturb(y, yp, colour, NT, 2, T_LNNU)      # ln nu, ln T are logarithms
-        dynamic_rhs(yp, dm, mc, M, prm, f1)
+        physical_rhs(yp, dm, mc, M, prm, f1)
         fd_scatter(y, yp, colour, NT, f0, f1, ab)
     for j in range(NT * dm.shape[0], y.shape[0]):
         yp[j] = y[j] + 1e-7
-        dynamic_rhs(yp, dm, mc, M, prm, f1)
+        physical_rhs(yp, dm, mc, M, prm, f1)
         fd_scatter_extra(y, yp, j, NT, f0, f1, ab)

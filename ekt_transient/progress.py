@@ -63,7 +63,7 @@ class Progress:
                   flush=True)
 
     def pseudo(self, step, tau, dtau, residual, norm):
-        """One pseudo-time step of ``stepper.pseudo_transient``."""
+        """One pseudo-time step of ``stepper.pseudo_time``."""
         if self.quiet:
             return
         self.steps += 1

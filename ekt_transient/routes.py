@@ -3,8 +3,8 @@
 A steady state is reached from the loose packing by pseudo-time relaxation (the direct
 route), carried up through finer columns (grid sequencing).  Where the direct relaxation
 stalls or jams, the other routes are tried: a deep bed from the state of a shallower one
-(:meth:`SteadySolve.deep_bed`), continuation in theta from a steeper slope
-(:meth:`SteadySolve.continue_in_theta`, the steady analogue of the DEM preparation), and,
+(:meth:`SteadySolve.deep_bed`), stepping in theta from a steeper slope
+(:meth:`SteadySolve.step_in_theta`, the steady analogue of the DEM preparation), and,
 where that flowing branch ends above the target slope, the column at rest
 (:meth:`SteadySolve.at_rest`).  :func:`~ekt_transient.steady.solve_steady` is
 ``SteadySolve(case, ...).solve()``.
@@ -34,7 +34,7 @@ from .column import Column, pack, unpack
 from .io import Profile
 from .problem import ColumnProblem
 from .steady import SteadyProblem, coarse_levels, prolong, prolong_profile
-from .stepper import ContinuationOptions, ContinuationStats, ConvergenceError, StallError, pseudo_transient
+from .stepper import ConvergenceError, PseudoTimeOptions, PseudoTimeStats, StallError, pseudo_time
 
 __all__ = ["SteadySolve", "relax", "relax_from", "trial_options", "deposition_branch", "jammed",
            "rest_result", "default_options", "RoutesExhausted", "BranchEnd"]
@@ -46,9 +46,9 @@ STALL_STEPS = 300        # pseudo-steps without halving the residual: stalled (s
 NEAR_STEADY = 0.1        # a stall below this residual is a cell caught at a regime kink
 THETA_START_STEP = 3.0   # degrees between the steeper slopes tried as starts
 THETA_START_MAX = 60.0   # steepest start tried
-THETA_STEP_MIN = 0.05    # continuation steps below this: the flowing branch has ended
+THETA_STEP_MIN = 0.05    # theta steps below this: the flowing branch has ended
 DENSE_END = 0.5          # nu_h of a credible end of the flowing branch (it ends at nu_c)
-NEAR_STEPS = 80          # pseudo-steps allowed to a continuation step (from a close state)
+NEAR_STEPS = 80          # pseudo-steps allowed to a theta step (from a close state)
 TRIAL_STEPS = 200        # ... and to a regime trial (relax)
 TRIAL_STALL = 50
 FINE_STALL = 100         # stall window on the finer grid levels (they start close)
@@ -62,7 +62,7 @@ class RoutesExhausted(ConvergenceError):
 
 
 class BranchEnd(ConvergenceError):
-    """Continuation in theta from a steeper slope could not follow the flowing branch down
+    """Stepping in theta from a steeper slope could not follow the flowing branch down
     to the target: the branch ends above it (``theta_stop``, the last angle reached)."""
 
     def __init__(self, message, theta_stop, state, report=None):
@@ -72,13 +72,13 @@ class BranchEnd(ConvergenceError):
 
 
 # ------------------------------------------------------------------ one relaxation
-def default_options(case: Case) -> ContinuationOptions:
+def default_options(case: Case) -> PseudoTimeOptions:
     """The pseudo-time step control of ``case``: its tolerance and max_steps."""
-    return ContinuationOptions(tolerance=case.numerics.tolerance,
-                               max_steps=case.numerics.max_steps)
+    return PseudoTimeOptions(tolerance=case.numerics.tolerance,
+                             max_steps=case.numerics.max_steps)
 
 
-def trial_options(options: ContinuationOptions, dtau0: float | None = None) -> ContinuationOptions:
+def trial_options(options: PseudoTimeOptions, dtau0: float | None = None) -> PseudoTimeOptions:
     """A start next to a steady state (a cell moved across the regime switch, a
     neighbouring parameter's state): a long first pseudo-step (``dtau0``, default
     ``options.dtau_refined``) and a short budget, so that a wrong start fails fast."""
@@ -86,12 +86,12 @@ def trial_options(options: ContinuationOptions, dtau0: float | None = None) -> C
                    max_steps=min(options.max_steps, TRIAL_STEPS), stall_steps=TRIAL_STALL)
 
 
-def _stalling(options: ContinuationOptions) -> ContinuationOptions:
+def _stalling(options: PseudoTimeOptions) -> PseudoTimeOptions:
     """The options with stall detection on (a stall is reported early, with its state)."""
     return replace(options, stall_steps=options.stall_steps or STALL_STEPS)
 
 
-def _accumulate(total: ContinuationStats, stats: ContinuationStats) -> None:
+def _accumulate(total: PseudoTimeStats, stats: PseudoTimeStats) -> None:
     """Add a later relaxation's statistics to the run's."""
     total.steps += stats.steps
     total.rejected += stats.rejected
@@ -121,7 +121,7 @@ def _top_bed_cell(problem: SteadyProblem, x) -> int | None:
     return int(bed[-1]) if bed.size else None
 
 
-def relax(problem: SteadyProblem, x0, options: ContinuationOptions, total: ContinuationStats,
+def relax(problem: SteadyProblem, x0, options: PseudoTimeOptions, total: PseudoTimeStats,
           progress=None):
     """Pseudo-time relaxation from ``x0`` with stall detection; returns the steady state.
 
@@ -133,7 +133,7 @@ def relax(problem: SteadyProblem, x0, options: ContinuationOptions, total: Conti
     ConvergenceError (a StallError far from steady) when nothing converges."""
     options = _stalling(options)
     try:
-        x, st = pseudo_transient(problem, x0, options, progress=progress)
+        x, st = pseudo_time(problem, x0, options, progress=progress)
         _accumulate(total, st)
         return x
     except StallError as exc:
@@ -149,8 +149,8 @@ def relax(problem: SteadyProblem, x0, options: ContinuationOptions, total: Conti
     for k in dict.fromkeys(int(k) for k in near):
         for ratio in (1.01, 0.99):
             try:
-                x, st = pseudo_transient(problem, _with_cell_on_side(problem, x_stalled, k, ratio),
-                                         options_near, progress=progress)
+                x, st = pseudo_time(problem, _with_cell_on_side(problem, x_stalled, k, ratio),
+                                    options_near, progress=progress)
             except ConvergenceError:
                 continue
             _accumulate(total, st)
@@ -159,8 +159,8 @@ def relax(problem: SteadyProblem, x0, options: ContinuationOptions, total: Conti
     raise stalled
 
 
-def deposition_branch(problem: SteadyProblem, x, options: ContinuationOptions,
-                      stats: ContinuationStats, max_moves: int = 3):
+def deposition_branch(problem: SteadyProblem, x, options: PseudoTimeOptions,
+                      stats: PseudoTimeStats, max_moves: int = 3):
     """Of the discrete steady states that differ by the regime of the top bed cell, the
     lower one.
 
@@ -176,8 +176,8 @@ def deposition_branch(problem: SteadyProblem, x, options: ContinuationOptions,
         if k is None or k == problem.N - 1:
             return x
         try:
-            x_new, st = pseudo_transient(problem, _with_cell_on_side(problem, x, k, 0.99),
-                                         trial_options(options))
+            x_new, st = pseudo_time(problem, _with_cell_on_side(problem, x, k, 0.99),
+                                    trial_options(options))
         except ConvergenceError:
             return x
         residual = stats.residual
@@ -189,14 +189,14 @@ def deposition_branch(problem: SteadyProblem, x, options: ContinuationOptions,
     return x
 
 
-def relax_from(problem: SteadyProblem, x0, options: ContinuationOptions | None = None,
-               stats: ContinuationStats | None = None):
+def relax_from(problem: SteadyProblem, x0, options: PseudoTimeOptions | None = None,
+               stats: PseudoTimeStats | None = None):
     """The steady state of ``problem`` relaxed from a close state ``x0`` (a neighbouring
     parameter's steady state), with the regime trials of :func:`relax` and the deposition
     rule (:func:`deposition_branch`).  What a study that carries one state vector to the
     next needs (``fit``).  Raises ConvergenceError."""
     options = options or default_options(problem.case)
-    stats = stats if stats is not None else ContinuationStats()
+    stats = stats if stats is not None else PseudoTimeStats()
     x = relax(problem, x0, options, stats)
     return deposition_branch(problem, x, options, stats)
 
@@ -208,7 +208,7 @@ def jammed(problem: SteadyProblem, x) -> bool:
     return bool(np.all(d.nu >= problem.prm[kernels.NUC]) and d.top_u_h < 1e-3)
 
 
-def rest_result(case: Case, cells: int, theta_stop: float | None, stats: ContinuationStats,
+def rest_result(case: Case, cells: int, theta_stop: float | None, stats: PseudoTimeStats,
                 route: str) -> Profile:
     """The column at rest: u = 0, T = 0, p hydrostatic with no top load, nu from the bed's
     elastic law p = a_el (nu - nu_c) k_n, every cell in the bed; s is left NaN (a static
@@ -239,7 +239,7 @@ def rest_result(case: Case, cells: int, theta_stop: float | None, stats: Continu
 
 def _extended_bed(shallow: Profile, problem: SteadyProblem):
     """A start for a deeper column: the shallow state as a function of the mass above a
-    point (the flowing layer and the top of the bed), and below it the bed continued with
+    point (the flowing layer and the top of the bed), and below it the bed extended with
     ln T and ln u linear in that mass (fitted over the shallow bed away from the base,
     where the no-flux condition bends the profiles); p hydrostatic."""
     depth_s = shallow.M - np.asarray(shallow.m)          # mass above, from 0 (top) to M_s
@@ -274,9 +274,9 @@ class SteadySolve:
         N of the result (the finest level).
     levels : list of int
         The grid sequence ending at ``cells`` (``[cells]`` without sequencing).
-    options : stepper.ContinuationOptions
+    options : stepper.PseudoTimeOptions
         The step control of every relaxation (the case's by default).
-    stats : stepper.ContinuationStats
+    stats : stepper.PseudoTimeStats
         The work of every relaxation of this solve (the result's ``stats``).
     started : float
         ``time.perf_counter()`` at construction (the result's ``wall_time`` counts from it).
@@ -287,13 +287,13 @@ class SteadySolve:
     """
 
     def __init__(self, case: Case, cells: int | None = None, progress=None,
-                 options: ContinuationOptions | None = None, temperature_lag: float = 100.0,
+                 options: PseudoTimeOptions | None = None, temperature_lag: float = 100.0,
                  sequencing: bool = True, deposition: bool = True, routes: bool = True):
         self.case = case
         self.cells = cells or case.numerics.cells
         self.levels = coarse_levels(self.cells) if sequencing else [self.cells]
         self.options = options or default_options(case)
-        self.stats = ContinuationStats()
+        self.stats = PseudoTimeStats()
         self.started = time.perf_counter()
         self.progress = progress
         self.temperature_lag = temperature_lag
@@ -305,7 +305,7 @@ class SteadySolve:
         """The steady problem of the case on its graded column of ``cells`` cells."""
         return SteadyProblem.for_case(self.case, cells, self.temperature_lag)
 
-    def relax(self, problem: SteadyProblem, x0, options: ContinuationOptions | None = None):
+    def relax(self, problem: SteadyProblem, x0, options: PseudoTimeOptions | None = None):
         """:func:`relax` with this solve's options (or ``options``), statistics and
         progress."""
         return relax(problem, x0, options or self.options, self.stats, self.progress)
@@ -332,7 +332,7 @@ class SteadySolve:
 
     def direct(self) -> Profile:
         """Direct relaxation of the loose packing on the coarsest level (else, for a deep
-        bed, :meth:`deep_bed`; else :meth:`continue_in_theta`, or :meth:`at_rest` where
+        bed, :meth:`deep_bed`; else :meth:`step_in_theta`, or :meth:`at_rest` where
         the flowing branch ends above the slope), then :meth:`sequence`."""
         problem = self.problem(self.levels[0])
         route = "relaxation"
@@ -348,14 +348,14 @@ class SteadySolve:
                 if result is not None:
                     return result
             try:
-                x, theta_start = self.continue_in_theta(problem)
+                x, theta_start = self.step_in_theta(problem)
             except BranchEnd as end:
-                return self.at_rest(end.theta_stop, route="continuation in theta: branch"
+                return self.at_rest(end.theta_stop, route="stepping in theta: branch"
                                     f" ends at {end.theta_stop:.2f} deg")
             except ConvergenceError as exc:
-                raise RoutesExhausted(f"{direct}; continuation in theta: {exc}",
+                raise RoutesExhausted(f"{direct}; stepping in theta: {exc}",
                                       exc.report or direct.report) from None
-            route = f"continuation in theta from {theta_start:g} deg"
+            route = f"stepping in theta from {theta_start:g} deg"
         return self.sequence(problem, x, self.levels, route)
 
     def sequence(self, problem: SteadyProblem, x, levels: list[int], route: str) -> Profile:
@@ -382,8 +382,8 @@ class SteadySolve:
         result.stats["route"] = route
         return result
 
-    def continue_in_theta(self, problem: SteadyProblem, start_step: float = THETA_START_STEP,
-                          steepest: float = THETA_START_MAX):
+    def step_in_theta(self, problem: SteadyProblem, start_step: float = THETA_START_STEP,
+                      steepest: float = THETA_START_MAX):
         """The flowing state of ``problem`` at the case's slope on the branch the DEM
         preparation follows: relax the loose packing at a steeper slope (target + 3, + 6,
         ... deg), then lower the slope step by step, each state relaxed from the last
@@ -426,12 +426,12 @@ class SteadySolve:
                     problem.set_parameter("theta", target_deg)
                     if nu_h < DENSE_END:
                         # the flowing branch ends where the top densifies towards nu_c; with a
-                        # dilute top this is the continuation failing, not the branch ending
+                        # dilute top this is the stepping failing, not the branch ending
                         raise ConvergenceError(
-                            f"continuation in theta from {start:g} deg stopped at"
+                            f"stepping in theta from {start:g} deg stopped at"
                             f" {theta_ok:.2f} deg with a dilute top (nu_h = {nu_h:.3f})") from None
                     raise BranchEnd(f"the flowing branch ends near theta = {theta_ok:.2f} deg"
-                                    f" (continuation from {start:g} deg could not go lower)",
+                                    f" (stepping from {start:g} deg could not go lower)",
                                     theta_ok, x) from None
                 continue
             x, theta_ok = x_new, trial
@@ -464,7 +464,7 @@ class SteadySolve:
             self._deep_failed = True
             return None
         return self.sequence(problem, x, self.levels[-1:],
-                             f"continuation in M from {SHALLOW_HOLDUP:g} (bed extended)")
+                             f"bed extended from M = {SHALLOW_HOLDUP:g}")
 
     def at_rest(self, theta_stop: float | None, route: str) -> Profile:
         """The column at rest (:func:`rest_result`) with this solve's statistics; the
@@ -489,4 +489,4 @@ class SteadySolve:
             x = deposition_branch(problem, x, self.options, self.stats)
         self._clock()
         return problem.to_result(x, True, self.stats, label=self.case.name,
-                                 route=f"continued from theta = {neighbour.theta_deg:g} deg")
+                                 route=f"relaxed from theta = {neighbour.theta_deg:g} deg")

@@ -271,7 +271,7 @@ def solve_steady(case: Case, cells: int | None = None, progress=None, options=No
         Number of mass cells N (default ``case.numerics.cells``).
     progress : callable, optional
         Called after every pseudo-step, e.g. ``progress.Progress(...).pseudo``.
-    options : stepper.ContinuationOptions, optional
+    options : stepper.PseudoTimeOptions, optional
         Step control (default: the case's tolerance and max_steps).
     temperature_lag : float
         Pseudo-time mass of the energy equation relative to the momentum equations: T is
@@ -285,8 +285,8 @@ def solve_steady(case: Case, cells: int | None = None, progress=None, options=No
         lower one (:func:`~ekt_transient.routes.deposition_branch`): the one the DEM
         protocol of ``ekt run`` ends at.
     routes : bool
-        When the relaxation from the loose packing stalls or jams, continue in theta from
-        a steeper slope (:meth:`~ekt_transient.routes.SteadySolve.continue_in_theta`, the
+        When the relaxation from the loose packing stalls or jams, step in theta from
+        a steeper slope (:meth:`~ekt_transient.routes.SteadySolve.step_in_theta`, the
         steady analogue of the DEM preparation); where that branch ends above theta,
         return the column at rest (``regime = "rest"``, ``stats["theta_stop"]``).  False:
         the direct relaxation only.

@@ -1,4 +1,4 @@
-"""Implicit pseudo-time continuation (Psi-tc) and variable-step BDF2 with banded Newton
+"""Implicit pseudo-time relaxation (Psi-tc) and variable-step BDF2 with banded Newton
 solves, generic over a problem: :class:`~ekt_transient.stepper.PseudoTimeProblem` and
 :class:`~ekt_transient.stepper.TimeProblem` are the
 contracts (``typing.Protocol``) the two steppers rely on.
@@ -22,7 +22,7 @@ from .banded import BandedLU, band_solve
 
 
 class PseudoTimeProblem(Protocol):
-    """What :func:`pseudo_transient` needs of a steady problem."""
+    """What :func:`pseudo_time` needs of a steady problem."""
 
     bands: tuple[int, int]
     row_groups: np.ndarray    # equation index of every row (for the step-control norm)
@@ -92,12 +92,12 @@ class ConvergenceError(RuntimeError):
 
 
 class StallError(ConvergenceError):
-    """The residual stopped falling (``ContinuationOptions.stall_steps``): reported early,
+    """The residual stopped falling (``PseudoTimeOptions.stall_steps``): reported early,
     with the state, so that the caller can try another route."""
 
 
 @dataclass
-class ContinuationOptions:
+class PseudoTimeOptions:
     tolerance: float = 1e-8          # max |R| / scale over all rows
     dtau0: float = 0.1               # first pseudo-step from a fresh start (the loose packing:
                                      # 1e-3 only spent ~20 steps climbing to it)
@@ -116,7 +116,7 @@ class ContinuationOptions:
 
 
 @dataclass
-class ContinuationStats:
+class PseudoTimeStats:
     steps: int = 0
     rejected: int = 0
     newton_iterations: int = 0
@@ -166,10 +166,10 @@ def worst_report(problem, R, scale, x):
                 per_equation=per_equation, state=x.copy())
 
 
-def pseudo_transient(problem: PseudoTimeProblem, x0, options: ContinuationOptions, progress=None):
+def pseudo_time(problem: PseudoTimeProblem, x0, options: PseudoTimeOptions, progress=None):
     """March  d dx/dtau = R(x)  to R = 0.  Returns (x, stats); raises ConvergenceError."""
     start = time.perf_counter()
-    stats = ContinuationStats()
+    stats = PseudoTimeStats()
     x = x0.copy()
     groups = problem.row_groups
     # the residual and the exact Jacobian come in one call (jacobian.py), here and for the

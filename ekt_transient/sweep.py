@@ -9,7 +9,7 @@ atomically as a part file beside the output, so a killed sweep restarted with th
 command skips what is done; the parts are gathered into an ``xarray.Dataset`` (NetCDF)
 or a CSV table with one row per case.
 
-case -> lines (M, W) -> solve_line (routes.SteadySolve: the cold solve, or continued from
+case -> lines (M, W) -> solve_line (routes.SteadySolve: the cold solve, or relaxed from
 the neighbour) -> part files -> Dataset / CSV.
 """
 from __future__ import annotations
@@ -97,7 +97,7 @@ def failed_record(exc, wall_time, M, theta, W) -> dict:
     return rec
 
 
-def continued(previous, case: Case, cells: int):
+def from_neighbour(previous, case: Case, cells: int):
     """The steady state of ``case`` relaxed from the neighbouring state ``previous`` (the
     next steeper angle of the line), on the column ``ekt steady`` uses for this case, with
     the same deposition rule; None when that relaxation does not converge or jams (the
@@ -121,7 +121,7 @@ def solve_line(case_toml: str, line: Line, cells: int) -> list[dict]:
                 result = SteadySolve(case, cells).at_rest(rest.stats["theta_stop"],
                                                           route=rest.route)
             else:
-                result = continued(previous, case, cells) if previous is not None else None
+                result = from_neighbour(previous, case, cells) if previous is not None else None
                 if result is None:
                     result = SteadySolve(case, cells).solve()
         except Exception as exc:   # noqa: BLE001 -- a case that fails is a row, not a crash

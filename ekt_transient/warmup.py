@@ -22,12 +22,12 @@ _BANDED = ("banded.band_factor_into", "banded.band_solve")
 _STEADY = ("kernels.cell_pressure", "kernels.nu_of_pressure",
            "jacobian.steady_residual_jacobian", "stepper.scaled_norms") + _BANDED
 _PHYSICAL = ("kernels.cell_pressure", "kernels.nu_of_pressure", "kernels.evaluate",
-             "kernels.dynamic_rhs", "kernels.dynamic_diagnostics",
-             "kernels.transient_admissible", "kernels.transient_error_weights",
-             "jacobian.dynamic_rhs_jacobian", "stepper.chord_update",
+             "kernels.physical_rhs", "kernels.physical_diagnostics",
+             "kernels.physical_admissible", "kernels.physical_error_weights",
+             "jacobian.physical_rhs_jacobian", "stepper.chord_update",
              "stepper.bdf2_history_and_predictor", "stepper.step_error_norm") + _BANDED
 _BVP = ("bvp.rhs_coll", "bvp.rhs_bed", "bvp.in_domain")
-JOBS = {"steady": _STEADY, "sweep": _STEADY, "branch": _STEADY + ("jacobian.dynamic_rhs_jacobian",),
+JOBS = {"steady": _STEADY, "sweep": _STEADY, "branch": _STEADY + ("jacobian.physical_rhs_jacobian",),
         "run": _PHYSICAL, "bvp": _BVP, "all": _STEADY + _PHYSICAL + _BVP}
 
 

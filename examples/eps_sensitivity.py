@@ -7,8 +7,8 @@ pressure jump left by the paper's literal nu-continuity, for the three paper cas
 
     python examples/eps_sensitivity.py [--fast]
 
-A few minutes (transient at N = 1600 and 400, nine BVPs per case).  ``--fast`` (the
-documentation's gallery) does the first case only, with the transient at N = 800 and the
+A few minutes (pseudo-time at N = 1600 and 400, nine BVPs per case).  ``--fast`` (the
+documentation's gallery) does the first case only, with pseudo-time at N = 800 and the
 guess at N = 200, and without the BVPs at eps_i >= 1e-5 (the slowest).  Needs the
 package installed (``pip install -e .``); the case files are
 read from ``runs/`` next to this folder.
@@ -45,7 +45,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description="Sensitivity of the BVP to where the collisional"
                                  " region is stopped, for the three paper cases.")
     ap.add_argument("--fast", action="store_true", help="for the documentation: the first case,"
-                    " transient N = 800, guess N = 200, eps_i < 1e-5")
+                    " pseudo-time N = 800, guess N = 200, eps_i < 1e-5")
     ap.add_argument("--out", help="ignored (nothing is written); for a uniform command line")
     args = ap.parse_args(argv)
     fine_cells, guess_cells = (800, 200) if args.fast else (1600, 400)
@@ -57,7 +57,7 @@ def main(argv=None):
             return r.p_h + case.M * math.cos(case.theta)
 
         print(f"\n{name}")
-        print(row(f"transient N={fine_cells}", fine, hydro(fine)))
+        print(row(f"pseudo-time N={fine_cells}", fine, hydro(fine)))
         runs = [("p-continuous, 1.2 x gap", dict(eps_factor=1.2)),
                 ("p-continuous, 2 x gap", dict(eps_factor=2.0)),
                 ("p-continuous, 4 x gap", dict(eps_factor=4.0))]

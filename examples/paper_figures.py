@@ -2,7 +2,7 @@
 The paper's figures 2-5
 =======================
 
-The paper's figures 2-5 from this package: transient steady states (lines) and the
+The paper's figures 2-5 from this package: pseudo-time steady states (lines) and the
 two-region BVP (markers) for the three paper cases (figure 6, the wall friction, is
 ``wall_friction_laws.py``: the laws as model options, and C fitted to profiles)::
 
@@ -53,11 +53,11 @@ def solve_all(cells):
     out = []
     for name in CASES:
         case = load_case(RUNS / f"{name}.toml")
-        transient = solve_steady(case, cells=cells)
-        bvp = solve_bvp_case(case, guess=transient)
-        print(f"{name}: transient delta {transient.delta:.2f} h {transient.h:.2f} | "
+        steady = solve_steady(case, cells=cells)
+        bvp = solve_bvp_case(case, guess=steady)
+        print(f"{name}: pseudo-time delta {steady.delta:.2f} h {steady.h:.2f} | "
               f"BVP delta {bvp.delta:.2f} h {bvp.h:.2f}")
-        out.append((case, transient, bvp))
+        out.append((case, steady, bvp))
     return out
 
 
@@ -86,7 +86,7 @@ def profile_panels(solutions, keys, logs, path, zoom_bed=False):
             (lb,) = ax.plot(x_b[keep_b], bv.z[pick][keep_b], color=colour, ls="none", marker=mk,
                             ms=4.5, mfc="none", mew=1.0)
             ax.axhline(tr.delta, color=colour, ls=(0, (5, 3)), lw=0.8, alpha=0.8)
-        lt.set_label(f"{case_text(case.M, case.theta_deg, case.W)}: transient")
+        lt.set_label(f"{case_text(case.M, case.theta_deg, case.W)}: pseudo-time")
         lb.set_label(f"{case_text(case.M, case.theta_deg, case.W)}: BVP")
         handles += [lt, lb]
     for ax, (key, log) in zip(axes, panels):
@@ -123,7 +123,7 @@ def profile_panels(solutions, keys, logs, path, zoom_bed=False):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description="The paper's figures 2-5: transient steady states"
+    ap = argparse.ArgumentParser(description="The paper's figures 2-5: pseudo-time steady states"
                                  " and the two-region BVP for the three paper cases.")
     ap.add_argument("--cells", type=int, default=400)
     ap.add_argument("--out", default="figures")
@@ -139,7 +139,7 @@ def main(argv=None):
     profile_panels(sol, ["u"], [True], out / "fig4_velocity.png")
     profile_panels(sol, ["nu"], [False], out / "fig5_volume_fraction.png", zoom_bed=True)
     results = [r for _, tr, bv in sol for r in (tr, bv)]
-    save_figure(profile_figure(results, title="The paper's three cases: transient steady"
+    save_figure(profile_figure(results, title="The paper's three cases: pseudo-time steady"
                                " states (lines) and the two-region BVP (open circles)"),
                 out / "overview.png")
     print(f"wrote figures to {out}/")

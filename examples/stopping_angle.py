@@ -8,7 +8,7 @@ sidewall spacing W for a deep bed.
 theta_stop is where the flowing steady branch ends when the slope is lowered from a
 flowing state (the DEM path: ``ekt branch`` from 30 deg downwards; below it the column comes
 to rest); theta_start is the lowest slope at which a loose packing released at rest
-(``solve_steady(..., routes=False)``, the relaxation without continuation) reaches the
+(``solve_steady(..., routes=False)``, the relaxation without stepping in theta) reaches the
 flowing state instead of jamming.  Between the two both outcomes exist: hysteresis.
 
     python examples/stopping_angle.py [--M 37] [--W 10 20 30 50] [--cells 100] [--out stopping]

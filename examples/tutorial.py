@@ -3,7 +3,7 @@ Tutorial
 ========
 
 A guided tour of ekt_transient: the paper's three cases from case file to table and
-figures, by the transient solver and by the two-region BVP, and a bed forming in time::
+figures, by pseudo-time relaxation and by the two-region BVP, and a bed forming in time::
 
     python examples/tutorial.py [--out tutorial_out] [--cells 200] [--t-end 1500]
                                 [--history-cells 100] [--fast]
@@ -12,7 +12,7 @@ Needs the package installed (``pip install -e .`` from the repository root); the
 files are read from ``runs/`` next to this folder.  Writes into ``--out``::
 
     steady_<case>.npz, bvp_<case>.npz   the six steady results (read them with read_result)
-    table.md                            headline numbers, transient vs BVP, and the history
+    table.md                            headline numbers, pseudo-time vs BVP, and the history
     overview.png                        the paper's figure 2-5 layout, all three cases
     history.npz                         the DEM-protocol history of the first case
     spacetime.png                       nu(z, t), delta(t), h(t), flux(t), theta(t)
@@ -88,7 +88,7 @@ def headline(result):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description="A guided tour of ekt_transient: the paper's"
-                                 " three cases by the transient solver and the BVP, and a bed"
+                                 " three cases by pseudo-time relaxation and the BVP, and a bed"
                                  " forming in time.")
     ap.add_argument("--out", default="tutorial_out", help="output folder, created if needed"
                     " (default tutorial_out)")
@@ -125,7 +125,7 @@ def main(argv=None):
     # fully resolved, defaults included.)
 
     # ------------------------------------------------------------------ step 2
-    step("2. Steady states by the transient solver")
+    step("2. Steady states by pseudo-time relaxation")
     # solve_steady releases a loose packing (nu0 = 0.5, T0 = 1/3, at rest) and relaxes the
     # mass, momentum and fluctuation-energy balances of a Lagrangian column of N cells of
     # fixed mass in pseudo-time until every equation's residual is below 1e-8 of its
@@ -147,11 +147,11 @@ def main(argv=None):
     # top boundary conditions: it is the case for the low slope, 25 deg.
 
     # ------------------------------------------------------------------ step 3
-    step("3. The paper's two-region boundary-value problem, seeded by the transient")
+    step("3. The paper's two-region boundary-value problem, seeded by pseudo-time")
     # The paper solves the steady equations as a BVP in two regions, bed and collisional
     # flow, joined at an imposed interface, with delta and h as unknown parameters.  Its
     # ODEs are near-singular at the interface (the coefficient of nu' vanishes as nu ->
-    # nu_c), so a BVP solver needs a good first guess; the transient's steady state is
+    # nu_c), so a BVP solver needs a good first guess; the pseudo-time steady state is
     # one.  The collisional region starts a hair below nu_c, at nu_c - 2 g_s(T_delta)
     # where g_s is the gap at which that coefficient changes sign, and the pressure (not
     # nu) is continuous there: see "How the solver works" on the documentation site
@@ -166,18 +166,18 @@ def main(argv=None):
         bvp.append(result)
 
     # ------------------------------------------------------------------ step 4
-    step("4. Transient against BVP: the headline numbers")
+    step("4. Pseudo-time against BVP: the headline numbers")
     # The two methods solve the same steady equations by different discretisations:
     # finite volumes on N mass cells, and collocation (solve_bvp, tolerance 1e-6) with
-    # the interface imposed.  They differ by the transient's discretisation error, which
+    # the interface imposed.  They differ by the finite-volume discretisation error, which
     # is largest for delta (the bed surface is resolved to about a cell) and small for
     # the integrated quantities.
     rows = []
     for case, tr, bv in zip(cases, steady, bvp):
         a, b = headline(tr), headline(bv)
-        rows.append((case.name, f"transient N={args.cells}", a, False))
+        rows.append((case.name, f"pseudo-time N={args.cells}", a, False))
         rows.append((case.name, "BVP", b, False))
-        rows.append((case.name, "BVP vs transient (rel.)",
+        rows.append((case.name, "BVP vs pseudo-time (rel.)",
                      {k: relative(b[k], a[k]) for k in a}, True))
     lines = table_rows(rows)
     say("\n".join(lines))
@@ -186,14 +186,14 @@ def main(argv=None):
     step("5. Figures")
     # profile_figure draws the layout of the paper's figures 2-5: p, s, T (log), u (log)
     # and nu against z, and nu zoomed on the bed, the interface of each result dashed and
-    # nu_c dotted.  By default a BVP result is drawn with markers and a transient one
+    # nu_c dotted.  By default a BVP result is drawn with markers and a pseudo-time one
     # with lines, as in the paper's figures (theory lines, DEM symbols).  On the log
     # axes the base is honest: T(0) is drawn; u(0) = 0 is marked by a symbol at z = 0.
     # It returns the matplotlib Figure; save_figure writes it (atomically) and closes it.
     # (Command line: `ekt plot steady.npz bvp.npz -o fig.png`, with --style, --label,
     # --data for measured profiles and --title.)
     results = [r for pair in zip(steady, bvp) for r in pair]
-    fig = profile_figure(results, title="The paper's three cases: transient steady states"
+    fig = profile_figure(results, title="The paper's three cases: pseudo-time steady states"
                                         " (lines) and the two-region BVP (markers)")
     save_figure(fig, out / "overview.png")
     say(f"wrote {out / 'overview.png'}")
@@ -262,9 +262,9 @@ def main(argv=None):
 
     # ------------------------------------------------------------------ the table file
     text = ["# ekt_transient tutorial: the paper's three cases", "",
-            f"Transient steady states (solve_steady, N = {args.cells}) and the two-region BVP"
-            " (solve_bvp_case seeded by them); relative differences are (BVP - transient)"
-            " / |transient|.", "", *lines, "",
+            f"Pseudo-time steady states (solve_steady, N = {args.cells}) and the two-region BVP"
+            " (solve_bvp_case seeded by them); relative differences are (BVP - pseudo-time)"
+            " / |pseudo-time|.", "", *lines, "",
             f"## DEM-protocol history of {case.name} (N = {args.history_cells}) against the"
             " steady state", "", *more, ""]
     (out / "table.md").write_text("\n".join(text))

@@ -40,7 +40,7 @@ def steady_solution():
 
 @pytest.fixture(scope="session")
 def bvp_solution(steady_solution):
-    """BVP solutions shared by the session, seeded by the transient at N = 400:
+    """BVP solutions shared by the session, seeded by the pseudo-time steady state at N = 400:
     ``bvp_solution((M, theta, W), **options)``."""
     from ekt_transient import paper_case
     from ekt_transient.bvp import solve_bvp_case

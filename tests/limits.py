@@ -1,4 +1,4 @@
-"""Shared yardsticks of the test suite: how a transient steady state is compared with the
+"""Shared yardsticks of the test suite: how a pseudo-time steady state is compared with the
 BVP (or with another steady state), and the tolerances of that comparison."""
 import numpy as np
 

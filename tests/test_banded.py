@@ -7,7 +7,7 @@ from scipy.linalg import solve_banded
 
 from ekt_transient import paper_case
 from ekt_transient.banded import BandedLU, solve_band
-from ekt_transient.dynamics import TransientProblem
+from ekt_transient.dynamics import PhysicalTimeProblem
 from ekt_transient.steady import SteadyProblem
 
 
@@ -85,7 +85,7 @@ def test_singular_and_non_finite_matrices_are_refused():
     assert not BandedLU(ab, (l, u)).ok
 
 
-@pytest.mark.parametrize("kind", ["steady", "transient"])
+@pytest.mark.parametrize("kind", ["steady", "physical"])
 def test_newton_matrices_of_the_column_problems(kind):
     """The matrices the steppers factor: mass / dtau - J, row-scaled, of the loose
     packing (steady) and mass - gamma J (physical time)."""
@@ -95,14 +95,14 @@ def test_newton_matrices_of_the_column_problems(kind):
         x = p.loose_packing()
         R, scale, J = p.residual_and_jacobian(x)
         l, u = p.bands
-        # as pseudo_transient factors it: the rows weighted in the factorisation
+        # as pseudo_time factors it: the rows weighted in the factorisation
         x_band = BandedLU(J, p.bands, -1.0, p.mass(x) / 0.1, 1.0 / scale).solve(R / scale)
         ab = -J
         ab[u] += p.mass(x) / 0.1
         ab *= np.where(outside(J.shape[1], l, u), 1.0, 1.0 / scale[row_index(J.shape[1], l, u)])
         b = R / scale
     else:
-        p = TransientProblem.for_case(case, 60)
+        p = PhysicalTimeProblem.for_case(case, 60)
         x = p.loose_packing()
         b, J = p.rhs_and_jacobian(x)
         l, u = p.bands

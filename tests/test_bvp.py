@@ -1,4 +1,4 @@
-"""The paper's two-region BVP: its own conditions, and the transient's steady limit
+"""The paper's two-region BVP: its own conditions, and the pseudo-time steady limit
 against it (the acceptance test of the BVP issue)."""
 import math
 
@@ -74,7 +74,7 @@ def test_literal_volume_fraction_continuity_leaves_a_pressure_jump(bvp_solution)
 
 
 @pytest.mark.parametrize("case3", PAPER + EXTRA)
-def test_transient_steady_limit_matches_the_bvp(case3, steady_solution, bvp_solution):
+def test_pseudo_time_steady_limit_matches_the_bvp(case3, steady_solution, bvp_solution):
     d = differences(steady_solution(*case3, 400), bvp_solution(case3))
     for key, limit in LIMITS.items():
         assert d[key] <= limit, (key, d[key], limit)
@@ -82,8 +82,8 @@ def test_transient_steady_limit_matches_the_bvp(case3, steady_solution, bvp_solu
 
 @pytest.mark.slow
 @pytest.mark.parametrize("case3", PAPER)
-def test_refinement_brings_the_transient_to_the_bvp(case3, steady_solution, bvp_solution):
-    # against the BVP started nearest the singular point (1.2 g_s): the transient caps its
+def test_refinement_brings_the_pseudo_time_state_to_the_bvp(case3, steady_solution, bvp_solution):
+    # against the BVP started nearest the singular point (1.2 g_s): the pseudo-time state caps its
     # nu'-flux at the singular point itself, so this is the limit it approaches
     b = bvp_solution(case3, eps_factor=1.2)
     Ns = [100, 200, 400, 800]
@@ -98,10 +98,10 @@ def test_refinement_brings_the_transient_to_the_bvp(case3, steady_solution, bvp_
 
 
 @pytest.mark.slow
-def test_continuation_in_theta_where_the_transient_alone_fails(monkeypatch):
-    """The BVP's own continuation in theta, for when no transient guess is to be had at
+def test_stepping_in_theta_where_the_pseudo_time_guess_alone_fails(monkeypatch):
+    """The BVP's own stepping in theta, for when no pseudo-time guess is to be had at
     the target slope (ekt steady now finds (30, 24 deg, 30) itself: the guess is refused
-    there on purpose) -- and it ends at the state the transient gives."""
+    there on purpose) -- and it ends at the state the pseudo-time relaxation gives."""
     from ekt_transient import bvp
     from ekt_transient.stepper import ConvergenceError
     case = paper_case(30.0, 24.0, 30.0)
@@ -113,8 +113,8 @@ def test_continuation_in_theta_where_the_transient_alone_fails(monkeypatch):
         return solve_steady(c, **kw)
 
     monkeypatch.setattr(bvp, "solve_steady", steady_except_at_24)
-    r = bvp.solve_bvp_continued(case)           # continuation from a steeper slope
-    assert r.stats["continued_from_deg"] > 24.0
+    r = bvp.solve_bvp_stepped(case)             # stepping from a steeper slope
+    assert r.stats["stepped_from_deg"] > 24.0
     assert r.converged and r.theta_deg == 24.0
     assert r.p[0] == pytest.approx(r.p_h + 30.0 * math.cos(math.radians(24.0)), rel=1e-6)
     assert r.m[-1] == pytest.approx(30.0, rel=1e-6) and 0 < r.delta < r.h

@@ -308,12 +308,12 @@ def test_methods_have_their_own_colours_and_a_pile_is_drawn_as_one():
 
     from ekt_transient.plotting import profile_figure, result_label
     steady, bvp, rest = _profile("steady"), _profile("bvp"), _profile("steady", 20.0, rest=True)
-    assert result_label(rest).endswith("(at rest)") and result_label(steady).endswith("(transient)")
+    assert result_label(rest).endswith("(at rest)") and result_label(steady).endswith("(pseudo-time)")
     fig = profile_figure([steady, bvp, rest])
     ax = {a.get_label(): a for a in fig.axes if a.get_label()}
     legend = fig.legends[0]
     colours = [to_hex(h.get_color()) for h in legend.legend_handles]
-    assert len(set(colours)) == 3                            # transient, BVP, pile
+    assert len(set(colours)) == 3                            # pseudo-time, BVP, pile
     interfaces = [line for line in ax["p"].get_lines() if line.get_gid() == "interface"]
     assert sorted(to_hex(line.get_color()) for line in interfaces) == sorted(colours[:2])
     assert all(line.get_ydata()[0] == steady.delta for line in interfaces)   # none at h

@@ -91,17 +91,17 @@ def test_loose_packing_released_at_rest_ends_at_the_flowing_steady_state(path):
 
 
 def test_bounded_normal_viscosity_removes_the_slow_consolidation_of_cold_beds():
-    """Slowest decay rate of the linearised transient at a steady state: with the shear
+    """Slowest decay rate of the linearised physical-time system at a steady state: with the shear
     viscosity unbounded in the viscous normal stress a 36-diameter cold bed consolidates
     over ~1e5 time units; bounded (the default) the slowest mode is the flow's own, the
     same for bounds 1e2 and 1e3."""
     from ekt_transient import kernels
-    from ekt_transient.dynamics import TransientProblem
+    from ekt_transient.dynamics import PhysicalTimeProblem
     case = paper_case(37.0, 35.0, 20.0)
     start = solve_steady(case, cells=60)
 
     def slowest_rate(bound):
-        problem = TransientProblem.for_case(case, 60)
+        problem = PhysicalTimeProblem.for_case(case, 60)
         problem.prm[kernels.ETA_N_MAX] = bound
         y = problem.from_profile(start)
         return -np.max(np.linalg.eigvals(problem.linearisation(y)).real)

@@ -2,7 +2,7 @@
 regime of the column, and the residuals of the fused calls against the kernels.
 
 The oracle.  The coloured forward differences of ``kernels.steady_jacobian_fd`` /
-``dynamic_jacobian_fd`` (steps 1e-7, 1e-9 for ln nu) are accurate only to ~1e-4 of a row's
+``physical_jacobian_fd`` (steps 1e-7, 1e-9 for ln nu) are accurate only to ~1e-4 of a row's
 largest entry: truncation where the closures are strongly curved (cells within ~1e-4 of
 nu_c, G ~ 1/(nu_c - nu)) and roundoff in the cold-bed rows, whose terms are large against
 their derivatives.  They are checked at that level.  The strict check uses central
@@ -25,10 +25,10 @@ import pytest
 
 from ekt_transient import closures as cl
 from ekt_transient import jacobian, kernels
-from ekt_transient.column import STEADY, TRANSIENT, Column
-from ekt_transient.dynamics import TransientProblem
+from ekt_transient.column import PHYSICAL, STEADY, Column
+from ekt_transient.dynamics import PhysicalTimeProblem
 from ekt_transient.steady import SteadyProblem
-from ekt_transient.stepper import ContinuationOptions, ConvergenceError, pseudo_transient
+from ekt_transient.stepper import ConvergenceError, PseudoTimeOptions, pseudo_time
 
 N = 60
 TOL = 1e-6          # exact vs central differences, relative to the row scale
@@ -81,41 +81,41 @@ def steady_states(steady_solution):
         out["perturbed steady state"] = (prob, xp)
         out["loose packing"] = (prob, prob.loose_packing())
         try:
-            pseudo_transient(prob, prob.loose_packing(), ContinuationOptions(max_steps=25))
+            pseudo_time(prob, prob.loose_packing(), PseudoTimeOptions(max_steps=25))
         except ConvergenceError as exc:
             out["after 25 pseudo-steps"] = (prob, exc.report["state"])
     return out
 
 
-def as_transient(prob, x, v):
+def as_physical(prob, x, v):
     """The physical-time state of a steady state vector (nu from its equation of state),
     with vertical velocities v."""
     nu = prob.diagnostics(x)[2][:, kernels.NUCELL]
-    return TRANSIENT.pack(N, ln_nu=np.log(nu), ln_T=STEADY.view(x, "ln_T"),
-                          u=STEADY.view(x, "u"), v=v, ln_T_h=STEADY.view(x, "ln_T_h"))
+    return PHYSICAL.pack(N, ln_nu=np.log(nu), ln_T=STEADY.view(x, "ln_T"),
+                         u=STEADY.view(x, "u"), v=v, ln_T_h=STEADY.view(x, "ln_T_h"))
 
 
 @pytest.fixture(scope="module")
-def transient_states(steady_states):
+def physical_states(steady_states):
     from ekt_transient import paper_case
 
     out = {}
     rng = np.random.default_rng(5)
     for c3 in [(25, 30, 30), (25, 25, 30)]:
         case = paper_case(*c3)
-        tp = TransientProblem.for_case(case, N)
+        tp = PhysicalTimeProblem.for_case(case, N)
         prob, x = steady_states[f"steady state {c3}"]
-        out[f"steady state {c3} + random v"] = (tp, as_transient(prob, x,
-                                                                 1e-3 * rng.standard_normal(N)))
+        out[f"steady state {c3} + random v"] = (tp, as_physical(prob, x,
+                                                                1e-3 * rng.standard_normal(N)))
         if c3 != (25, 30, 30):
             continue
         out["loose packing"] = (tp, tp.loose_packing())
         y = tp.loose_packing()
-        TRANSIENT.view(y, "v")[:] = 1e-2 * rng.standard_normal(N)
+        PHYSICAL.view(y, "v")[:] = 1e-2 * rng.standard_normal(N)
         out["loose packing + random v"] = (tp, y)
         lifted = steady_states["top bed cell in the singular zone"][1]
         out["top bed cell in the singular zone + random v"] = (
-            tp, as_transient(prob, lifted, 1e-4 * rng.standard_normal(N)))
+            tp, as_physical(prob, lifted, 1e-4 * rng.standard_normal(N)))
     return out
 
 
@@ -191,9 +191,9 @@ def check(kind, label, Je, oracles, lu, nvar, cells, J_forward):
 STEADY_LABELS = ["steady state (25, 30, 30)", "steady state (25, 25, 30)",
                  "steady state (37, 35, 20)", "top bed cell in the singular zone",
                  "perturbed steady state", "loose packing", "after 25 pseudo-steps"]
-TRANSIENT_LABELS = ["steady state (25, 30, 30) + random v", "steady state (25, 25, 30) + random v",
-                    "loose packing", "loose packing + random v",
-                    "top bed cell in the singular zone + random v"]
+PHYSICAL_LABELS = ["steady state (25, 30, 30) + random v", "steady state (25, 25, 30) + random v",
+                   "loose packing", "loose packing + random v",
+                   "top bed cell in the singular zone + random v"]
 
 
 def fused_steady(prob, x):
@@ -237,28 +237,28 @@ def check_steady(kind, label, prob, x):
 def check_physical(kind, label, tp, y):
     """The fused physical-time call at y, as :func:`check_steady`."""
     f = np.empty(y.size)
-    ab = np.empty((sum(TRANSIENT.bands) + 1, y.size))
-    assert jacobian.dynamic_rhs_jacobian(y, tp.dm, tp.mc, tp.M, tp.prm, f, ab)
-    assert np.array_equal(f, tp.rhs(y))            # bit for bit kernels.dynamic_rhs
+    ab = np.empty((sum(PHYSICAL.bands) + 1, y.size))
+    assert jacobian.physical_rhs_jacobian(y, tp.dm, tp.mc, tp.M, tp.prm, f, ab)
+    assert np.array_equal(f, tp.rhs(y))            # bit for bit kernels.physical_rhs
     nu, T, u, _ = tp.cell_states(y)
     cell, _, top = tp.state_terms(y)
     prm = tp.prm
     oracles = []
     for h in (1e-3, 1e-4):
         steps = np.empty(y.size)
-        for name in TRANSIENT.fields + TRANSIENT.extras:
-            TRANSIENT.view(steps, name)[:] = (h if name.startswith("ln_") else
-                                              h * (np.abs(TRANSIENT.view(y, name)) + 1e-6))
+        for name in PHYSICAL.fields + PHYSICAL.extras:
+            PHYSICAL.view(steps, name)[:] = (h if name.startswith("ln_") else
+                                             h * (np.abs(PHYSICAL.view(y, name)) + 1e-6))
         nus = np.array([cl.singular_volume_fraction(t, prm[kernels.KN], prm[kernels.NUC],
                                                     prm[kernels.CS]) for t in T])
         gap = np.minimum(np.abs(nu - prm[kernels.NUC]), np.abs(nu - nus))
-        TRANSIENT.view(steps, "ln_nu")[:] = np.minimum(h, 1e-2 * gap / nu)
+        PHYSICAL.view(steps, "ln_nu")[:] = np.minimum(h, 1e-2 * gap / nu)
         oracles.append(central(tp.rhs, y, steps))
     cells = regimes(nu, T, cell[:, kernels.PHI], prm, top[kernels.TOP_NUH])
     ab_fd = np.empty_like(ab)
-    kernels.dynamic_jacobian_fd(y, tp.dm, tp.mc, tp.M, prm, f, ab_fd)
-    check(kind, label, dense(ab, TRANSIENT.bands, y.size), oracles, TRANSIENT.bands,
-          TRANSIENT.n, cells, dense(ab_fd, TRANSIENT.bands, y.size))
+    kernels.physical_jacobian_fd(y, tp.dm, tp.mc, tp.M, prm, f, ab_fd)
+    check(kind, label, dense(ab, PHYSICAL.bands, y.size), oracles, PHYSICAL.bands,
+          PHYSICAL.n, cells, dense(ab_fd, PHYSICAL.bands, y.size))
     assert np.array_equal(tp.rhs_and_jacobian(y)[1], ab)
 
 
@@ -267,12 +267,12 @@ def test_steady_jacobian_matches_finite_differences(label, steady_states):
     check_steady("steady", label, *steady_states[label])
 
 
-@pytest.mark.parametrize("label", TRANSIENT_LABELS)
-def test_physical_time_jacobian_matches_finite_differences(label, transient_states):
-    check_physical("physical time", label, *transient_states[label])
+@pytest.mark.parametrize("label", PHYSICAL_LABELS)
+def test_physical_time_jacobian_matches_finite_differences(label, physical_states):
+    check_physical("physical time", label, *physical_states[label])
 
 
-def test_every_regime_is_checked(steady_states, transient_states):
+def test_every_regime_is_checked(steady_states, physical_states):
     """The states the Jacobian tests check meet every regime of the column, in both
     problems (computed here from the fixtures, so this test stands alone)."""
     met = {"steady": set(), "physical time": set()}
@@ -281,8 +281,8 @@ def test_every_regime_is_checked(steady_states, transient_states):
         _, _, _, cell, _, top, _ = fused_steady(prob, x)
         met["steady"] |= set(regimes(cell[:, kernels.NUCELL], np.exp(STEADY.view(x, "ln_T")),
                                      cell[:, kernels.PHI], prob.prm, top[kernels.TOP_NUH]))
-    for label in TRANSIENT_LABELS:
-        tp, y = transient_states[label]
+    for label in PHYSICAL_LABELS:
+        tp, y = physical_states[label]
         nu, T, _, _ = tp.cell_states(y)
         cell, _, top = tp.state_terms(y)
         met["physical time"] |= set(regimes(nu, T, cell[:, kernels.PHI], tp.prm,
@@ -300,12 +300,12 @@ def test_outside_the_domain_the_fused_calls_say_so(steady_states):
     STEADY.view(bad, "ln_T")[3] = 800.0
     ok, R, *_, ab = fused_steady(prob, bad)
     assert not ok and np.all(np.isnan(R)) and not np.any(ab)
-    tp = TransientProblem.for_case(prob.case, N)
+    tp = PhysicalTimeProblem.for_case(prob.case, N)
     y = tp.loose_packing()
-    TRANSIENT.view(y, "u")[2] = np.nan
+    PHYSICAL.view(y, "u")[2] = np.nan
     f = np.empty(y.size)
-    ab = np.empty((sum(TRANSIENT.bands) + 1, y.size))
-    assert not jacobian.dynamic_rhs_jacobian(y, tp.dm, tp.mc, tp.M, tp.prm, f, ab)
+    ab = np.empty((sum(PHYSICAL.bands) + 1, y.size))
+    assert not jacobian.physical_rhs_jacobian(y, tp.dm, tp.mc, tp.M, tp.prm, f, ab)
     assert np.all(np.isnan(f)) and not np.any(ab)
 
 
@@ -340,8 +340,8 @@ def option_states():
         for name, size in (("ln_p", 1e-3), ("ln_T", 0.05)):
             STEADY.view(xp, name)[:] += size * rng.standard_normal(N)
         STEADY.view(xp, "u")[:] *= 1.0 + 0.01 * rng.standard_normal(N)
-        tp = TransientProblem.for_case(case, N)
-        out[label] = (prob, x, xp, tp, as_transient(prob, xp, 1e-3 * rng.standard_normal(N)))
+        tp = PhysicalTimeProblem.for_case(case, N)
+        out[label] = (prob, x, xp, tp, as_physical(prob, xp, 1e-3 * rng.standard_normal(N)))
     return out
 
 

@@ -176,7 +176,7 @@ def test_steady_state_is_a_fixed_point_of_the_unsteady_balances(M, theta, W):
 
 
 @pytest.mark.slow
-def test_mass_is_conserved_to_round_off_through_a_transient(tmp_path, ekt):
+def test_mass_is_conserved_to_round_off_in_physical_time(tmp_path, ekt):
     from conftest import RUNS
     out = tmp_path / "h.npz"
     proc = ekt("run", RUNS / "paper_M25_theta30_W30.toml", "--cells", 60, "--t-end", 2,
@@ -202,12 +202,12 @@ def test_a_far_newton_iterate_gives_numbers_not_an_exception():
     ZeroDivisionError out of the corrector.  Now f and J are finite there, and a division
     by zero in a kernel gives inf as in numpy (the step is then cut), never an exception."""
     from ekt_transient import closures
-    from ekt_transient.column import TRANSIENT
-    from ekt_transient.dynamics import TransientProblem
+    from ekt_transient.column import PHYSICAL
+    from ekt_transient.dynamics import PhysicalTimeProblem
 
-    problem = TransientProblem.for_case(paper_case(37.0, 28.0, 20.0), 40)
+    problem = PhysicalTimeProblem.for_case(paper_case(37.0, 28.0, 20.0), 40)
     y = problem.loose_packing()
-    TRANSIENT.view(y, "ln_T")[10:20] = -384.0
+    PHYSICAL.view(y, "ln_T")[10:20] = -384.0
     f = problem.rhs(y)
     f2, ab = problem.rhs_and_jacobian(y)
     assert np.all(np.isfinite(f)) and np.array_equal(f, f2)

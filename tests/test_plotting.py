@@ -93,7 +93,7 @@ def test_default_styles_labels_and_title():
     steady.label = bvp.label = "file_stem_not_wanted"
     fig = profile_figure([steady, bvp])
     entries = legend_entries(fig)
-    assert list(entries) == [f"M = {steady.M:g}, θ = 30°, W = 30 (transient)",
+    assert list(entries) == [f"M = {steady.M:g}, θ = 30°, W = 30 (pseudo-time)",
                              f"M = {bvp.M:g}, θ = 30°, W = 30 (BVP)"]
     line, markers = entries.values()
     assert line.get_linestyle() == "-" and line.get_marker() in ("None", "", None)
@@ -108,11 +108,11 @@ def test_default_styles_labels_and_title():
 
 def test_given_styles_and_labels_override_the_defaults():
     fig = profile_figure([result("bvp"), result("steady")], styles=["line", "markers"],
-                         labels=["BVP as a line", "transient as markers"])
+                         labels=["BVP as a line", "pseudo-time as markers"])
     entries = legend_entries(fig)
-    assert list(entries) == ["BVP as a line", "transient as markers"]
+    assert list(entries) == ["BVP as a line", "pseudo-time as markers"]
     assert entries["BVP as a line"].get_linestyle() == "-"
-    assert entries["transient as markers"].get_marker() == "o"
+    assert entries["pseudo-time as markers"].get_marker() == "o"
     with pytest.raises(ValueError, match="labels: 1 given for 2 results"):
         profile_figure([result(), result()], labels=["one"])
     with pytest.raises(ValueError, match="style 'dots'"):
@@ -124,7 +124,7 @@ def test_old_files_without_solver_are_told_apart_by_their_statistics():
     old_bvp.stats = {"nodes": 900}
     fig = profile_figure([result(""), old_bvp])
     first, second = legend_entries(fig)
-    assert first.endswith("(transient)") and second.endswith("(BVP)")
+    assert first.endswith("(pseudo-time)") and second.endswith("(BVP)")
 
 
 def test_velocity_axis_marks_the_base_and_does_not_depend_on_the_grid():

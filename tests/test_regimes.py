@@ -1,4 +1,4 @@
-"""Every case solved or classified: continuation along the DEM path, the three regimes as
+"""Every case solved or classified: stepping in theta along the DEM path, the three regimes as
 answers, branches with their folds and stability."""
 import math
 
@@ -34,22 +34,22 @@ def test_pseudo_arclength_passes_a_fold_and_locates_it():
     assert all(abs(p.x[0] ** 2 + p.lam - 1) < 1e-8 for p in branch.points)
 
 
-def test_continued_state_equals_the_direct_relaxation():
-    """Where both converge, continuation in theta from a steeper slope and the direct
+def test_stepped_state_equals_the_direct_relaxation():
+    """Where both converge, stepping in theta from a steeper slope and the direct
     relaxation from the loose packing give the same discrete steady state."""
     case = paper_case(25.0, 27.0, 30.0)
     direct = solve_steady(case, cells=100)
     assert direct.route == "relaxation"
     problem = SteadyProblem(case, direct_column(case, 100), temperature_lag=100.0)
-    from ekt_transient.stepper import ContinuationOptions, ContinuationStats
-    solve = SteadySolve(case, 100, options=ContinuationOptions(tolerance=1e-8))
-    x, start = solve.continue_in_theta(problem)
+    from ekt_transient.stepper import PseudoTimeOptions, PseudoTimeStats
+    solve = SteadySolve(case, 100, options=PseudoTimeOptions(tolerance=1e-8))
+    x, start = solve.step_in_theta(problem)
     assert start > 27.0
     assert problem.theta_deg == 27.0 and problem.case.theta_deg == 27.0
-    x = deposition_branch(problem, x, solve.options, ContinuationStats())
-    continued = problem.to_result(x, True, ContinuationStats())
+    x = deposition_branch(problem, x, solve.options, PseudoTimeStats())
+    stepped = problem.to_result(x, True, PseudoTimeStats())
     for key in ("delta", "h", "flux", "u_top", "s0", "p0"):
-        assert getattr(continued, key) == pytest.approx(getattr(direct, key), rel=1e-6), key
+        assert getattr(stepped, key) == pytest.approx(getattr(direct, key), rel=1e-6), key
 
 
 def direct_column(case, N):
@@ -60,7 +60,7 @@ def direct_column(case, N):
 @pytest.mark.parametrize("case3", [(25.0, 24.0, 30.0), (37.0, 28.0, 20.0)])
 def test_low_slopes_are_reached_and_match_the_bvp(case3, steady_solution):
     """Two of the paper's DEM angles with dense tops, where the relaxation used to jam or
-    stall: the flowing state on the DEM path (found directly or by continuation) is the
+    stall: the flowing state on the DEM path (found directly or by stepping in theta) is the
     BVP's, within the steady-vs-BVP tolerances at the N of that test (400)."""
     from ekt_transient.bvp import solve_bvp_case
     r = steady_solution(*case3, 400)
@@ -102,7 +102,7 @@ def test_flowing_layer_above_a_bed_does_not_depend_on_M(steady_solution):
 
 
 def test_branch_in_M_adds_bed_and_keeps_the_flowing_layer():
-    """Continuation in M at fixed (theta, W): the extra hold-up goes into the bed (delta
+    """Arclength continuation in M at fixed (theta, W): the extra hold-up goes into the bed (delta
     grows by about dM / nu_bed) and the flowing layer stays the same (the flux)."""
     from ekt_transient.branch import trace
     result = trace(paper_case(25.0, 30.0, 30.0), "M", 25.0, 35.0, cells=60, stability=False)
@@ -119,13 +119,13 @@ def test_stability_is_computed_about_the_steady_state_itself():
     (T_h is an unknown of both problems: the steady one is carried over): there the
     physical-time right-hand side vanishes, and the dilute-top flow at 30 deg is stable."""
     from ekt_transient.branch import rightmost_eigenvalue, state_of
-    from ekt_transient.dynamics import TransientProblem
+    from ekt_transient.dynamics import PhysicalTimeProblem
     for theta in (30.0, 23.0):
         case = paper_case(25.0, theta, 30.0)
         r = solve_steady(case, cells=60)
         problem = SteadyProblem(case, direct_column(case, 60), temperature_lag=100.0)
         x = state_of(r)
-        tp = TransientProblem(case, problem.column)
+        tp = PhysicalTimeProblem(case, problem.column)
         f = tp.rhs(tp.from_profile(r))     # T_h is the steady state's (an unknown of both)
         assert np.max(np.abs(f)) < 1e-5, theta            # an equilibrium of physical time
         lam = rightmost_eigenvalue(case, problem, x)

@@ -12,7 +12,7 @@ from ekt_transient import kernels, paper_case, read_result, write_result
 from ekt_transient.case import CaseError, dump_toml, load_case
 from ekt_transient.column import STEADY
 from ekt_transient.steady import SteadyProblem, solve_steady
-from ekt_transient.stepper import ContinuationStats
+from ekt_transient.stepper import PseudoTimeStats
 
 PACKAGE = Path(__file__).resolve().parent.parent / "ekt_transient"
 
@@ -83,7 +83,7 @@ def test_set_parameter_moves_the_case_with_the_kernels(steady_state):
     problem.set_parameter("theta", 28.5)
     assert problem.theta_deg == 28.5 and problem.case.theta_deg == 28.5
     assert problem.prm[kernels.SIN] == math.sin(math.radians(28.5))
-    profile = problem.to_result(x, True, ContinuationStats())
+    profile = problem.to_result(x, True, PseudoTimeStats())
     assert profile.W == 40.0 and profile.theta_deg == 28.5
     assert dump_toml(problem.case) == profile.case_toml
     assert "wall_spacing = 40" in profile.case_toml and "inclination_deg = 28.5" in profile.case_toml
@@ -127,7 +127,7 @@ def test_no_module_imports_private_helpers_of_the_routes():
     for path in PACKAGE.glob("*.py"):
         text = path.read_text()
         assert not re.search(r"from \.steady import[^\n]*\b(deposition_branch|rest_result|"
-                             r"continue_in_theta|relax_and_sequence|deep_route)\b", text), path
+                             r"step_in_theta|relax_and_sequence|deep_route)\b", text), path
 
 
 def test_diagnostics_have_names(steady_state):

@@ -96,7 +96,7 @@ def test_killed_sweep_restarts_where_it_stopped(serial, tmp_path):
 
 @pytest.mark.slow
 def test_each_case_is_the_state_ekt_steady_gives():
-    """The continued state along a theta line is the same state as a cold `ekt steady`:
+    """The state relaxed from its neighbour along a theta line is the same state as a cold `ekt steady`:
     a sample with a dense top, a dilute top, no bed and a case at rest."""
     case = paper_case(15.0, 30.0, 20.0)
     records = run_sweep(case, [15.0], [20.0, 25.0, 30.0, 40.0], [20.0],

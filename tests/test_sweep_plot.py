@@ -58,7 +58,7 @@ def synthetic_sweep(collapse=True, failed=FAILED):
                     f["theta_stop"][i, j, k] = stop
                     f["h"][i, j, k] = f["delta"][i, j, k] = M / 0.6
                     f["flux"][i, j, k] = f["u_top"][i, j, k] = 0.0
-                    route[i, j, k] = "continuation in theta"
+                    route[i, j, k] = "stepping in theta"
                     continue
                 # the flowing layer above a bed does not depend on M (to 1e-4 here)
                 bed_flux = 40.0 * (tan - 0.40) / 0.18 * (W / 30.0) ** 0.5 * (1 + 1e-4 * i)

@@ -1,5 +1,5 @@
 """examples/tutorial.py runs from a clean folder and its table says what the README says:
-for the paper's three cases the transient's steady state and the BVP agree, and the
+for the paper's three cases the pseudo-time steady state and the BVP agree, and the
 DEM-protocol history of its default length reaches the steady state."""
 import subprocess
 import sys
@@ -41,7 +41,7 @@ def test_tutorial_runs_and_its_table_agrees(tmp_path, record_property):
         assert (tmp_path / name).stat().st_size > 0, name
     rows = read_table(tmp_path / "table.md")
     for case in CASES:
-        (tr,) = [v for (c, m), v in rows.items() if c == case and m.startswith("transient")]
+        (tr,) = [v for (c, m), v in rows.items() if c == case and m.startswith("pseudo-time")]
         bvp = rows[(case, "BVP")]
         assert set(tr) == set(HEADS) and set(bvp) == set(HEADS)
         for key in ("h", "u_top", "flux"):

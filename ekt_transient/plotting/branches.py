@@ -13,7 +13,7 @@ BRANCH_SYMBOLS = {"theta": "θ", "M": "M", "W": "W"}
 
 def stop_text(stopped, parameter) -> str:
     """Why a trace ended, with the parameter as its symbol: ``... at θ = 21.98°`` for the
-    continuation's ``... at lam = 21.9822`` (or ``at theta = ...``)."""
+    arclength continuation's ``... at lam = 21.9822`` (or ``at theta = ...``)."""
     symbol = BRANCH_SYMBOLS.get(parameter, parameter)
     unit = "°" if parameter == "theta" else ""
 

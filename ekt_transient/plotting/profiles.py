@@ -36,7 +36,7 @@ PANELS = (("p", r"$p/(\rho_p g d)$", False), ("s", r"$s/(\rho_p g d)$", False),
 PANEL_TITLES = dict(p="pressure", s="shear stress", T="granular temperature",
                     u="velocity", nu="volume fraction", nu_bed="volume fraction in the bed")
 STYLES = ("line", "markers")
-SOLVER_NAMES = {"steady": "transient", "physical": "physical time", "bvp": "BVP"}
+SOLVER_NAMES = {"steady": "pseudo-time", "physical": "physical time", "bvp": "BVP"}
 LINESTYLES = ("-", (0, (6, 1.5, 1.5, 1.5)), (0, (1, 1)), (0, (4, 1.5, 1, 1.5, 1, 1.5)))
 MARKERS = ("o", "^", "s", "D", "v")
 DATA_MARKERS = ("s", "D", "^", "v", "P", "X")
@@ -57,7 +57,7 @@ def solver_of(result: Profile) -> str:
 
 def result_label(result: Profile) -> str:
     """The default legend entry: the control parameters and the method, e.g.
-    ``M = 25, θ = 30°, W = 30 (transient)``."""
+    ``M = 25, θ = 30°, W = 30 (pseudo-time)``."""
     solver = solver_of(result)
     method = "at rest" if result.regime == "rest" else SOLVER_NAMES.get(solver, solver)
     mark = "; outside the top condition's range" if result.outside_top_range else ""
@@ -286,7 +286,7 @@ def profile_figure(results, *, styles=None, labels=None, data=None, title=None, 
             ax.set_ylabel(r"$z/d$")
         grid[0, 0].set_ylim(bottom=0.0)
 
-        # matplotlib fills legend columns first: results given case by case (transient,
+        # matplotlib fills legend columns first: results given case by case (pseudo-time,
         # BVP, ...) come out as one column per case
         ncol = len(handles) if len(handles) <= 3 else 2 if len(handles) == 4 else 3
         rows = -(-len(handles) // ncol)
