@@ -96,7 +96,7 @@ class Material:
 
 @dataclass(frozen=True)
 class Initial:
-    """The loose packing both modes (pseudo-time, physical time) start from: uniform nu0 and T0, at rest."""
+    """The loose packing both modes start from: uniform nu0 and T0, at rest."""
     volume_fraction: float = _spec(0.5, 0.0, None, doc="nu0, below nu_c")
     temperature: float = _spec(1.0 / 3.0, 0.0, None, doc="T0")
 

@@ -297,8 +297,14 @@ def profile_figure(results, *, styles=None, labels=None, data=None, title=None, 
         bottom = 0.5 / height
         fig.tight_layout(rect=(0.0, bottom, 1.0, top), h_pad=1.2, w_pad=0.6)
         fig.suptitle(title, fontsize=13, y=1.0 - 0.1 / height, va="top")
-        fig.legend(handles=handles, loc="upper center", ncol=ncol, frameon=False,
-                   bbox_to_anchor=(0.5, 1.0 - (title_h + 0.02) / height))
+        legend = fig.legend(handles=handles, loc="upper center", ncol=ncol, frameon=False,
+                            bbox_to_anchor=(0.5, 1.0 - (title_h + 0.02) / height))
+        # long labels (a flag per result) must not run off the figure's edges
+        renderer = fig.canvas.get_renderer()
+        over = legend.get_window_extent(renderer).width / (0.98 * fig.bbox.width)
+        if over > 1.0:
+            for text in legend.get_texts():
+                text.set_fontsize(text.get_fontsize() / over)
         key = [Line2D([], [], color="0.3", ls=INTERFACE_LS, lw=0.9,
                       label="bed–flow interface δ (in the colour of its result)")][:interfaces]
         key += [Line2D([], [], color="k", ls=NU_C_LS, lw=1.3,
