@@ -36,7 +36,7 @@ PANELS = (("p", r"$p/(\rho_p g d)$", False), ("s", r"$s/(\rho_p g d)$", False),
 PANEL_TITLES = dict(p="pressure", s="shear stress", T="granular temperature",
                     u="velocity", nu="volume fraction", nu_bed="volume fraction in the bed")
 STYLES = ("line", "markers")
-SOLVER_NAMES = {"steady": "transient", "physical": "physical time", "bvp": "BVP"}
+SOLVER_NAMES = {"steady": "pseudo-time", "physical": "physical time", "bvp": "BVP"}
 LINESTYLES = ("-", (0, (6, 1.5, 1.5, 1.5)), (0, (1, 1)), (0, (4, 1.5, 1, 1.5, 1, 1.5)))
 MARKERS = ("o", "^", "s", "D", "v")
 DATA_MARKERS = ("s", "D", "^", "v", "P", "X")
@@ -57,7 +57,7 @@ def solver_of(result: Profile) -> str:
 
 def result_label(result: Profile) -> str:
     """The default legend entry: the control parameters and the method, e.g.
-    ``M = 25, θ = 30°, W = 30 (transient)``."""
+    ``M = 25, θ = 30°, W = 30 (pseudo-time)``."""
     solver = solver_of(result)
     method = "at rest" if result.regime == "rest" else SOLVER_NAMES.get(solver, solver)
     mark = "; outside the top condition's range" if result.outside_top_range else ""
@@ -286,7 +286,7 @@ def profile_figure(results, *, styles=None, labels=None, data=None, title=None, 
             ax.set_ylabel(r"$z/d$")
         grid[0, 0].set_ylim(bottom=0.0)
 
-        # matplotlib fills legend columns first: results given case by case (transient,
+        # matplotlib fills legend columns first: results given case by case (pseudo-time,
         # BVP, ...) come out as one column per case
         ncol = len(handles) if len(handles) <= 3 else 2 if len(handles) == 4 else 3
         rows = -(-len(handles) // ncol)
@@ -297,8 +297,14 @@ def profile_figure(results, *, styles=None, labels=None, data=None, title=None, 
         bottom = 0.5 / height
         fig.tight_layout(rect=(0.0, bottom, 1.0, top), h_pad=1.2, w_pad=0.6)
         fig.suptitle(title, fontsize=13, y=1.0 - 0.1 / height, va="top")
-        fig.legend(handles=handles, loc="upper center", ncol=ncol, frameon=False,
-                   bbox_to_anchor=(0.5, 1.0 - (title_h + 0.02) / height))
+        legend = fig.legend(handles=handles, loc="upper center", ncol=ncol, frameon=False,
+                            bbox_to_anchor=(0.5, 1.0 - (title_h + 0.02) / height))
+        # long labels (a flag per result) must not run off the figure's edges
+        renderer = fig.canvas.get_renderer()
+        over = legend.get_window_extent(renderer).width / (0.98 * fig.bbox.width)
+        if over > 1.0:
+            for text in legend.get_texts():
+                text.set_fontsize(text.get_fontsize() / over)
         key = [Line2D([], [], color="0.3", ls=INTERFACE_LS, lw=0.9,
                       label="bed–flow interface δ (in the colour of its result)")][:interfaces]
         key += [Line2D([], [], color="k", ls=NU_C_LS, lw=1.3,
