@@ -82,7 +82,7 @@ class BranchResult:
 
     def write(self, path) -> None:
         """CSV (one row per point, keys ``COLUMNS``; the rest in the sidecar
-        ``path.json``: :func:`~ekt_transient.io.write_csv`) or NetCDF (dimension
+        ``path.json``: :func:`~ekt_transient.files.write_csv`) or NetCDF (dimension
         ``point``)."""
         check_output_folder(path)
         if str(path).lower().endswith(".csv"):

@@ -65,7 +65,7 @@ class RestCriterion:
     falling_steps: int = 5
 
     def watcher(self, problem: PhysicalTimeProblem):
-        """A callable ``until(state)`` for :meth:`BDF2.advance_to`: True at rest."""
+        """A callable ``until(state)`` for :meth:`~ekt_transient.stepper.BDF2.advance_to`: True at rest."""
         recent: list[float] = []
 
         def until(state: BDF2State) -> bool:

@@ -1,5 +1,5 @@
 """Files: the result contract (.npz / .csv / .nc), the one units table of the package's
-results (:data:`UNITS`) and measured profiles; the primitives under them (the atomic
+results (:data:`~ekt_transient.io.UNITS`) and measured profiles; the primitives under them (the atomic
 writer, NetCDF, the CSV tables and their JSON sidecars) are in :mod:`ekt_transient.files`
 and re-exported here.
 
@@ -13,8 +13,8 @@ its scalars ``delta`` (bed-flow interface; NaN when there is no bed), ``h`` (top
 ``T_base``; its provenance (``case_toml``: the fully resolved case, loadable again;
 ``version``; ``solver``; ``route``) and solver statistics (``cells``, ``steps``,
 ``residual``, ``wall_time`` ...), every one of them an attribute.  Every file is written
-through :func:`atomic_output`; a ``.csv`` is a plain table whose metadata is in the
-sidecar ``x.csv.json`` (:func:`write_csv`).
+through :func:`~ekt_transient.files.atomic_output`; a ``.csv`` is a plain table whose metadata is in the
+sidecar ``x.csv.json`` (:func:`~ekt_transient.files.write_csv`).
 """
 from __future__ import annotations
 
@@ -419,7 +419,7 @@ def read_measured(path, label=None) -> MeasuredProfile:
 
 def write_measured(path, data: MeasuredProfile) -> Path:
     """Write measured profiles as :func:`read_measured` reads them: a header of the
-    columns, one row per height (:func:`write_csv`); the label and ``data.meta`` in the
+    columns, one row per height (:func:`~ekt_transient.files.write_csv`); the label and ``data.meta`` in the
     sidecar ``path.json``."""
     keys = [k for k in DATA_COLUMNS if k in data.columns]
     meta = {**data.meta, "kind": "measured", "label": data.label}

@@ -66,7 +66,7 @@ class ColumnProblem:
 
     def set_parameter(self, name: str, value: float) -> None:
         """Set the control parameter ``name`` ("theta" in degrees, or "W") in the kernels'
-        parameters and in :attr:`case` together, so that the results' labels and
+        parameters and in ``case`` together, so that the results' labels and
         ``case_toml`` say what the kernels use.
 
         Raises

@@ -1,4 +1,4 @@
-"""The routes to a steady state: one solve of a case as an object, :class:`SteadySolve`.
+"""The routes to a steady state: one solve of a case as an object, :class:`~ekt_transient.routes.SteadySolve`.
 
 A steady state is reached from the loose packing by pseudo-time relaxation (the direct
 route), carried up through finer columns (grid sequencing).  Where the direct relaxation
