@@ -1,3 +1,4 @@
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -9,10 +10,26 @@ RUNS = ROOT / "runs"
 sys.path.insert(0, str(Path(__file__).resolve().parent))   # tests/limits.py
 
 
+def repo_env(env=None):
+    """``env`` (default os.environ) with this checkout first on PYTHONPATH: a subprocess
+    started in a temporary folder imports the package under test, not another installed
+    copy."""
+    env = dict(os.environ if env is None else env)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), env.get("PYTHONPATH")) if p)
+    return env
+
+
 def run_ekt(*args, cwd=None, env=None):
     """Run the CLI as a user would (python -m keeps it independent of PATH)."""
     return subprocess.run([sys.executable, "-m", "ekt_transient", *map(str, args)],
-                          capture_output=True, text=True, cwd=cwd, env=env)
+                          capture_output=True, text=True, cwd=cwd, env=repo_env(env))
+
+
+def run_script(path, *args, cwd=None):
+    """Run a script of examples/ or benchmarks/ as a user would, with this checkout's
+    package."""
+    return subprocess.run([sys.executable, str(path), *map(str, args)], capture_output=True,
+                          text=True, cwd=cwd, env=repo_env())
 
 
 @pytest.fixture

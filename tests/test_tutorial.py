@@ -1,14 +1,13 @@
-"""examples/tutorial.py runs from a clean folder and its table says what the README says:
-for the paper's three cases the transient's steady state and the BVP agree, and the
-DEM-protocol history of its default length reaches the steady state."""
-import subprocess
-import sys
+"""examples/tutorial.py runs in full from a clean folder (with this checkout's package) and
+its table says what the README says: for the paper's three cases the transient's steady
+state and the BVP agree, and the DEM-protocol history of its default length reaches the
+steady state.  (The other examples run reduced in test_examples.py.)"""
 import time
-from pathlib import Path
 
 import pytest
+from conftest import ROOT, run_script
 
-TUTORIAL = Path(__file__).resolve().parents[1] / "examples" / "tutorial.py"
+TUTORIAL = ROOT / "examples" / "tutorial.py"
 CASES = ("paper_M25_theta30_W30", "paper_M25_theta25_W30", "paper_M37_theta35_W20")
 HEADS = ("δ", "h", "p(0)", "s(0)", "u_top", "flux")
 
@@ -30,8 +29,7 @@ def read_table(path):
 @pytest.mark.slow
 def test_tutorial_runs_and_its_table_agrees(tmp_path, record_property):
     start = time.monotonic()
-    done = subprocess.run([sys.executable, str(TUTORIAL), "--out", str(tmp_path)],
-                          capture_output=True, text=True, cwd=tmp_path)
+    done = run_script(TUTORIAL, "--out", tmp_path, cwd=tmp_path)
     seconds = time.monotonic() - start
     record_property("tutorial_seconds", round(seconds, 1))
     print(f"tutorial: {seconds:.1f} s")
