@@ -8,7 +8,10 @@ factorizations, and the final steady residual.  Timings are not tests: this mach
 shared; compare ratios from one run.
 
     python benchmarks/bench_physical.py [--repeat 5] [--t-end 3000] [--cells 200]
-                                        [--jacobian-age 1]
+                                        [--jacobian-age 1] [--smoke]
+
+``--smoke`` is the smallest run (N = 40 to t = 40, one repeat), seconds long: CI runs it
+(tests/test_benchmarks.py) so that the benchmark cannot silently break.
 """
 from __future__ import annotations
 
@@ -37,7 +40,11 @@ def main(argv=None):
     ap.add_argument("--cells", type=int, default=200)
     ap.add_argument("--jacobian-age", type=int, default=TimeOptions().jacobian_age,
                     help="steps a Jacobian is reused (1: evaluated every step)")
+    ap.add_argument("--smoke", action="store_true", help="the smallest run, for CI: N = 40,"
+                    " t_end = 40 (past the protocol's slope change), one repeat")
     args = ap.parse_args(argv)
+    if args.smoke:
+        args.cells, args.t_end, args.repeat = 40, 40.0, 1
     options = TimeOptions(jacobian_age=args.jacobian_age)
     run_physical(dem_protocol(paper_case(25.0, 30.0, 30.0)), 1.0, cells=20, options=options)
     print(f"DEM protocol to t = {args.t_end:g}, N = {args.cells}, jacobian_age = {args.jacobian_age}")

@@ -15,7 +15,10 @@ before/after comparison).  Timings are not tests: this machine is shared; ratios
 run are what to compare.
 
     python benchmarks/bench_steady.py [--repeat 5] [--cells 100 200 400 800 1600] [--cold]
-                                      [--jacobian exact|fd]
+                                      [--jacobian exact|fd] [--smoke]
+
+``--smoke`` is the smallest run (N = 50, one repeat, no BVP), seconds long: CI runs it
+(tests/test_benchmarks.py) so that the benchmark cannot silently break.
 """
 from __future__ import annotations
 
@@ -153,7 +156,12 @@ def main(argv=None):
     ap.add_argument("--jacobian", choices=("exact", "fd"), default="exact",
                     help="Jacobian of the solves: exact (the package's) or finite differences")
     ap.add_argument("--no-bvp", action="store_true", help="skip the BVP timing")
+    ap.add_argument("--smoke", action="store_true", help="the smallest run, for CI: N = 50,"
+                    " one repeat, no BVP, no cold start")
     args = ap.parse_args(argv)
+    split_repeat = 40
+    if args.smoke:
+        args.cells, args.repeat, args.no_bvp, args.cold, split_repeat = [50], 1, True, False, 2
     if args.jacobian == "fd":
         use_fd_jacobian()
     case = paper_case(25.0, 30.0, 30.0)
@@ -170,7 +178,7 @@ def main(argv=None):
             times.append(time.perf_counter() - t)
         med = statistics.median(times)
         newton = last.stats["newton_iterations"]
-        splits[N] = sp = newton_iteration_split(case, N)
+        splits[N] = sp = newton_iteration_split(case, N, split_repeat)
         print(f"{N:>6} {med:>9.3f} {min(times):>8.3f} {last.stats['steps']:>6} {newton:>7} "
               f"{1e3 * med / newton:>14.3f} {1e3 * sp['iteration']:>11.3f} "
               f"{1e6 * sp['iteration'] / N:>8.2f}")

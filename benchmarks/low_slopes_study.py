@@ -20,13 +20,15 @@ state in ``ekt steady``'s own equations.  ``--bvp`` also tries the paper's two-r
 
     python benchmarks/low_slopes_study.py [--bvp] [--roots] [--tables] [--figures]
         [--thetas 10 15 18 20 21 22 23 24 26] [--grid-thetas 10 18 20 22 24]
-        [--cells 100 200 400 800 1600] [--out DIR]
+        [--cells 100 200 400 800 1600] [--out DIR] [--smoke]
 
 Results go to DIR/low_slopes.json (default benchmarks/results/; resumable: cached entries
 are not recomputed, delete the file to redo them); ``--figures`` draws docs/low_slopes_*.png
 (recomputing the profiles it draws) and ``--tables`` prints the markdown tables of
 docs/low_slopes.md.  A full run takes ~10 min on one core, the figures ~3 min more.
-No timings are asserted.
+No timings are asserted.  ``--smoke`` is the smallest run (one slope, 26 deg, both
+families at N = 200, the tables; into a temporary folder unless --out is given), seconds
+long: CI runs it (tests/test_benchmarks.py) so that the study cannot silently break.
 """
 from __future__ import annotations
 
@@ -36,6 +38,7 @@ import math
 import os
 import signal
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -651,9 +654,20 @@ def main(argv=None):
                     help="also scan the roots of the top condition of a few states")
     ap.add_argument("--figures", action="store_true")
     ap.add_argument("--tables", action="store_true")
-    ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results"))
+    ap.add_argument("--out", help="results folder (default benchmarks/results)")
+    ap.add_argument("--smoke", action="store_true", help="the smallest run, for CI: theta = 26,"
+                    " N = 200, the tables, into a temporary folder unless --out is given")
     args = ap.parse_args(argv)
-    out = Path(args.out)
+    if args.smoke:
+        args.thetas, args.grid_thetas, args.cells, args.tables = [26.0], [26.0], [200], True
+        args.bvp = args.roots = args.figures = False
+        if args.out is None:
+            with tempfile.TemporaryDirectory() as scratch:
+                return run(args, Path(scratch))
+    return run(args, Path(args.out or ROOT / "benchmarks" / "results"))
+
+
+def run(args, out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
     path = out / "low_slopes.json"
     data = compute(args, path)
