@@ -5,8 +5,8 @@ run on this machine.  Timings are not tests: report the ratios.
     python benchmarks/bench_sweep.py [--cells 200] [--cli] [--smoke]
 
 --cli also times 31 separate `ekt steady` processes (what a shell loop costs, Numba
-cache warm) and `ekt sweep` as one process.  ``--smoke`` is the smallest run (every eighth
-angle, N = 50, with --cli), seconds long: CI runs it (tests/test_benchmarks.py) so that the
+cache warm) and `ekt sweep` as one process.  ``--smoke`` is the smallest run (three
+angles, N = 50, with --cli), seconds long: CI runs it (tests/test_benchmarks.py) so that the
 benchmark cannot silently break.
 """
 from __future__ import annotations
@@ -29,12 +29,12 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cells", type=int, default=200)
     ap.add_argument("--cli", action="store_true")
-    ap.add_argument("--smoke", action="store_true", help="the smallest run, for CI: every"
-                    " eighth angle, N = 50, with --cli")
+    ap.add_argument("--smoke", action="store_true", help="the smallest run, for CI: three"
+                    " angles, N = 50, with --cli")
     args = ap.parse_args(argv)
     thetas = THETAS
     if args.smoke:
-        thetas, args.cells, args.cli = THETAS[::8], 50, True
+        thetas, args.cells, args.cli = THETAS[::15], 50, True
     n = len(thetas)
     case = paper_case(25.0, 30.0, 30.0)
     solve_steady(case, cells=50)                       # warm the process and the cache

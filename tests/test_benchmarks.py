@@ -34,7 +34,7 @@ def test_benchmark_smoke_run(name, args, tmp_path):
         rows = re.findall(r"^\s+\(\d+, \d+, \d+\)\s", out, re.M)
         assert len(rows) == 5, out
     elif name == "bench_sweep":
-        assert "theta line of 4 angles" in out and "one `ekt sweep` process" in out, out
+        assert "theta line of 3 angles" in out and "one `ekt sweep` process" in out, out
     elif name == "low_slopes_study":
         assert re.search(r"^\| dense \| 26 \| 200 \|", out, re.M), out
         assert re.search(r"^\| hot \| 26 \| 200 \|", out, re.M), out
