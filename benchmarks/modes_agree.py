@@ -6,10 +6,11 @@ to the case's slope, then held for 3000), at N cells.  A row gives each mode's r
 flux and delta (or why it failed), and whether they agree: the same regime and, when
 flowing, the flux within 1 % and delta within 1 d.
 
-    python benchmarks/modes_agree.py [--cells 200] [--tops paper fixed_load] [--out DIR]
+    python benchmarks/modes_agree.py [--cells 200] [--tops paper fixed_load] [--out DIR] [--smoke]
 
 Results are cached in ``benchmarks/results/modes_agree/`` (delete to recompute); the table
-is printed as Markdown.  Several minutes per top condition on one core.
+is printed as Markdown.  Several minutes per top condition on one core.  ``--smoke`` (one
+case, 50 cells, nothing written), seconds long: CI runs it (tests/test_benchmarks.py).
 """
 from __future__ import annotations
 
@@ -97,7 +98,8 @@ def main(argv=None) -> int:
     ap.add_argument("--smoke", action="store_true", help="one case, 50 cells (CI)")
     args = ap.parse_args(argv)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    if not args.smoke:             # a smoke run writes nothing
+        out.mkdir(parents=True, exist_ok=True)
     cases = CASES[-1:] if args.smoke else CASES
     cells = 50 if args.smoke else args.cells
     for top in args.tops:

@@ -16,11 +16,14 @@ and (c) to all points with a bed.
 
     python benchmarks/stopping_study.py [--W 10 20 30 40 50] [--M 37] [--cells 200]
         [--tops paper fixed_load] [--grid 100 400] [--grid-W 30] [--M-check 25 60]
-        [--out benchmarks/results/stopping] [--figure docs/stopping_taberlet.png]
+        [--out benchmarks/results/stopping] [--figure docs/stopping_taberlet.png] [--smoke]
 
 Each trace is cached as one JSON file in ``--out`` (written atomically), so a second call
 only reprints the tables and redraws; delete a file to recompute it.  About 2.5 min on one
-core, ``nice``d.  No timings are asserted.
+core, ``nice``d.  No timings are asserted.  ``--smoke`` is the smallest run (W = 30, N = 50,
+the paper's top, no checks; the cache and the figure in a temporary folder unless --out
+and --figure are given), seconds long: CI runs it (tests/test_benchmarks.py) so that the
+study cannot silently break.
 """
 from __future__ import annotations
 
@@ -28,6 +31,7 @@ import argparse
 import json
 import math
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -308,10 +312,25 @@ def main(argv=None):
                     help="the wall-friction split is taken this far (deg) above theta_stop")
     ap.add_argument("--split-thetas", type=float, nargs="*", default=[26.0, 28.0, 30.0],
                     help="the split also at these slopes (deg), up the branch")
-    ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "stopping"),
-                    help="cache folder (one JSON per trace)")
-    ap.add_argument("--figure", default=str(ROOT / "docs" / "stopping_taberlet.png"))
+    ap.add_argument("--out", help="cache folder, one JSON per trace (default"
+                    " benchmarks/results/stopping)")
+    ap.add_argument("--figure", help="the figure (default docs/stopping_taberlet.png)")
+    ap.add_argument("--smoke", action="store_true", help="the smallest run, for CI: W = 30,"
+                    " N = 50, the paper's top, no checks, into a temporary folder")
     args = ap.parse_args(argv)
+    if args.smoke:
+        args.W, args.cells, args.tops = [30.0], 50, ["paper"]
+        args.grid, args.M_check, args.split_thetas = [], [], []
+        with tempfile.TemporaryDirectory() as scratch:
+            args.out = args.out or scratch
+            args.figure = args.figure or str(Path(scratch) / "stopping_taberlet.png")
+            return study(args)
+    args.out = args.out or str(ROOT / "benchmarks" / "results" / "stopping")
+    args.figure = args.figure or str(ROOT / "docs" / "stopping_taberlet.png")
+    return study(args)
+
+
+def study(args) -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()

@@ -12,6 +12,8 @@ SMOKE = {
     "bench_physical": [("--smoke",)],
     "bench_sweep": [("--smoke",)],
     "low_slopes_study": [("--smoke",)],
+    "stopping_study": [("--smoke",)],
+    "modes_agree": [("--smoke",)],
 }
 
 
@@ -38,4 +40,10 @@ def test_benchmark_smoke_run(name, args, tmp_path):
     elif name == "low_slopes_study":
         assert re.search(r"^\| dense \| 26 \| 200 \|", out, re.M), out
         assert re.search(r"^\| hot \| 26 \| 200 \|", out, re.M), out
+    elif name == "stopping_study":
+        assert re.search(r"^\| paper \| 37 \| 30 \| 50 \|", out, re.M), out
+        assert "## Fits of tan" in out, out
+    elif name == "modes_agree":
+        rows = re.findall(r"^\| \(15, 25, 10\) \|", out, re.M)
+        assert len(rows) == 2, out                          # one per top condition
     assert not list(tmp_path.iterdir()), "a smoke run writes nothing into its folder"
