@@ -185,8 +185,8 @@ def test_stopping_angle(tmp_path):
 def test_regime_map(tmp_path):
     """Along every line of theta the regimes come in the physical order, rest, then a bed,
     then no bed, with the flux growing with the slope; theta_stop falls between the last
-    slope at rest and the first flowing one; a point of the box is what the steady solver
-    gives for that case alone."""
+    slope at rest and the first flowing one; the points of a line are what the steady solver
+    gives for each case alone."""
     xr = pytest.importorskip("xarray")
     out = run_example("regime_map", tmp_path)
     counts = re.search(r"(\d+) cases in .*: (\{.*\})", out)
@@ -205,21 +205,24 @@ def test_regime_map(tmp_path):
             if not flowing.all():
                 stop = float(np.nanmax(line.theta_stop.values))
                 assert theta[~flowing].max() < stop < theta[flowing].min(), (M, W, stop)
-    # The sweep reaches (25, 32 deg, 20) by continuation from 36 deg and may end in the
-    # other of the two discrete steady states one cell apart (docs/model.md, "Two discrete
-    # steady states"): the bed surface agrees to a cell, the flux to the discretisation
-    # error (5e-4 here).  Where the sweep relaxed from the loose packing, as solve_steady
-    # does, the two are the same state.
-    for theta_deg, same_route in ((32.0, False), (28.0, True)):
-        point = ds.sel(M=25.0, theta_deg=theta_deg, W=20.0)
+    # Each flowing point of the line (M, W) = (25, 20) against solve_steady for that case
+    # alone.  The sweep reaches a point by continuation from its steeper neighbour and may
+    # end in the other of the two discrete steady states one cell apart (docs/model.md,
+    # "Two discrete steady states"): the bed surface then agrees to a cell and the flux to
+    # the discretisation error (5e-4 at 32 deg); otherwise it is the same state.
+    line = ds.sel(M=25.0, W=20.0)
+    same = 0
+    for theta_deg in theta[line.regime.values.astype(str) != "rest"]:
+        point = line.sel(theta_deg=theta_deg)
         alone = solve_steady(paper_case(25, theta_deg, 20), cells=100)
-        assert str(point.regime.values) == alone.regime == "bed"
-        if same_route:
-            assert str(point.route.values) == alone.route
-            assert float(point.flux) == pytest.approx(alone.flux, rel=1e-8)
+        assert str(point.regime.values) == alone.regime, theta_deg
+        gap = abs(float(point.flux) / alone.flux - 1)
+        if gap < 1e-6:
+            same += 1
             continue
         cell = np.diff(alone.z)[np.searchsorted(alone.z, alone.delta)]
-        assert abs(float(point.delta) - alone.delta) < cell
-        assert float(point.flux) == pytest.approx(alone.flux, rel=2e-3)
+        assert abs(float(point.delta) - alone.delta) < cell, theta_deg
+        assert gap < 2e-3, (theta_deg, gap)
+    assert same >= 4, same
     for kind in ("all", "map", "flux", "scaling"):
         assert (tmp_path / f"regime_{kind}.png").stat().st_size > 0, kind
