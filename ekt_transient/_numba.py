@@ -31,10 +31,13 @@ with two adjacent cells at T ~ 1e-167 did that in a DEM run.  It also drops the 
 test from every division.  ``no_cfunc_wrapper``: nothing here passes a compiled function
 as a first-class value, so the C-callable wrapper Numba builds for that is never used.
 """
+from typing import Any
+
 from numba import njit
 from numba.extending import register_jitable
 
-_OPTIONS = dict(error_model="numpy", no_cfunc_wrapper=True)
+# Any: numba's stubs list no ``no_cfunc_wrapper``, a flag its options accept
+_OPTIONS: dict[str, Any] = dict(error_model="numpy", no_cfunc_wrapper=True)
 
 jit = njit(cache=True, **_OPTIONS)
 subroutine = register_jitable(**_OPTIONS)

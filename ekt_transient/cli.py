@@ -510,7 +510,7 @@ def cmd_sweep(args) -> int:
     bar.close()
     if not args.keep_parts:
         remove_parts(path)     # the table holds everything now
-    regimes = {}
+    regimes: dict[str, int] = {}
     for r in records:
         regimes[r["regime"] or "failed"] = regimes.get(r["regime"] or "failed", 0) + 1
     counts = ", ".join(f"{v} {k}" for k, v in sorted(regimes.items()))
@@ -521,7 +521,7 @@ def cmd_sweep(args) -> int:
 def cmd_plot_sweep(args) -> int:
     from pathlib import Path
 
-    from .plotting import sweep_data_from_records
+    from .plotting import sweep_data, sweep_data_from_records
     from .sweep import SweepError, read_sweep_table
 
     out = checked_output(args.output, (".png", ".pdf", ".svg"))
@@ -538,7 +538,7 @@ def cmd_plot_sweep(args) -> int:
         except SweepError as exc:
             raise UsageError(str(exc)) from None
         # the sidecar gives the case and resolution; a table without one: the file's name
-        ds = sweep_data_from_records(records, meta or {"title": f"ekt_transient sweep {source.name}"})
+        table = sweep_data_from_records(records, meta or {"title": f"ekt_transient sweep {source.name}"})
     else:
         try:
             import xarray as xr
@@ -552,10 +552,11 @@ def cmd_plot_sweep(args) -> int:
                              f" {str(exc).splitlines()[0]}") from None
         if "regime" not in ds or "M" not in ds.dims:
             raise UsageError(f"{source} is not a sweep written by ekt sweep")
+        table = sweep_data(ds)
     headless()
     from .plotting import save_figure, sweep_figure
 
-    save_figure(sweep_figure(ds, kind=args.kind), out)
+    save_figure(sweep_figure(table, kind=args.kind), out)
     print(f"wrote {out}")
     return EXIT_OK
 

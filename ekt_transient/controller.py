@@ -136,8 +136,11 @@ class Run:
         end = t >= self.settings.t_end * (1 - 1e-14) and t > 0.0
         if self.settings.checkpoint and (due or end):
             self.write_checkpoint(state)
-            while due and self.next_checkpoint <= t * (1 + 1e-12):
-                self.next_checkpoint += self.settings.checkpoint_every
+        if self.settings.checkpoint and due:
+            every = self.settings.checkpoint_every
+            assert every, "a checkpoint is due only with checkpoint_every"
+            while self.next_checkpoint <= t * (1 + 1e-12):
+                self.next_checkpoint += every
         stops = [s for s in (nxt, self.next_checkpoint) if s is not None and math.isfinite(s)]
         return min(stops) if stops else None
 
@@ -188,7 +191,9 @@ class Run:
         """The failure with the history up to the last accepted step, and what the top
         condition says of it: with the paper's top (3.12) a flow that slows below
         theta_stop reaches nu_h -> nu_c while it still moves (docs/model.md 10.3)."""
-        y, t = self.stepper.y, self.stepper.t
+        stepper = self.stepper
+        assert stepper is not None, "failed() reports a failure of run()"
+        y, t = stepper.y, stepper.t
         message = str(exc)
         problem = self.problem
         T_h = problem.top_temperature_of(y)
@@ -203,8 +208,8 @@ class Run:
         if not self.history.t or self.history.t[-1] < t:
             self.history.record(t, y)
         self.history.failure = message
-        self.final = (y, t, self.stepper.stats)
-        self.history.final = problem.to_result(y, t, self.stepper.stats, label=self.case.name)
+        self.final = (y, t, stepper.stats)
+        self.history.final = problem.to_result(y, t, stepper.stats, label=self.case.name)
         return RunFailed(message, self.history, getattr(exc, "report", None))
 
     def rest_result(self) -> Profile:

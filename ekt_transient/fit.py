@@ -411,6 +411,7 @@ def fit(case: Case, data: list[MeasuredProfile], params: list[str], fields_: lis
     correlation = cov / np.outer(errors, errors)
     per_file = {}
     for k, run in enumerate(runs):
+        assert run.profile is not None          # every run was solved by the fit
         label = run.data.label if run.data.label not in per_file else f"{run.data.label} ({k + 1})"
         per_file[label] = {key: float(np.sqrt(np.mean(v ** 2)))
                            for key, v in run.observe_fields(run.profile).items()}
@@ -441,6 +442,7 @@ def sensitivities(run: Run, params, p, lo, hi) -> np.ndarray:
     problems at p +- h at the states x +- h dx/dp.  Central, or one-sided within the
     parameter's range at a bound."""
     problem, x = run.problem, run.x
+    assert problem is not None and x is not None, "the run is solved first"
     _, _, ab = problem.residual_and_jacobian(x)
     l, u = problem.bands
     stats = PseudoTimeStats()

@@ -306,7 +306,8 @@ def write_history_netcdf(path, arrays: dict) -> None:
     case (``case_toml``), the material and the control parameters as float64 attributes;
     written atomically.  ``xarray.open_dataset`` gives the Dataset of :meth:`History.to_xarray`."""
     snapshots, cells = arrays["z"].shape
-    variables = {"t": (("t",), arrays["t"], UNITS["t"])}
+    # name -> (dims, array, units) or (dims, array, units, attributes)
+    variables: dict[str, tuple] = {"t": (("t",), arrays["t"], UNITS["t"])}
     variables.update({k: (("t", "cell"), arrays[k], UNITS[k],
                           {} if k == "z" else {"coordinates": "z"}) for k in SNAPSHOT_FIELDS})
     variables.update({k: (("t",), arrays[k], UNITS[k]) for k in DIAGNOSTICS})
@@ -322,8 +323,8 @@ def history_to_xarray(arrays: dict):
         import xarray as xr
     except ImportError:
         raise ImportError("to_xarray needs xarray: pip install xarray") from None
-    data = {k: (("t", "cell"), arrays[k], {"units": UNITS[k]})
-            for k in SNAPSHOT_FIELDS if k != "z"}
+    data: dict[str, tuple] = {k: (("t", "cell"), arrays[k], {"units": UNITS[k]})
+                              for k in SNAPSHOT_FIELDS if k != "z"}
     data.update({k: ("t", arrays[k], {"units": UNITS[k]}) for k in DIAGNOSTICS})
     coords = {"t": ("t", arrays["t"], {"units": UNITS["t"]}),
               "z": (("t", "cell"), arrays["z"], {"units": UNITS["z"]})}

@@ -22,6 +22,7 @@ import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -260,12 +261,12 @@ class Profile:
     def profiles(self) -> dict:
         return {k: np.asarray(getattr(self, k), dtype=float) for k in PROFILE_FIELDS}
 
-    def headline(self) -> dict:
+    def headline(self) -> dict[str, bool | float | str]:
         """The headline record (keys ``HEADLINE_FIELDS``): control parameters, bed and
         top, the numbers computed from the profiles, ``theta_stop``, regime, route and
         convergence, as plain Python numbers, booleans and strings.  A sweep's and a
         branch's rows are made of it."""
-        out = {}
+        out: dict[str, bool | float | str] = {}
         for k in HEADLINE_FIELDS:
             value = getattr(self, k)
             if isinstance(value, (bool, np.bool_)):
@@ -468,7 +469,7 @@ def write_result(path, result: Profile) -> Path:
 
 def _attributes(result: Profile) -> dict:
     """Scalars as NetCDF/xarray attributes: numbers as float64 or int, booleans as 0/1."""
-    attrs = {"title": "ekt_transient result", "label": result.label}
+    attrs: dict[str, Any] = {"title": "ekt_transient result", "label": result.label}
     for key, value in result.scalars().items():
         if isinstance(value, (bool, np.bool_)):
             attrs[key] = np.int32(bool(value))
@@ -514,7 +515,8 @@ def _profile_from(path, profiles: dict, scalars: dict, label: str) -> Profile:
         raise ResultFileError(f"result file {path}: profiles must be 1-D arrays of one length")
     core = {k: scalars.pop(k) for k in SCALAR_FIELDS}
     core["converged"] = bool(core["converged"])
-    provenance = {k: str(scalars.pop(k)) for k in PROVENANCE_FIELDS if k in scalars}
+    # Any: a keyword dict's values are checked against every parameter of Profile
+    provenance: dict[str, Any] = {k: str(scalars.pop(k)) for k in PROVENANCE_FIELDS if k in scalars}
     for k in DERIVED_FIELDS + ("label", "title"):
         scalars.pop(k, None)   # derived from the profiles on reading
     return Profile(**profiles, **core, **provenance, stats=scalars, label=label)

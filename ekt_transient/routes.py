@@ -34,7 +34,7 @@ from .column import Column, pack, unpack
 from .io import Profile
 from .problem import ColumnProblem
 from .steady import SteadyProblem, coarse_levels, prolong, prolong_profile
-from .stepper import ConvergenceError, PseudoTimeOptions, PseudoTimeStats, StallError, pseudo_time
+from .stepper import ConvergenceError, PseudoTimeOptions, PseudoTimeStats, StallError, TimeStats, pseudo_time
 
 __all__ = ["SteadySolve", "relax", "relax_from", "trial_options", "deposition_branch", "jammed",
            "rest_result", "default_options", "RoutesExhausted", "BranchEnd"]
@@ -208,8 +208,8 @@ def jammed(problem: SteadyProblem, x) -> bool:
     return bool(np.all(d.nu >= problem.prm[kernels.NUC]) and d.top_u_h < 1e-3)
 
 
-def rest_result(case: Case, cells: int, theta_stop: float | None, stats: PseudoTimeStats,
-                route: str) -> Profile:
+def rest_result(case: Case, cells: int, theta_stop: float | None,
+                stats: PseudoTimeStats | TimeStats, route: str) -> Profile:
     """The column at rest: u = 0, T = 0, p hydrostatic with no top load, nu from the bed's
     elastic law p = a_el (nu - nu_c) k_n, every cell in the bed; s is left NaN (a static
     pile held by the sidewalls is statically indeterminate in this model).

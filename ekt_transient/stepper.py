@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -175,6 +175,7 @@ def pseudo_time(problem: PseudoTimeProblem, x0, options: PseudoTimeOptions, prog
     # the residual and the exact Jacobian come in one call (jacobian.py), here and for the
     # line-search trials: the accepted trial's Jacobian is the next iteration's, one
     # residual evaluation less per iteration (the iterates are the same)
+    ab_next: np.ndarray | None
     R, scale, ab_next = problem.residual_and_jacobian(x)
     rmax, rnorm = scaled_norms(R, scale, groups)
     if not np.isfinite(rnorm):
@@ -208,11 +209,12 @@ def pseudo_time(problem: PseudoTimeProblem, x0, options: PseudoTimeOptions, prog
         dx = lu.solve(R * weight) if lu.ok else None
         ok = dx is not None and bool(np.all(np.isfinite(dx)))
         if ok:
+            assert dx is not None
             dx = problem.limit(x, dx, options.max_update)
             # backtracking on the global norm: at kinks of the closures (regime switch,
             # L = max(1, ...)) a full Newton step can cycle
             alpha = 1.0
-            full = None
+            full: tuple | None = None
             for _ in range(options.line_search + 1):
                 x_new = x + alpha * dx
                 # the trial's Jacobian comes with its residual (one fused call) and is
@@ -228,6 +230,7 @@ def pseudo_time(problem: PseudoTimeProblem, x0, options: PseudoTimeOptions, prog
             else:
                 # no decrease: the full step is still a faithful pseudo-time step while
                 # dtau is small (the residual may rise on the way), otherwise cut dtau
+                assert full is not None      # the loop ran at least once
                 ok, x_new, R_new, scale_new, rmax_new, rnorm_new, ab_new = full
                 ok = ok and dtau < options.dtau_trust
         stats.newton_iterations += 1
@@ -337,8 +340,8 @@ class BDF2State:
             value = float(data[key]) if key in data else math.nan
             return None if math.isnan(value) else value
 
-        counts = {f.name: type(f.default)(data[f"stats_{f.name}"])
-                  for f in fields(TimeStats) if f"stats_{f.name}" in data}
+        counts = {name: type(default)(data[f"stats_{name}"])
+                  for name, default in asdict(TimeStats()).items() if f"stats_{name}" in data}
         return cls(t=float(data["t"]), y=np.array(data["y"], dtype=float), dt=float(data["dt"]),
                    y_prev=np.array(data["y_prev"], dtype=float) if data["y_prev"].size else None,
                    dt_prev=optional("dt_prev"),
@@ -355,13 +358,13 @@ class NewtonMatrix:
 
     def __init__(self, problem: TimeProblem, options: TimeOptions, stats: TimeStats):
         self.problem, self.options, self.stats = problem, options, stats
-        self.J = None
+        self.J: np.ndarray | None = None
         self.fresh = False       # J evaluated at this step's start
         self.age = 0             # accepted steps since J was evaluated
-        self.lu = None           # BandedLU, its arrays reused by every factorisation
+        self.lu: BandedLU | None = None   # its arrays reused by every factorisation
         self.factored = False    # lu holds the factors of this J
         self.gamma = math.nan
-        self.rate = None         # contraction rate of the chord iteration with these factors
+        self.rate: float | None = None    # contraction rate of the chord iteration with these factors
 
     def update_jacobian(self, y) -> None:
         """Evaluate J at y (its f(y) is not needed: the corrector starts from the
@@ -372,7 +375,9 @@ class NewtonMatrix:
 
     def factor(self, gamma: float) -> bool:
         """Factor mass - gamma J unless the factors of a close enough gamma exist."""
+        assert self.J is not None, "update_jacobian comes first"
         if self.factored and abs(gamma / self.gamma - 1.0) <= self.options.refactor:
+            assert self.lu is not None
             return self.lu.ok
         if self.lu is None:
             self.lu = BandedLU(self.J, self.problem.bands, -gamma, self.problem.mass)
@@ -552,7 +557,8 @@ class BDF2:
         self.state = state
         self.newton = NewtonMatrix(problem, self.options, state.stats)
         self._algebraic = problem.mass == 0.0
-        self._last = None      # (f, w) of the last accepted step, for :attr:`rate`
+        # (f, w) of the last accepted step, for :attr:`rate`
+        self._last: tuple[np.ndarray, np.ndarray] | None = None
 
     @classmethod
     def start(cls, problem: TimeProblem, y0, t0: float = 0.0,
@@ -626,6 +632,7 @@ class BDF2:
                 # backward Euler: y - y_n = dt f(y)
                 a1, a2, beta = -1.0, 0.0, 1.0
             else:
+                assert s.dt_prev is not None      # set with y_prev
                 omega = dt / s.dt_prev
                 a1 = -(1.0 + omega) ** 2 / (1.0 + 2.0 * omega)
                 a2 = omega ** 2 / (1.0 + 2.0 * omega)
@@ -672,6 +679,7 @@ class BDF2:
                 # (v near a cell crossing a regime kink) does so at any dt, and its
                 # estimate does not fall as dt is cut
                 lu = newton.lu
+                assert lu is not None             # factored by the corrector
                 gap = step_error_norm(lu.lu, lu.piv, lu.bands[0], lu.bands[1], problem.mass,
                                       z, y_pred, w, options.error_filter)
                 err = 0.5 * gap if first else 0.4 * gap

@@ -24,12 +24,21 @@ import time
 import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from ._version import __version__
 from .case import Case, Control, case_from_dict, dump_toml
-from .io import UNITS, ResultFileError, atomic_write_bytes, check_output_folder, read_table, write_csv
+from .io import (
+    UNITS,
+    Profile,
+    ResultFileError,
+    atomic_write_bytes,
+    check_output_folder,
+    read_table,
+    write_csv,
+)
 from .routes import SteadySolve
 
 FLOATS = ("delta", "h", "flux", "u_top", "s0", "p0", "nu_h", "p_h", "T_base", "theta_stop",
@@ -90,14 +99,14 @@ def record_of(result, wall_time: float, M: float, theta: float, W: float) -> dic
 
 
 def failed_record(exc, wall_time, M, theta, W) -> dict:
-    rec = {k: math.nan for k in FLOATS}
+    rec: dict[str, Any] = {k: math.nan for k in FLOATS}
     rec.update(M=M, theta_deg=theta, W=W, wall_time=wall_time, dense_top=False,
                outside_top_range=False, converged=False, regime="", route="",
                error=str(exc).splitlines()[0][:500])
     return rec
 
 
-def from_neighbour(previous, case: Case, cells: int):
+def from_neighbour(previous: Profile, case: Case, cells: int) -> Profile | None:
     """The steady state of ``case`` relaxed from the neighbouring state ``previous`` (the
     next steeper angle of the line), on the column ``ekt steady`` uses for this case, with
     the same deposition rule; None when that relaxation does not converge or jams (the
@@ -109,12 +118,15 @@ def from_neighbour(previous, case: Case, cells: int):
 def solve_line(case_toml: str, line: Line, cells: int) -> list[dict]:
     """Solve one line (runs in a worker: the case travels as TOML text)."""
     base = case_from_dict(tomllib.loads(case_toml))
-    records, previous, rest = [], None, None
+    records: list[dict] = []
+    previous: Profile | None = None
+    rest: Profile | None = None
     for theta in line.thetas:
         case = base.with_overrides(**{"case.mass_holdup": line.M,
                                       "case.inclination_deg": theta,
                                       "case.wall_spacing": line.W})
         start = time.perf_counter()
+        result: Profile | None
         try:
             if rest is not None:
                 # below the end of this line's flowing branch: at rest as well
@@ -231,7 +243,8 @@ def run_sweep(case: Case, Ms, thetas, Ws, output, cells: int | None = None,
 
     if scheduler:
         try:
-            from distributed import Client, as_completed
+            from distributed import Client
+            from distributed import as_completed as dask_completed
         except ImportError:
             raise SweepError("--scheduler needs the cluster extra: pip install -e"
                              " \".[cluster]\"") from None
@@ -240,10 +253,10 @@ def run_sweep(case: Case, Ms, thetas, Ws, output, cells: int | None = None,
         except (OSError, TimeoutError) as exc:
             raise SweepError(f"cannot reach the scheduler {scheduler}: {exc}") from None
         with client:
-            futures = {client.submit(solve_line, case_toml, line, cells, pure=False): line
-                       for line in todo}
-            for future in as_completed(futures):
-                finished(futures[future], future.result())
+            jobs = {client.submit(solve_line, case_toml, line, cells, pure=False): line
+                    for line in todo}
+            for job in dask_completed(jobs):
+                finished(jobs[job], job.result())
     elif workers > 1 and len(todo) > 1:
         from concurrent.futures import ProcessPoolExecutor, as_completed
 

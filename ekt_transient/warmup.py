@@ -50,7 +50,7 @@ def _index_is_warm(dispatcher) -> bool:
 
         path = getattr(getattr(getattr(dispatcher, "_cache", None), "_cache_file", None),
                        "_index_path", None)
-        return bool(path) and os.path.exists(path)
+        return path is not None and os.path.exists(path)
 
 
 def is_cold(*jobs: str) -> bool:

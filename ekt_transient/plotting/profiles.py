@@ -82,7 +82,7 @@ def figure_title(results) -> str:
     several, their count (and the count of results when that differs) over one line per
     case, or only the counts past ``TITLE_CASES`` (the legend names every result)."""
     results = list(results)
-    seen = {}
+    seen: dict[tuple, str] = {}
     for r in results:
         seen.setdefault(_case_key(r), shown_name(case_name(r.case_toml, r.label)))
     lines = [f"{name}: {case_text(*key)}" if name else case_text(*key)

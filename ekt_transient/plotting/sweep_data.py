@@ -130,7 +130,7 @@ def _sweep_arrays(coords, get, attrs) -> SweepData:
 def _material_text(case_toml) -> str:
     """``paper material`` or the fields that differ from it, e.g. ``material: μ = 0.3``."""
     import tomllib
-    from dataclasses import fields as _fields
+    from dataclasses import asdict
 
     from ..case import Material
 
@@ -139,10 +139,10 @@ def _material_text(case_toml) -> str:
     except tomllib.TOMLDecodeError:
         return ""
     changed = []
-    for f in _fields(Material):
-        value = material.get(f.name, f.default)
-        if isinstance(value, (int, float)) and not math.isclose(float(value), f.default, rel_tol=1e-12):
-            changed.append(f"{MATERIAL_SYMBOLS.get(f.name, f.name)} = {float(value):g}")
+    for name, default in asdict(Material()).items():
+        value = material.get(name, default)
+        if isinstance(value, (int, float)) and not math.isclose(float(value), default, rel_tol=1e-12):
+            changed.append(f"{MATERIAL_SYMBOLS.get(name, name)} = {float(value):g}")
     return "material: " + ", ".join(changed) if changed else "paper material"
 
 
