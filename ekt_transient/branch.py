@@ -12,11 +12,13 @@ from __future__ import annotations
 import math
 import re
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from . import kernels
+from ._typing import StrPath
 from .case import Case, CaseError
 from .column import STEADY, pack
 from .continuation import ArclengthSystem, trace_branch
@@ -57,7 +59,7 @@ class BranchResult:
         key = PARAMETERS[self.parameter][1]
         return np.array([p[key] for p in self.points])
 
-    def column(self, key) -> np.ndarray:
+    def column(self, key: str) -> np.ndarray:
         return np.array([p[key] for p in self.points])
 
     def summary(self) -> str:
@@ -80,7 +82,7 @@ class BranchResult:
                 "bed_events": [[float(v), kind] for v, kind in self.bed_events],
                 "stopped": self.stopped, "wall_time": float(self.wall_time)}
 
-    def write(self, path) -> None:
+    def write(self, path: StrPath) -> None:
         """CSV (one row per point, keys ``COLUMNS``; the rest in the sidecar
         ``path.json``: :func:`~ekt_transient.files.write_csv`) or NetCDF (dimension
         ``point``)."""
@@ -114,7 +116,7 @@ def at_parameter(problem: SteadyProblem, parameter: str, value: float) -> Steady
     return problem
 
 
-def read_branch(path) -> BranchResult:
+def read_branch(path: StrPath) -> BranchResult:
     """A branch written by ``ekt branch -o branch.csv`` (:meth:`BranchResult.write`); a
     table written before sidecars gives the parameter, case, folds and end from its
     ``#`` lines.
@@ -209,7 +211,8 @@ def point_record(case: Case, problem: SteadyProblem, x, with_stability) -> dict:
 
 def trace(case: Case, parameter: str, start: float, end: float, cells: int | None = None,
           ds: float = 0.5, ds_max: float = 2.0, max_points: int = 200, stability: bool = True,
-          progress=None, profiles: bool = False) -> BranchResult:
+          progress: Callable[[dict], object] | None = None,
+          profiles: bool = False) -> BranchResult:
     """Trace the steady branch of ``case`` in ``parameter`` ("theta" in degrees, "M" or
     "W") from ``start`` (solved by :func:`~ekt_transient.steady.solve_steady`) towards ``end``.
 

@@ -20,12 +20,14 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Any
 
 import numpy as np
 from scipy.integrate import solve_bvp
 
 from . import closures as cl
 from ._numba import jit, subroutine
+from ._typing import Progress
 from .case import Case, dump_toml
 from .io import Profile
 from .kernels import (
@@ -354,7 +356,8 @@ def solve_bvp_case(case: Case, guess: Profile | None = None, eps_i: float | None
 
 
 def solve_bvp_stepped(case: Case, step_deg: float = 1.0, max_raise_deg: float = 12.0,
-                      guess_cells: int = 400, progress=None, **kw) -> Profile:
+                      guess_cells: int = 400, progress: Progress | None = None,
+                      **kw: Any) -> Profile:
     """The BVP where the pseudo-time guess alone does not converge: find the nearest steeper
     slope (up to ``max_raise_deg``) at which ``ekt steady`` converges with a bed, solve the
     BVP there, then step it down to the case's slope in steps of ``step_deg``, each

@@ -20,8 +20,11 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
+
+from ._typing import StrPath
 
 
 class CaseError(ValueError):
@@ -215,7 +218,7 @@ class Case:
     def W(self) -> float:
         return self.control.wall_spacing
 
-    def with_overrides(self, **overrides) -> Case:
+    def with_overrides(self, **overrides: object) -> Case:
         """Return a validated copy with ``section.key`` style overrides applied."""
         data = self.to_dict()
         for dotted, value in overrides.items():
@@ -223,7 +226,7 @@ class Case:
             data[section][key] = value
         return case_from_dict(data, name=self.name)
 
-    def with_model(self, **options) -> Case:
+    def with_model(self, **options: object) -> Case:
         """A validated copy with ``[model]`` options, e.g. ``with_model(base="bumpy")``."""
         return self.with_overrides(**{f"model.{k}": v for k, v in options.items()})
 
@@ -236,7 +239,7 @@ class Case:
                 "initial": asdict(self.initial), "numerics": asdict(self.numerics),
                 "model": self.model.table()}
 
-    def with_schedule(self, schedule) -> Case:
+    def with_schedule(self, schedule: Iterable[Sequence[float]]) -> Case:
         """The same case under a slope schedule [[t, theta], ...] (validated)."""
         data = self.to_dict()
         data["case"]["inclination_deg"] = [list(map(float, p)) for p in schedule]
@@ -351,7 +354,7 @@ def case_from_dict(data: dict, name: str = "case") -> Case:
     return case
 
 
-def load_case(path, overrides: dict | None = None) -> Case:
+def load_case(path: StrPath, overrides: dict | None = None) -> Case:
     """Read a TOML case file, apply overrides, validate.
 
     Parameters
@@ -391,7 +394,7 @@ def load_case(path, overrides: dict | None = None) -> Case:
     return case_from_dict(data, name=path.stem)
 
 
-def numbers_name(M, theta_deg, W) -> str:
+def numbers_name(M: float, theta_deg: float, W: float) -> str:
     """The name of a case given by its numbers, ``M25_theta20_W30``."""
     return f"M{float(M):g}_theta{float(theta_deg):g}_W{float(W):g}"
 
@@ -410,7 +413,7 @@ def case_from_overrides(overrides: dict, name: str | None = None) -> Case:
     return case
 
 
-def paper_case(M: float, theta_deg: float, W: float, **numerics) -> Case:
+def paper_case(M: float, theta_deg: float, W: float, **numerics: object) -> Case:
     """A case with the paper's material (all defaults) for given control parameters.
 
     Parameters
@@ -435,7 +438,8 @@ def paper_case(M: float, theta_deg: float, W: float, **numerics) -> Case:
     >>> case.M, case.theta_deg, case.numerics.cells
     (25.0, 30.0, 400)
     """
-    data = {"case": {"mass_holdup": M, "inclination_deg": theta_deg, "wall_spacing": W}}
+    data: dict[str, dict[str, object]] = {
+        "case": {"mass_holdup": M, "inclination_deg": theta_deg, "wall_spacing": W}}
     if numerics:
         data["numerics"] = numerics
     return case_from_dict(data, name=numbers_name(M, theta_deg, W))

@@ -19,11 +19,13 @@ import math
 import os
 import signal
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from . import kernels
+from ._typing import Progress, StrPath
 from .case import Case, CaseError, case_from_dict, dump_toml
 from .column import PHYSICAL
 from .dynamics import REST_KINETIC, PhysicalTimeProblem
@@ -64,7 +66,7 @@ class RestCriterion:
     kinetic: float = REST_KINETIC
     falling_steps: int = 5
 
-    def watcher(self, problem: PhysicalTimeProblem):
+    def watcher(self, problem: PhysicalTimeProblem) -> Callable[[BDF2State], bool]:
         """A callable ``until(state)`` for :meth:`~ekt_transient.stepper.BDF2.advance_to`: True at rest."""
         recent: list[float] = []
 
@@ -144,7 +146,7 @@ class Run:
         stops = [s for s in (nxt, self.next_checkpoint) if s is not None and math.isfinite(s)]
         return min(stops) if stops else None
 
-    def run(self, y0=None, progress=None) -> History:
+    def run(self, y0: np.ndarray | None = None, progress: Progress | None = None) -> History:
         """Integrate to ``settings.t_end`` from ``y0`` (default the loose packing at t = 0)
         or, after :meth:`restart`, from the checkpointed state, stopping at every snapshot
         and checkpoint time.  ``progress(steps, t, dt, t_end, rate)`` after every step."""
@@ -249,7 +251,8 @@ class Run:
             os.kill(os.getpid(), signal.SIGKILL)
 
     @classmethod
-    def restart(cls, path, checkpoint: str | None = None, t_end: float | None = None) -> Run:
+    def restart(cls, path: StrPath, checkpoint: str | None = None,
+                t_end: float | None = None) -> Run:
         """Continue the run checkpointed in ``path``; ``t_end`` later than the run's end
         extends it (:func:`extended_times`)."""
         data = load_npz(path, "checkpoint")
@@ -360,11 +363,11 @@ def start_state(problem: PhysicalTimeProblem, result):
 
 def run_history(case: Case | None = None, t_end: float | None = None,
                 snapshots: int | None = None, every: float | None = None,
-                cells: int | None = None, start=None, protocol: str | None = None,
-                progress=None, *, steep_deg: float = DEM_STEEP_DEG,
-                checkpoint: str | os.PathLike | None = None,
-                checkpoint_every: float | None = None,
-                restart: str | os.PathLike | None = None, on_start=None,
+                cells: int | None = None, start: Profile | None = None,
+                protocol: str | None = None, progress: Progress | None = None, *,
+                steep_deg: float = DEM_STEEP_DEG, checkpoint: StrPath | None = None,
+                checkpoint_every: float | None = None, restart: StrPath | None = None,
+                on_start: Callable[[Run], object] | None = None,
                 log_snapshots: bool = False) -> History:
     """Run physical time and return its :class:`~ekt_transient.history.History`.
 

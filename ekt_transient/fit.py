@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -311,7 +312,8 @@ class _Fit:
 
 
 def fit(case: Case, data: list[MeasuredProfile], params: list[str], fields_: list[str],
-        cells: int | None = None, max_evaluations: int = 60, progress=None) -> FitResult:
+        cells: int | None = None, max_evaluations: int = 60,
+        progress: Callable[[str], object] | None = None) -> FitResult:
     """Fit ``params`` of ``case`` to measured profiles.
 
     Parameters

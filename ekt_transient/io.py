@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from ._typing import StrPath
 from ._version import __version__
 from .case import Model
 from .files import (  # noqa: F401  (re-exported: the package's writers import them from io)
@@ -432,7 +433,7 @@ def write_measured(path, data: MeasuredProfile) -> Path:
 SteadyResult = Profile
 
 
-def write_result(path, result: Profile) -> Path:
+def write_result(path: StrPath, result: Profile) -> Path:
     """Write a result: ``.npz`` (the contract), ``.csv`` (profiles with a header, scalars
     as ``# key = value`` lines, the case as ``# case_toml | ...`` lines) or ``.nc``
     (NetCDF 3 via scipy, readable without xarray).
@@ -530,7 +531,7 @@ def _kind_of(contents: dict) -> str:
     return "result"
 
 
-def read_result(path) -> Profile:
+def read_result(path: StrPath) -> Profile:
     """Read a result written by :func:`write_result` (.npz, .csv or .nc).
 
     Parameters

@@ -29,6 +29,7 @@ from dataclasses import replace
 import numpy as np
 
 from . import kernels
+from ._typing import Progress
 from .case import Case
 from .column import Column, pack, unpack
 from .io import Profile
@@ -286,9 +287,9 @@ class SteadySolve:
     sequencing, deposition, routes : bool
     """
 
-    def __init__(self, case: Case, cells: int | None = None, progress=None,
+    def __init__(self, case: Case, cells: int | None = None, progress: Progress | None = None,
                  options: PseudoTimeOptions | None = None, temperature_lag: float = 100.0,
-                 sequencing: bool = True, deposition: bool = True, routes: bool = True):
+                 sequencing: bool = True, deposition: bool = True, routes: bool = True) -> None:
         self.case = case
         self.cells = cells or case.numerics.cells
         self.levels = coarse_levels(self.cells) if sequencing else [self.cells]
@@ -305,7 +306,8 @@ class SteadySolve:
         """The steady problem of the case on its graded column of ``cells`` cells."""
         return SteadyProblem.for_case(self.case, cells, self.temperature_lag)
 
-    def relax(self, problem: SteadyProblem, x0, options: PseudoTimeOptions | None = None):
+    def relax(self, problem: SteadyProblem, x0: np.ndarray,
+              options: PseudoTimeOptions | None = None) -> np.ndarray:
         """:func:`relax` with this solve's options (or ``options``), statistics and
         progress."""
         return relax(problem, x0, options or self.options, self.stats, self.progress)
@@ -358,7 +360,7 @@ class SteadySolve:
             route = f"stepping in theta from {theta_start:g} deg"
         return self.sequence(problem, x, self.levels, route)
 
-    def sequence(self, problem: SteadyProblem, x, levels: list[int], route: str) -> Profile:
+    def sequence(self, problem: SteadyProblem, x: np.ndarray, levels: list[int], route: str) -> Profile:
         """Grid sequencing: carry the converged state ``x`` of ``problem`` (on
         ``levels[0]``) up through the finer ``levels``, apply the deposition rule, and
         make the result."""
@@ -383,7 +385,7 @@ class SteadySolve:
         return result
 
     def step_in_theta(self, problem: SteadyProblem, start_step: float = THETA_START_STEP,
-                      steepest: float = THETA_START_MAX):
+                      steepest: float = THETA_START_MAX) -> tuple[np.ndarray, float]:
         """The flowing state of ``problem`` at the case's slope on the branch the DEM
         preparation follows: relax the loose packing at a steeper slope (target + 3, + 6,
         ... deg), then lower the slope step by step, each state relaxed from the last

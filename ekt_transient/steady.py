@@ -13,10 +13,12 @@ from typing import NamedTuple
 import numpy as np
 
 from . import jacobian, kernels
+from ._typing import Progress
 from .case import Case
 from .column import STEADY, Column, pack, unpack
 from .io import Profile
 from .problem import ColumnProblem
+from .stepper import PseudoTimeOptions
 
 T_FLOOR = 1e-250   # deep cold beds reach T ~ 1e-30 and below (T falls e-fold per ~1.4 d)
 LN_T_FLOOR = math.log(T_FLOOR)
@@ -257,7 +259,8 @@ def prolong_profile(profile: Profile, problem: SteadyProblem):
     return pack(p, np.exp(lnT), u, float(profile.T[-1]))
 
 
-def solve_steady(case: Case, cells: int | None = None, progress=None, options=None,
+def solve_steady(case: Case, cells: int | None = None, progress: Progress | None = None,
+                 options: PseudoTimeOptions | None = None,
                  temperature_lag: float = 100.0, sequencing: bool = True,
                  deposition: bool = True, routes: bool = True) -> Profile:
     """Relax the loose packing of ``case`` to its flowing steady state: the routes of
