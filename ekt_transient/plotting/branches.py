@@ -2,11 +2,17 @@
 from __future__ import annotations
 
 import re
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..io import TOP_BOUNDS
 from .common import _plt
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+    from ..branch import BranchResult
 
 BRANCH_SYMBOLS = {"theta": "θ", "M": "M", "W": "W"}
 
@@ -26,7 +32,7 @@ def stop_text(stopped, parameter) -> str:
                   lambda m: f"[{float(m.group(1)):.6g}{unit}, {float(m.group(2)):.6g}{unit}]", text)
 
 
-def branch_figure(result, *, title=None):
+def branch_figure(result: BranchResult, *, title: str | None = None) -> Figure:
     """Bifurcation diagram of a :class:`~ekt_transient.branch.BranchResult`: the mass flux
     and the bed thickness delta against the parameter, unstable parts dashed, folds marked;
     the stability entries of the legend only where eigenvalues were computed.  Returns the

@@ -6,6 +6,12 @@ import math
 import re
 import textwrap
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+    from .._typing import StrPath
 
 from ..io import atomic_write_bytes
 
@@ -27,7 +33,7 @@ def _plt():
     return plt
 
 
-def save_figure(fig, path, dpi=150) -> Path:
+def save_figure(fig: Figure, path: StrPath, dpi: float = 150) -> Path:
     """Save ``fig`` to ``path`` atomically (a reader never sees a half-written file) and
     close it.
 

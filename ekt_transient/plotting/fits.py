@@ -2,13 +2,20 @@
 (:class:`~ekt_transient.fit.FitResult`)."""
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from .common import _plt
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+    from ..fit import FitResult
 
 FIT_AXES = dict(u=(r"$u/(g d)^{1/2}$", False), nu=(r"$\nu$", False), T=(r"$T/(g d)$", True),
                 p=(r"$p/(\rho_p g d)$", False), s=(r"$s/(\rho_p g d)$", False))
 
 
-def fit_figure(result):
+def fit_figure(result: FitResult) -> Figure:
     """The data of a :class:`~ekt_transient.fit.FitResult` (markers, with their standard deviations) and
     the profiles at the fitted (solid) and the starting (dashed) parameters: one row per
     data file, one column per fitted field, z upwards."""

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, TypeAlias
 
 import numpy as np
 
@@ -19,6 +21,17 @@ from .common import (
     shown_name,
     wrap_lines,
 )
+
+if TYPE_CHECKING:
+    from matplotlib.artist import Artist
+    from matplotlib.figure import Figure
+    from PIL import Image
+
+    from .._typing import StrPath
+    from ..history import History
+
+#: a history: what ``read_history`` returns, or the arrays of ``History.arrays()``
+HistoryData: TypeAlias = "History | Mapping[str, Any]"
 
 
 def _history_text(history):
@@ -48,7 +61,8 @@ def _history_limits(history):
     return z_max, u_lim, T_lim
 
 
-def frame_drawer(history, *, title=None):
+def frame_drawer(history: HistoryData, *,
+                 title: str | None = None) -> tuple[Figure, Callable[[int], list[Artist]]]:
     """The animation's figure and its ``draw(k)``, which shows frame k and returns the
     artists it changed (as matplotlib's ``FuncAnimation`` takes them); every frame's title
     names the case, M, theta(t), W, the time and the interface.
@@ -84,14 +98,14 @@ def frame_drawer(history, *, title=None):
         axes[0].axvline(nu_c, color="0.35", lw=1.3, ls=NU_C_LS, gid="nu_c")
         axes[0].set_ylim(0, z_max)
         axes[0].set_ylabel(r"height $z/d$")
-        key = [Line2D([], [], color="C0", lw=1.8, label="profile at time t"),
-               Line2D([], [], color="k", ls=INTERFACE_LS, lw=1.1,
-                      label="bed–flow interface δ(t) (ν = ν$_c$ from the base)"),
-               Line2D([], [], color="0.35", ls=NU_C_LS, lw=1.3, label=f"ν$_c$ = {nu_c:g}")]
+        legend_key = [Line2D([], [], color="C0", lw=1.8, label="profile at time t"),
+                      Line2D([], [], color="k", ls=INTERFACE_LS, lw=1.1,
+                             label="bed–flow interface δ(t) (ν = ν$_c$ from the base)"),
+                      Line2D([], [], color="0.35", ls=NU_C_LS, lw=1.3, label=f"ν$_c$ = {nu_c:g}")]
         if not np.isfinite(np.asarray(history["delta"], dtype=float)).any():
-            del key[1]       # a bed never forms: no interface is drawn
-        fig.legend(handles=key, loc="lower center", ncol=len(key), frameon=False, fontsize=10,
-                   bbox_to_anchor=(0.5, 0.0))
+            del legend_key[1]       # a bed never forms: no interface is drawn
+        fig.legend(handles=legend_key, loc="lower center", ncol=len(legend_key), frameon=False,
+                   fontsize=10, bbox_to_anchor=(0.5, 0.0))
         # the title in two texts: the case line changes only while the slope does, and
         # animation_frames reuses its pixels (text is most of a blitted frame's cost)
         case_line = fig.text(0.5, 0.98, "", fontsize=12, ha="center", va="top",
@@ -114,7 +128,8 @@ def frame_drawer(history, *, title=None):
     return fig, draw
 
 
-def animation_frames(history, *, title=None, dpi=100, palette=None):
+def animation_frames(history: HistoryData, *, title: str | None = None, dpi: float = 100,
+                     palette: str | None = None) -> list[Image.Image]:
     """The frames of :func:`frame_drawer` as PIL images, blitted: the axes, ticks,
     grid and key are drawn once, and each frame restores that background and draws only
     what changes (profiles, interface lines, title; the case line of the title only when
@@ -122,6 +137,7 @@ def animation_frames(history, *, title=None, dpi=100, palette=None):
     log-scale ticks), the blit a tenth of that; the frames are the same pixels.
     ``palette`` "first": every frame quantised to the 128-colour palette of the first (for
     GIF: the frames differ only in where the lines are); None: RGB frames."""
+    from matplotlib.text import Text
     from PIL import Image
 
     fig, draw = frame_drawer(history, title=title)
@@ -130,16 +146,18 @@ def animation_frames(history, *, title=None, dpi=100, palette=None):
         changing = draw(0)
         for artist in changing:
             artist.set_animated(True)
-        canvas = fig.canvas
+        # Any: blitting is the Agg canvas's (copy_from_bbox, restore_region, buffer_rgba),
+        # not FigureCanvasBase's
+        canvas: Any = fig.canvas
         if not hasattr(canvas, "copy_from_bbox"):     # a backend that cannot blit
             from matplotlib.backends.backend_agg import FigureCanvasAgg
 
             canvas = FigureCanvasAgg(fig)
         canvas.draw()
         background = canvas.copy_from_bbox(fig.bbox)
-        case_line = next(a for a in changing if a.get_gid() == "case_line")
+        case_line = next(a for a in changing if isinstance(a, Text) and a.get_gid() == "case_line")
         renderer = canvas.get_renderer()
-        case_pixels = {}            # case line text -> its pixels over the background
+        case_pixels: dict[str, Any] = {}   # case line text -> its pixels over the background
         frames, shared = [], None
         for k in range(len(history["t"])):
             draw(k)
@@ -166,7 +184,8 @@ def animation_frames(history, *, title=None, dpi=100, palette=None):
         _plt().close(fig)
 
 
-def save_animation(history, path, *, fps=12, title=None) -> int:
+def save_animation(history: HistoryData, path: StrPath, *, fps: int = 12,
+                   title: str | None = None) -> int:
     """Write the animation of ``history`` to ``path`` (``.gif`` or ``.mp4``) atomically:
     nu, u (log), T (log) against z, side by side, with the interface delta(t) dashed
     and nu_c dotted (a key below), the case, M, theta(t), W, the time and delta in every
@@ -231,7 +250,7 @@ def spacetime_colormap(nu_c, vmax):
     return cmap, TwoSlopeNorm(vmin=0.0, vcenter=nu_c, vmax=vmax)
 
 
-def spacetime_figure(history, *, title=None):
+def spacetime_figure(history: HistoryData, *, title: str | None = None) -> Figure:
     """nu(z, t) as a colour map in two parts (flow below nu_c, bed above it) with delta(t)
     and h(t) drawn over it, and panels of the mass flux and the slope against time.
     Returns the Figure (its map Axes labelled ``map``, the colourbar Axes ``colorbar``)."""

@@ -11,6 +11,7 @@ base is marked by a symbol on the left edge at z = 0.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -27,6 +28,13 @@ from .common import (
     shown_name,
     wrap_lines,
 )
+
+if TYPE_CHECKING:
+    from collections.abc import Iterable, Sequence
+
+    from matplotlib.figure import Figure
+
+    from ..io import MeasuredProfile
 
 #: (key, axis label, log axis) of the profile panels, in drawing order; ``nu_bed`` is the
 #: volume fraction zoomed on the bed
@@ -136,7 +144,10 @@ def _bed_range(results, data, nu_cs):
     return min(nu_cs) - 0.7 * above, max(nu_cs) + above
 
 
-def profile_figure(results, *, styles=None, labels=None, data=None, title=None, markers=None):
+def profile_figure(results: Iterable[Profile], *, styles: Sequence[str] | None = None,
+                   labels: Sequence[str] | None = None,
+                   data: Iterable[MeasuredProfile] | None = None, title: str | None = None,
+                   markers: Sequence[bool] | None = None) -> Figure:
     """The profile figure: p, s, T (log), u (log), nu and nu zoomed on the bed against z.
 
     Parameters
@@ -182,7 +193,7 @@ def profile_figure(results, *, styles=None, labels=None, data=None, title=None, 
     from matplotlib.ticker import MaxNLocator
 
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    per_case = {}
+    per_case: dict[tuple, dict[str, int]] = {}
     with plt.rc_context({"font.size": 11, "axes.labelsize": 12, "legend.fontsize": 10}):
         height = 9.4
         fig, grid = plt.subplots(2, 3, figsize=(12.5, height), sharey=True)
@@ -305,15 +316,15 @@ def profile_figure(results, *, styles=None, labels=None, data=None, title=None, 
         if over > 1.0:
             for text in legend.get_texts():
                 text.set_fontsize(text.get_fontsize() / over)
-        key = [Line2D([], [], color="0.3", ls=INTERFACE_LS, lw=0.9,
-                      label="bed–flow interface δ (in the colour of its result)")][:interfaces]
-        key += [Line2D([], [], color="k", ls=NU_C_LS, lw=1.3,
-                      label="ν$_c$ = " + ", ".join(f"{v:g}" for v in nu_cs)),
-               Line2D([], [], ls="none", marker="<", ms=8, color="k",
-                      label="base z = 0, where u = 0 (off the log axis; it starts at the power"
-                            f" of ten below u at z = {U_REFERENCE_HEIGHT:g} d)")]
-        fig.legend(handles=key, loc="lower center", ncol=len(key), frameon=False, fontsize=9.5,
-                   bbox_to_anchor=(0.5, 0.0))
+        legend_key = [Line2D([], [], color="0.3", ls=INTERFACE_LS, lw=0.9,
+                             label="bed–flow interface δ (in the colour of its result)")][:interfaces]
+        legend_key += [Line2D([], [], color="k", ls=NU_C_LS, lw=1.3,
+                              label="ν$_c$ = " + ", ".join(f"{v:g}" for v in nu_cs)),
+                       Line2D([], [], ls="none", marker="<", ms=8, color="k",
+                              label="base z = 0, where u = 0 (off the log axis; it starts at the"
+                                    f" power of ten below u at z = {U_REFERENCE_HEIGHT:g} d)")]
+        fig.legend(handles=legend_key, loc="lower center", ncol=len(legend_key), frameon=False,
+                   fontsize=9.5, bbox_to_anchor=(0.5, 0.0))
     return fig
 
 

@@ -4,13 +4,21 @@ title, the end of the flowing branch theta_stop and the minimum hold-up for a be
 from __future__ import annotations
 
 import math
+import os
 import re
 from dataclasses import dataclass
-from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .common import PlotError, case_name
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping, Sequence
+
+    from xarray import Dataset
+
+    from .._typing import StrPath
 
 SWEEP_DIMS = ("M", "theta_deg", "W")
 SWEEP_REQUIRED = ("regime", "h", "delta", "flux")
@@ -59,10 +67,10 @@ def _sweep_flags(values) -> np.ndarray:
     return np.isfinite(v) & (v > 0.5)
 
 
-def sweep_data(ds) -> SweepData:
+def sweep_data(ds: Dataset | StrPath) -> SweepData:
     """The arrays of a sweep ``ds`` (an ``xarray.Dataset`` or the path of its netCDF file);
     :class:`PlotError` when it is not a sweep."""
-    if isinstance(ds, (str, Path)):
+    if isinstance(ds, (str, os.PathLike)):
         import xarray as xr
 
         try:
@@ -88,7 +96,8 @@ def sweep_data(ds) -> SweepData:
     return _sweep_arrays(coords, get, dict(ds.attrs))
 
 
-def sweep_data_from_records(records, attrs=None) -> SweepData:
+def sweep_data_from_records(records: Sequence[Mapping[str, Any]],
+                            attrs: Mapping[str, Any] | None = None) -> SweepData:
     """The arrays of a sweep given as its records (one dict per case, as the rows of the
     CSV table ``ekt sweep -o sweep.csv`` writes: ``sweep.read_sweep_csv``)."""
     if not records:

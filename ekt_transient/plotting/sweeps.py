@@ -4,6 +4,7 @@ tan theta against the flowing-layer depth over the wall spacing (the sidewall sc
 from __future__ import annotations
 
 import textwrap
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -17,6 +18,12 @@ from .sweep_data import (
     sweep_data,
     sweep_title,
 )
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+    from xarray import Dataset
+
+    from .._typing import StrPath
 
 SWEEP_KINDS = ("all", "map", "flux", "scaling")
 #: one colour per wall spacing W in the flux and scaling panels
@@ -350,7 +357,7 @@ def _sweep_width(kind, nW) -> float:
     return {"all": max(12.5, 3.4 * nW + 2.6), "map": 3.4 * nW + 2.6}.get(kind, 7.6)
 
 
-def sweep_figure(ds, *, kind="all"):
+def sweep_figure(ds: SweepData | Dataset | StrPath, *, kind: str = "all") -> Figure:
     """The figure of a parameter sweep (an ``xarray.Dataset`` on (M, theta_deg, W) as
     ``ekt sweep`` writes it, the path of its netCDF file, or a :class:`SweepData`).
 
