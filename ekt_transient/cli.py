@@ -302,6 +302,7 @@ def cmd_run(args) -> int:
     if args.netcdf:
         history.write(args.netcdf)
     last = history.final
+    assert last is not None, "run_history sets the final state"
     if final is not None:
         write_result(final, last)
     st = last.stats

@@ -19,7 +19,7 @@ import math
 import os
 import signal
 import tomllib
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -93,7 +93,7 @@ class RunFailed(ConvergenceError):
 @dataclass
 class RunSettings:
     t_end: float
-    output_times: np.ndarray
+    output_times: Sequence[float] | np.ndarray
     checkpoint: str | None = None
     checkpoint_every: float | None = None
     rest: RestCriterion | None = RestCriterion()

@@ -15,15 +15,21 @@ arrays read by name (``h["t"]``, ``h["nu"]``, ``h.keys()``), ``h.to_xarray()``.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Iterator
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from . import kernels
+from ._typing import StrPath
 from ._version import __version__
 from .case import dump_toml
-from .dynamics import REST_KINETIC
-from .io import UNITS, ResultFileError, atomic_write_bytes, load_npz, npz_bytes, write_netcdf
+from .dynamics import REST_KINETIC, PhysicalTimeProblem
+from .io import UNITS, Profile, ResultFileError, atomic_write_bytes, load_npz, npz_bytes, write_netcdf
 from .problem import interface_height
+
+if TYPE_CHECKING:
+    import xarray as xr
 
 SNAPSHOT_FIELDS = ("z", "nu", "u", "T", "p", "s")
 DIAGNOSTICS = ("delta", "h", "flux", "mass", "kinetic", "fluctuation", "production",
@@ -33,7 +39,7 @@ DIAGNOSTICS = ("delta", "h", "flux", "mass", "kinetic", "fluctuation", "producti
 REGIME_CODES = {"no bed": 0.0, "bed": 1.0, "rest": 2.0}
 
 
-def snapshot(problem, y):
+def snapshot(problem: PhysicalTimeProblem, y: np.ndarray) -> tuple[dict, dict]:
     """Profiles and diagnostics of one state of a PhysicalTimeProblem."""
     N = problem.N
     nu, T, u, v = problem.cell_states(y)
@@ -78,15 +84,17 @@ class History:
     ``controller.run_history`` (None for a history read from a file).
     """
 
-    def __init__(self, problem, times):
+    def __init__(self, problem: PhysicalTimeProblem | None, times: Iterable[float]) -> None:
         self.problem = problem
         self.times = np.asarray(sorted(times), dtype=float)
-        self.t = []
-        self.profiles = {k: [] for k in SNAPSHOT_FIELDS}
-        self.diagnostics = {k: [] for k in DIAGNOSTICS}
+        # Any: a list while a run records, the array of a history read from a file
+        self.t: Any = []
+        self.profiles: dict[str, list[np.ndarray]] = {k: [] for k in SNAPSHOT_FIELDS}
+        self.diagnostics: dict[str, list[float]] = {k: [] for k in DIAGNOSTICS}
         self._next = 0
-        self._stored = None  # the arrays of a history read from a file
-        self.final = None    # the last state as a Profile (controller.run_history sets it)
+        self._stored: dict | None = None  # the arrays of a history read from a file
+        # the last state (controller.run_history sets it)
+        self.final: Profile | None = None
         self.t_stop = math.nan   # when the column came to rest (controller.RestCriterion)
         self.theta_stop = math.nan   # the slope then
         self.failure = ""        # why the run failed, for a history written up to there
@@ -101,12 +109,12 @@ class History:
         return history
 
     # ---------------------------------------------------------- mapping access
-    def keys(self):
+    def keys(self) -> list[str]:
         if self._stored is not None:
             return list(self._stored)
         return ["kind", "t", *SNAPSHOT_FIELDS, *DIAGNOSTICS, *self._metadata()]
 
-    def __getitem__(self, key):
+    def __getitem__(self, key: str) -> Any:
         if self._stored is not None:
             return self._stored[key]
         if key == "t":
@@ -119,13 +127,13 @@ class History:
             return np.asarray("history")
         return self._metadata()[key]
 
-    def __contains__(self, key) -> bool:
+    def __contains__(self, key: object) -> bool:
         return key in self.keys()
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[str]:
         return iter(self.keys())
 
-    def get(self, key, default=None):
+    def get(self, key: str, default: Any = None) -> Any:
         return self[key] if key in self else default
 
     def __repr__(self) -> str:
@@ -137,6 +145,7 @@ class History:
         return f"History({label}: {t.size} snapshots, {span}{case})"
 
     def _metadata(self) -> dict:
+        assert self.problem is not None, "a history read from a file has its metadata stored"
         return {"M": np.asarray(self.problem.M), "W": np.asarray(self.problem.case.W),
                 "cells": np.asarray(self.problem.N),
                 "case_toml": np.asarray(dump_toml(self.problem.case)),
@@ -145,14 +154,15 @@ class History:
                 "t_stop": np.asarray(self.t_stop), "theta_stop": np.asarray(self.theta_stop),
                 "failure": np.asarray(self.failure)}
 
-    def observe(self, t, y, *rest):
+    def observe(self, t: float, y: np.ndarray, *rest: object) -> float | None:
         """bdf2 observer: record when an output time is reached; return the next one."""
         while self._next < len(self.times) and t >= self.times[self._next] * (1 - 1e-12) - 1e-300:
             self.record(t, y)
             self._next += 1
         return self.times[self._next] if self._next < len(self.times) else None
 
-    def record(self, t, y):
+    def record(self, t: float, y: np.ndarray) -> None:
+        assert self.problem is not None, "a history read from a file records nothing"
         prof, diag = snapshot(self.problem, y)
         self.t.append(float(t))
         for k in SNAPSHOT_FIELDS:
@@ -172,7 +182,7 @@ class History:
         out.update(self._metadata())
         return out
 
-    def write(self, path) -> None:
+    def write(self, path: StrPath) -> None:
         """Write the history: ``.npz`` (the contract) or ``.nc`` (NetCDF)."""
         suffix = str(path).lower().rsplit(".", 1)[-1]
         if suffix == "nc":
@@ -182,7 +192,7 @@ class History:
         else:
             raise ResultFileError(f"history output {path} must end in .npz or .nc")
 
-    def to_xarray(self):
+    def to_xarray(self) -> xr.Dataset:
         """The history as an ``xarray.Dataset`` (:func:`history_to_xarray`)."""
         return history_to_xarray(self.arrays())
 
@@ -223,7 +233,7 @@ def _read_history_netcdf(path) -> dict:
     return data
 
 
-def read_history(path) -> History:
+def read_history(path: StrPath) -> History:
     """Read a history written by ``ekt run``: ``.npz`` (``-o``) or NetCDF ``.nc``
     (``--netcdf``); checks the contract.
 
@@ -262,7 +272,7 @@ def read_history(path) -> History:
 
 
 def output_times(t_end: float, snapshots: int | None = None, every: float | None = None,
-                 corners=(), log: bool = False):
+                 corners: Iterable[float] = (), log: bool = False) -> list[float]:
     """Snapshot times including t = 0 and t_end: ``snapshots`` evenly spaced (default 50),
     or every ``every``, or (``log``) ``snapshots`` spaced evenly in ln t from t_end / 10^4,
     where a run that settles changes fastest; with the ``corners`` of a slope schedule
@@ -299,7 +309,7 @@ def _history_attributes(arrays: dict) -> dict:
     return attrs
 
 
-def write_history_netcdf(path, arrays: dict) -> None:
+def write_history_netcdf(path: StrPath, arrays: dict) -> None:
     """The history as NetCDF 3 (scipy.io): dimensions (t, cell) with ``t`` the coordinate
     variable of its dimension and ``z`` (t, cell) named as the coordinate of the profiles
     (CF ``coordinates``), units per variable, theta(t) as the variable ``theta_deg``, the
@@ -314,7 +324,7 @@ def write_history_netcdf(path, arrays: dict) -> None:
     write_netcdf(path, {"t": snapshots, "cell": cells}, variables, _history_attributes(arrays))
 
 
-def history_to_xarray(arrays: dict):
+def history_to_xarray(arrays: dict) -> xr.Dataset:
     """A history's arrays as an ``xarray.Dataset`` (needs xarray): dimensions (t, cell);
     ``t`` is the coordinate of its own dimension (``ds.sel(t=10.0)``, ``ds.interp(t=...)``)
     and ``z`` (t, cell), the heights of the cell centres, the coordinate of the profiles
