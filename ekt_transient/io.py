@@ -22,11 +22,14 @@ import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ._typing import StrPath
+
+if TYPE_CHECKING:
+    import xarray as xr
 from ._version import __version__
 from .case import Model
 from .files import (  # noqa: F401  (re-exported: the package's writers import them from io)
@@ -315,7 +318,7 @@ class Profile:
                 f"W={self.W:g}, {self.solver or 'solver?'}, {len(self.z)} points, "
                 f"{self.summary()}, converged={self.converged})")
 
-    def to_xarray(self):
+    def to_xarray(self) -> xr.Dataset:
         """The profile as an ``xarray.Dataset``: the profiles along the dimension
         ``point`` (base to top) with the height ``z`` as their coordinate, the scalars as
         attributes.  Needs xarray (``pip install xarray``).
@@ -369,7 +372,7 @@ class MeasuredProfile:
         return out
 
 
-def read_measured(path, label=None) -> MeasuredProfile:
+def read_measured(path: StrPath, label: str | None = None) -> MeasuredProfile:
     """Read a measured profile: a CSV whose first non-comment line is a header naming any
     of ``z, nu, u, T, p, s`` (``z`` required) and standard deviations ``nu_sd, u_sd, ...``,
     in the package's units (z/d, u/(g d)^1/2, T/(g d), p and s /(rho_p g d)); empty
@@ -419,7 +422,7 @@ def read_measured(path, label=None) -> MeasuredProfile:
     return MeasuredProfile(columns, label or str(meta.get("label") or path.stem), str(path), meta)
 
 
-def write_measured(path, data: MeasuredProfile) -> Path:
+def write_measured(path: StrPath, data: MeasuredProfile) -> Path:
     """Write measured profiles as :func:`read_measured` reads them: a header of the
     columns, one row per height (:func:`~ekt_transient.files.write_csv`); the label and ``data.meta`` in the
     sidecar ``path.json``."""
@@ -483,7 +486,7 @@ def _attributes(result: Profile) -> dict:
     return attrs
 
 
-def write_netcdf_result(path, result: Profile) -> None:
+def write_netcdf_result(path: StrPath, result: Profile) -> None:
     profiles = result.profiles()
     # "coordinates": xarray.open_dataset makes z the coordinate of the profiles (CF)
     write_netcdf(path, {"point": len(result.z)},

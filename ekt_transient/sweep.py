@@ -22,12 +22,14 @@ import os
 import signal
 import time
 import tomllib
+from collections.abc import Callable, Collection
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ._typing import StrPath
 from ._version import __version__
 from .case import Case, Control, case_from_dict, dump_toml
 from .io import (
@@ -40,6 +42,9 @@ from .io import (
     write_csv,
 )
 from .routes import SteadySolve
+
+if TYPE_CHECKING:
+    import xarray as xr
 
 FLOATS = ("delta", "h", "flux", "u_top", "s0", "p0", "nu_h", "p_h", "T_base", "theta_stop",
           "top_load", "top_supply", "top_jump", "wall_time")
@@ -91,7 +96,7 @@ class Line:
         return f"M{self.M!r}_W{self.W!r}"
 
 
-def record_of(result, wall_time: float, M: float, theta: float, W: float) -> dict:
+def record_of(result: Profile, wall_time: float, M: float, theta: float, W: float) -> dict:
     """One row of the sweep: the result's headline record (``Profile.headline``) at the
     grid's (M, theta, W), its wall time, no error."""
     rec = dict(result.headline(), M=M, theta_deg=theta, W=W, wall_time=wall_time, error="")
@@ -148,7 +153,8 @@ def solve_line(case_toml: str, line: Line, cells: int) -> list[dict]:
 
 
 # ------------------------------------------------------------------ the store
-def fingerprint(case: Case, Ms, thetas, Ws, cells) -> str:
+def fingerprint(case: Case, Ms: Collection[float], thetas: Collection[float], Ws: Collection[float],
+                cells: int) -> str:
     # the case without its control parameters (placeholders, not validated: the grid is
     # what varies)
     text = json.dumps([dump_toml(replace(case, control=Control(1.0, 30.0, 1.0))),
@@ -207,14 +213,15 @@ class PartStore:
             self.folder.rmdir()
 
 
-def remove_parts(output) -> None:
+def remove_parts(output: StrPath) -> None:
     """Remove ``OUTPUT.parts/`` (after the sweep's table has been written)."""
     PartStore(Path(output), "").discard()
 
 
 # ------------------------------------------------------------------ running
-def run_sweep(case: Case, Ms, thetas, Ws, output, cells: int | None = None,
-              workers: int = 1, scheduler: str | None = None, progress=None,
+def run_sweep(case: Case, Ms: Collection[float], thetas: Collection[float], Ws: Collection[float],
+              output: StrPath, cells: int | None = None, workers: int = 1,
+              scheduler: str | None = None, progress: Callable[[int, int], object] | None = None,
               overwrite: bool = False) -> list[dict]:
     """Solve every (M, theta, W) of the grid; returns one record per case (sorted by M,
     theta, W).  Finished lines are kept in ``OUTPUT.parts/``: a restart skips them (parts
@@ -273,7 +280,7 @@ def run_sweep(case: Case, Ms, thetas, Ws, output, cells: int | None = None,
 
 
 # ------------------------------------------------------------------ outputs
-def to_dataset(records: list[dict], case: Case, cells: int):
+def to_dataset(records: list[dict], case: Case, cells: int) -> xr.Dataset:
     """The records as an ``xarray.Dataset`` with dimensions (M, theta_deg, W)."""
     try:
         import xarray as xr
@@ -312,7 +319,7 @@ def attributes(case: Case, cells: int) -> dict:
             "cells": int(cells), "version": __version__}
 
 
-def read_sweep_table(path) -> tuple[list[dict], dict]:
+def read_sweep_table(path: StrPath) -> tuple[list[dict], dict]:
     """The records of a sweep table written by ``ekt sweep -o sweep.csv`` (columns
     ``COLUMNS``) and its metadata (the sidecar ``sweep.csv.json``: title, case,
     case_toml, cells, version; empty for a table written before sidecars); SweepError
@@ -349,12 +356,12 @@ def read_sweep_table(path) -> tuple[list[dict], dict]:
     return records, meta
 
 
-def read_sweep_csv(path) -> list[dict]:
+def read_sweep_csv(path: StrPath) -> list[dict]:
     """The records of a sweep table (:func:`read_sweep_table` without the metadata)."""
     return read_sweep_table(path)[0]
 
 
-def write_sweep(path, records, case: Case, cells: int) -> None:
+def write_sweep(path: StrPath, records: list[dict], case: Case, cells: int) -> None:
     path = Path(path)
     check_output_folder(path)
     if path.suffix.lower() == ".csv":
@@ -370,9 +377,10 @@ def write_sweep(path, records, case: Case, cells: int) -> None:
         raise ResultFileError(f"sweep output {path} must end in .nc or .csv")
 
 
-def sweep(case: Case, M, theta, W, cells: int | None = None, workers: int = 1,
-          scheduler: str | None = None, output=None, progress=None, keep_parts: bool = False,
-          overwrite: bool = False):
+def sweep(case: Case, M: Collection[float], theta: Collection[float], W: Collection[float],
+          cells: int | None = None, workers: int = 1, scheduler: str | None = None,
+          output: StrPath | None = None, progress: Callable[[int, int], object] | None = None,
+          keep_parts: bool = False, overwrite: bool = False) -> xr.Dataset:
     """Solve the grid M x theta x W of ``case`` and return an ``xarray.Dataset``.
 
     Parameters
