@@ -19,11 +19,13 @@ import math
 import os
 import signal
 import tomllib
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from . import kernels
+from ._typing import Progress, StrPath
 from .case import Case, CaseError, case_from_dict, dump_toml
 from .column import PHYSICAL
 from .dynamics import REST_KINETIC, PhysicalTimeProblem
@@ -64,7 +66,7 @@ class RestCriterion:
     kinetic: float = REST_KINETIC
     falling_steps: int = 5
 
-    def watcher(self, problem: PhysicalTimeProblem):
+    def watcher(self, problem: PhysicalTimeProblem) -> Callable[[BDF2State], bool]:
         """A callable ``until(state)`` for :meth:`~ekt_transient.stepper.BDF2.advance_to`: True at rest."""
         recent: list[float] = []
 
@@ -91,7 +93,7 @@ class RunFailed(ConvergenceError):
 @dataclass
 class RunSettings:
     t_end: float
-    output_times: np.ndarray
+    output_times: Sequence[float] | np.ndarray
     checkpoint: str | None = None
     checkpoint_every: float | None = None
     rest: RestCriterion | None = RestCriterion()
@@ -136,12 +138,15 @@ class Run:
         end = t >= self.settings.t_end * (1 - 1e-14) and t > 0.0
         if self.settings.checkpoint and (due or end):
             self.write_checkpoint(state)
-            while due and self.next_checkpoint <= t * (1 + 1e-12):
-                self.next_checkpoint += self.settings.checkpoint_every
+        if self.settings.checkpoint and due:
+            every = self.settings.checkpoint_every
+            assert every, "a checkpoint is due only with checkpoint_every"
+            while self.next_checkpoint <= t * (1 + 1e-12):
+                self.next_checkpoint += every
         stops = [s for s in (nxt, self.next_checkpoint) if s is not None and math.isfinite(s)]
         return min(stops) if stops else None
 
-    def run(self, y0=None, progress=None) -> History:
+    def run(self, y0: np.ndarray | None = None, progress: Progress | None = None) -> History:
         """Integrate to ``settings.t_end`` from ``y0`` (default the loose packing at t = 0)
         or, after :meth:`restart`, from the checkpointed state, stopping at every snapshot
         and checkpoint time.  ``progress(steps, t, dt, t_end, rate)`` after every step."""
@@ -188,7 +193,9 @@ class Run:
         """The failure with the history up to the last accepted step, and what the top
         condition says of it: with the paper's top (3.12) a flow that slows below
         theta_stop reaches nu_h -> nu_c while it still moves (docs/model.md 10.3)."""
-        y, t = self.stepper.y, self.stepper.t
+        stepper = self.stepper
+        assert stepper is not None, "failed() reports a failure of run()"
+        y, t = stepper.y, stepper.t
         message = str(exc)
         problem = self.problem
         T_h = problem.top_temperature_of(y)
@@ -203,8 +210,8 @@ class Run:
         if not self.history.t or self.history.t[-1] < t:
             self.history.record(t, y)
         self.history.failure = message
-        self.final = (y, t, self.stepper.stats)
-        self.history.final = problem.to_result(y, t, self.stepper.stats, label=self.case.name)
+        self.final = (y, t, stepper.stats)
+        self.history.final = problem.to_result(y, t, stepper.stats, label=self.case.name)
         return RunFailed(message, self.history, getattr(exc, "report", None))
 
     def rest_result(self) -> Profile:
@@ -244,7 +251,8 @@ class Run:
             os.kill(os.getpid(), signal.SIGKILL)
 
     @classmethod
-    def restart(cls, path, checkpoint: str | None = None, t_end: float | None = None) -> Run:
+    def restart(cls, path: StrPath, checkpoint: str | None = None,
+                t_end: float | None = None) -> Run:
         """Continue the run checkpointed in ``path``; ``t_end`` later than the run's end
         extends it (:func:`extended_times`)."""
         data = load_npz(path, "checkpoint")
@@ -355,11 +363,11 @@ def start_state(problem: PhysicalTimeProblem, result):
 
 def run_history(case: Case | None = None, t_end: float | None = None,
                 snapshots: int | None = None, every: float | None = None,
-                cells: int | None = None, start=None, protocol: str | None = None,
-                progress=None, *, steep_deg: float = DEM_STEEP_DEG,
-                checkpoint: str | os.PathLike | None = None,
-                checkpoint_every: float | None = None,
-                restart: str | os.PathLike | None = None, on_start=None,
+                cells: int | None = None, start: Profile | None = None,
+                protocol: str | None = None, progress: Progress | None = None, *,
+                steep_deg: float = DEM_STEEP_DEG, checkpoint: StrPath | None = None,
+                checkpoint_every: float | None = None, restart: StrPath | None = None,
+                on_start: Callable[[Run], object] | None = None,
                 log_snapshots: bool = False) -> History:
     """Run physical time and return its :class:`~ekt_transient.history.History`.
 

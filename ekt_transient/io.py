@@ -22,9 +22,14 @@ import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ._typing import StrPath
+
+if TYPE_CHECKING:
+    import xarray as xr
 from ._version import __version__
 from .case import Model
 from .files import (  # noqa: F401  (re-exported: the package's writers import them from io)
@@ -260,12 +265,12 @@ class Profile:
     def profiles(self) -> dict:
         return {k: np.asarray(getattr(self, k), dtype=float) for k in PROFILE_FIELDS}
 
-    def headline(self) -> dict:
+    def headline(self) -> dict[str, bool | float | str]:
         """The headline record (keys ``HEADLINE_FIELDS``): control parameters, bed and
         top, the numbers computed from the profiles, ``theta_stop``, regime, route and
         convergence, as plain Python numbers, booleans and strings.  A sweep's and a
         branch's rows are made of it."""
-        out = {}
+        out: dict[str, bool | float | str] = {}
         for k in HEADLINE_FIELDS:
             value = getattr(self, k)
             if isinstance(value, (bool, np.bool_)):
@@ -313,7 +318,7 @@ class Profile:
                 f"W={self.W:g}, {self.solver or 'solver?'}, {len(self.z)} points, "
                 f"{self.summary()}, converged={self.converged})")
 
-    def to_xarray(self):
+    def to_xarray(self) -> xr.Dataset:
         """The profile as an ``xarray.Dataset``: the profiles along the dimension
         ``point`` (base to top) with the height ``z`` as their coordinate, the scalars as
         attributes.  Needs xarray (``pip install xarray``).
@@ -367,7 +372,7 @@ class MeasuredProfile:
         return out
 
 
-def read_measured(path, label=None) -> MeasuredProfile:
+def read_measured(path: StrPath, label: str | None = None) -> MeasuredProfile:
     """Read a measured profile: a CSV whose first non-comment line is a header naming any
     of ``z, nu, u, T, p, s`` (``z`` required) and standard deviations ``nu_sd, u_sd, ...``,
     in the package's units (z/d, u/(g d)^1/2, T/(g d), p and s /(rho_p g d)); empty
@@ -417,7 +422,7 @@ def read_measured(path, label=None) -> MeasuredProfile:
     return MeasuredProfile(columns, label or str(meta.get("label") or path.stem), str(path), meta)
 
 
-def write_measured(path, data: MeasuredProfile) -> Path:
+def write_measured(path: StrPath, data: MeasuredProfile) -> Path:
     """Write measured profiles as :func:`read_measured` reads them: a header of the
     columns, one row per height (:func:`~ekt_transient.files.write_csv`); the label and ``data.meta`` in the
     sidecar ``path.json``."""
@@ -431,7 +436,7 @@ def write_measured(path, data: MeasuredProfile) -> Path:
 SteadyResult = Profile
 
 
-def write_result(path, result: Profile) -> Path:
+def write_result(path: StrPath, result: Profile) -> Path:
     """Write a result: ``.npz`` (the contract), ``.csv`` (profiles with a header, scalars
     as ``# key = value`` lines, the case as ``# case_toml | ...`` lines) or ``.nc``
     (NetCDF 3 via scipy, readable without xarray).
@@ -468,7 +473,7 @@ def write_result(path, result: Profile) -> Path:
 
 def _attributes(result: Profile) -> dict:
     """Scalars as NetCDF/xarray attributes: numbers as float64 or int, booleans as 0/1."""
-    attrs = {"title": "ekt_transient result", "label": result.label}
+    attrs: dict[str, Any] = {"title": "ekt_transient result", "label": result.label}
     for key, value in result.scalars().items():
         if isinstance(value, (bool, np.bool_)):
             attrs[key] = np.int32(bool(value))
@@ -481,7 +486,7 @@ def _attributes(result: Profile) -> dict:
     return attrs
 
 
-def write_netcdf_result(path, result: Profile) -> None:
+def write_netcdf_result(path: StrPath, result: Profile) -> None:
     profiles = result.profiles()
     # "coordinates": xarray.open_dataset makes z the coordinate of the profiles (CF)
     write_netcdf(path, {"point": len(result.z)},
@@ -514,7 +519,8 @@ def _profile_from(path, profiles: dict, scalars: dict, label: str) -> Profile:
         raise ResultFileError(f"result file {path}: profiles must be 1-D arrays of one length")
     core = {k: scalars.pop(k) for k in SCALAR_FIELDS}
     core["converged"] = bool(core["converged"])
-    provenance = {k: str(scalars.pop(k)) for k in PROVENANCE_FIELDS if k in scalars}
+    # Any: a keyword dict's values are checked against every parameter of Profile
+    provenance: dict[str, Any] = {k: str(scalars.pop(k)) for k in PROVENANCE_FIELDS if k in scalars}
     for k in DERIVED_FIELDS + ("label", "title"):
         scalars.pop(k, None)   # derived from the profiles on reading
     return Profile(**profiles, **core, **provenance, stats=scalars, label=label)
@@ -528,7 +534,7 @@ def _kind_of(contents: dict) -> str:
     return "result"
 
 
-def read_result(path) -> Profile:
+def read_result(path: StrPath) -> Profile:
     """Read a result written by :func:`write_result` (.npz, .csv or .nc).
 
     Parameters

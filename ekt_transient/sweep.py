@@ -22,15 +22,29 @@ import os
 import signal
 import time
 import tomllib
+from collections.abc import Callable, Collection
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ._typing import StrPath
 from ._version import __version__
 from .case import Case, Control, case_from_dict, dump_toml
-from .io import UNITS, ResultFileError, atomic_write_bytes, check_output_folder, read_table, write_csv
+from .io import (
+    UNITS,
+    Profile,
+    ResultFileError,
+    atomic_write_bytes,
+    check_output_folder,
+    read_table,
+    write_csv,
+)
 from .routes import SteadySolve
+
+if TYPE_CHECKING:
+    import xarray as xr
 
 FLOATS = ("delta", "h", "flux", "u_top", "s0", "p0", "nu_h", "p_h", "T_base", "theta_stop",
           "top_load", "top_supply", "top_jump", "wall_time")
@@ -82,7 +96,7 @@ class Line:
         return f"M{self.M!r}_W{self.W!r}"
 
 
-def record_of(result, wall_time: float, M: float, theta: float, W: float) -> dict:
+def record_of(result: Profile, wall_time: float, M: float, theta: float, W: float) -> dict:
     """One row of the sweep: the result's headline record (``Profile.headline``) at the
     grid's (M, theta, W), its wall time, no error."""
     rec = dict(result.headline(), M=M, theta_deg=theta, W=W, wall_time=wall_time, error="")
@@ -90,14 +104,14 @@ def record_of(result, wall_time: float, M: float, theta: float, W: float) -> dic
 
 
 def failed_record(exc, wall_time, M, theta, W) -> dict:
-    rec = {k: math.nan for k in FLOATS}
+    rec: dict[str, Any] = {k: math.nan for k in FLOATS}
     rec.update(M=M, theta_deg=theta, W=W, wall_time=wall_time, dense_top=False,
                outside_top_range=False, converged=False, regime="", route="",
                error=str(exc).splitlines()[0][:500])
     return rec
 
 
-def from_neighbour(previous, case: Case, cells: int):
+def from_neighbour(previous: Profile, case: Case, cells: int) -> Profile | None:
     """The steady state of ``case`` relaxed from the neighbouring state ``previous`` (the
     next steeper angle of the line), on the column ``ekt steady`` uses for this case, with
     the same deposition rule; None when that relaxation does not converge or jams (the
@@ -109,12 +123,15 @@ def from_neighbour(previous, case: Case, cells: int):
 def solve_line(case_toml: str, line: Line, cells: int) -> list[dict]:
     """Solve one line (runs in a worker: the case travels as TOML text)."""
     base = case_from_dict(tomllib.loads(case_toml))
-    records, previous, rest = [], None, None
+    records: list[dict] = []
+    previous: Profile | None = None
+    rest: Profile | None = None
     for theta in line.thetas:
         case = base.with_overrides(**{"case.mass_holdup": line.M,
                                       "case.inclination_deg": theta,
                                       "case.wall_spacing": line.W})
         start = time.perf_counter()
+        result: Profile | None
         try:
             if rest is not None:
                 # below the end of this line's flowing branch: at rest as well
@@ -136,7 +153,8 @@ def solve_line(case_toml: str, line: Line, cells: int) -> list[dict]:
 
 
 # ------------------------------------------------------------------ the store
-def fingerprint(case: Case, Ms, thetas, Ws, cells) -> str:
+def fingerprint(case: Case, Ms: Collection[float], thetas: Collection[float], Ws: Collection[float],
+                cells: int) -> str:
     # the case without its control parameters (placeholders, not validated: the grid is
     # what varies)
     text = json.dumps([dump_toml(replace(case, control=Control(1.0, 30.0, 1.0))),
@@ -195,14 +213,15 @@ class PartStore:
             self.folder.rmdir()
 
 
-def remove_parts(output) -> None:
+def remove_parts(output: StrPath) -> None:
     """Remove ``OUTPUT.parts/`` (after the sweep's table has been written)."""
     PartStore(Path(output), "").discard()
 
 
 # ------------------------------------------------------------------ running
-def run_sweep(case: Case, Ms, thetas, Ws, output, cells: int | None = None,
-              workers: int = 1, scheduler: str | None = None, progress=None,
+def run_sweep(case: Case, Ms: Collection[float], thetas: Collection[float], Ws: Collection[float],
+              output: StrPath, cells: int | None = None, workers: int = 1,
+              scheduler: str | None = None, progress: Callable[[int, int], object] | None = None,
               overwrite: bool = False) -> list[dict]:
     """Solve every (M, theta, W) of the grid; returns one record per case (sorted by M,
     theta, W).  Finished lines are kept in ``OUTPUT.parts/``: a restart skips them (parts
@@ -231,7 +250,8 @@ def run_sweep(case: Case, Ms, thetas, Ws, output, cells: int | None = None,
 
     if scheduler:
         try:
-            from distributed import Client, as_completed
+            from distributed import Client
+            from distributed import as_completed as dask_completed
         except ImportError:
             raise SweepError("--scheduler needs the cluster extra: pip install -e"
                              " \".[cluster]\"") from None
@@ -240,10 +260,10 @@ def run_sweep(case: Case, Ms, thetas, Ws, output, cells: int | None = None,
         except (OSError, TimeoutError) as exc:
             raise SweepError(f"cannot reach the scheduler {scheduler}: {exc}") from None
         with client:
-            futures = {client.submit(solve_line, case_toml, line, cells, pure=False): line
-                       for line in todo}
-            for future in as_completed(futures):
-                finished(futures[future], future.result())
+            jobs = {client.submit(solve_line, case_toml, line, cells, pure=False): line
+                    for line in todo}
+            for job in dask_completed(jobs):
+                finished(jobs[job], job.result())
     elif workers > 1 and len(todo) > 1:
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
@@ -260,7 +280,7 @@ def run_sweep(case: Case, Ms, thetas, Ws, output, cells: int | None = None,
 
 
 # ------------------------------------------------------------------ outputs
-def to_dataset(records: list[dict], case: Case, cells: int):
+def to_dataset(records: list[dict], case: Case, cells: int) -> xr.Dataset:
     """The records as an ``xarray.Dataset`` with dimensions (M, theta_deg, W)."""
     try:
         import xarray as xr
@@ -299,7 +319,7 @@ def attributes(case: Case, cells: int) -> dict:
             "cells": int(cells), "version": __version__}
 
 
-def read_sweep_table(path) -> tuple[list[dict], dict]:
+def read_sweep_table(path: StrPath) -> tuple[list[dict], dict]:
     """The records of a sweep table written by ``ekt sweep -o sweep.csv`` (columns
     ``COLUMNS``) and its metadata (the sidecar ``sweep.csv.json``: title, case,
     case_toml, cells, version; empty for a table written before sidecars); SweepError
@@ -336,12 +356,12 @@ def read_sweep_table(path) -> tuple[list[dict], dict]:
     return records, meta
 
 
-def read_sweep_csv(path) -> list[dict]:
+def read_sweep_csv(path: StrPath) -> list[dict]:
     """The records of a sweep table (:func:`read_sweep_table` without the metadata)."""
     return read_sweep_table(path)[0]
 
 
-def write_sweep(path, records, case: Case, cells: int) -> None:
+def write_sweep(path: StrPath, records: list[dict], case: Case, cells: int) -> None:
     path = Path(path)
     check_output_folder(path)
     if path.suffix.lower() == ".csv":
@@ -357,9 +377,10 @@ def write_sweep(path, records, case: Case, cells: int) -> None:
         raise ResultFileError(f"sweep output {path} must end in .nc or .csv")
 
 
-def sweep(case: Case, M, theta, W, cells: int | None = None, workers: int = 1,
-          scheduler: str | None = None, output=None, progress=None, keep_parts: bool = False,
-          overwrite: bool = False):
+def sweep(case: Case, M: Collection[float], theta: Collection[float], W: Collection[float],
+          cells: int | None = None, workers: int = 1, scheduler: str | None = None,
+          output: StrPath | None = None, progress: Callable[[int, int], object] | None = None,
+          keep_parts: bool = False, overwrite: bool = False) -> xr.Dataset:
     """Solve the grid M x theta x W of ``case`` and return an ``xarray.Dataset``.
 
     Parameters

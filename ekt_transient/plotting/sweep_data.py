@@ -4,13 +4,21 @@ title, the end of the flowing branch theta_stop and the minimum hold-up for a be
 from __future__ import annotations
 
 import math
+import os
 import re
 from dataclasses import dataclass
-from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .common import PlotError, case_name
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping, Sequence
+
+    from xarray import Dataset
+
+    from .._typing import StrPath
 
 SWEEP_DIMS = ("M", "theta_deg", "W")
 SWEEP_REQUIRED = ("regime", "h", "delta", "flux")
@@ -59,10 +67,10 @@ def _sweep_flags(values) -> np.ndarray:
     return np.isfinite(v) & (v > 0.5)
 
 
-def sweep_data(ds) -> SweepData:
+def sweep_data(ds: Dataset | StrPath) -> SweepData:
     """The arrays of a sweep ``ds`` (an ``xarray.Dataset`` or the path of its netCDF file);
     :class:`PlotError` when it is not a sweep."""
-    if isinstance(ds, (str, Path)):
+    if isinstance(ds, (str, os.PathLike)):
         import xarray as xr
 
         try:
@@ -88,7 +96,8 @@ def sweep_data(ds) -> SweepData:
     return _sweep_arrays(coords, get, dict(ds.attrs))
 
 
-def sweep_data_from_records(records, attrs=None) -> SweepData:
+def sweep_data_from_records(records: Sequence[Mapping[str, Any]],
+                            attrs: Mapping[str, Any] | None = None) -> SweepData:
     """The arrays of a sweep given as its records (one dict per case, as the rows of the
     CSV table ``ekt sweep -o sweep.csv`` writes: ``sweep.read_sweep_csv``)."""
     if not records:
@@ -130,7 +139,7 @@ def _sweep_arrays(coords, get, attrs) -> SweepData:
 def _material_text(case_toml) -> str:
     """``paper material`` or the fields that differ from it, e.g. ``material: μ = 0.3``."""
     import tomllib
-    from dataclasses import fields as _fields
+    from dataclasses import asdict
 
     from ..case import Material
 
@@ -139,10 +148,10 @@ def _material_text(case_toml) -> str:
     except tomllib.TOMLDecodeError:
         return ""
     changed = []
-    for f in _fields(Material):
-        value = material.get(f.name, f.default)
-        if isinstance(value, (int, float)) and not math.isclose(float(value), f.default, rel_tol=1e-12):
-            changed.append(f"{MATERIAL_SYMBOLS.get(f.name, f.name)} = {float(value):g}")
+    for name, default in asdict(Material()).items():
+        value = material.get(name, default)
+        if isinstance(value, (int, float)) and not math.isclose(float(value), default, rel_tol=1e-12):
+            changed.append(f"{MATERIAL_SYMBOLS.get(name, name)} = {float(value):g}")
     return "material: " + ", ".join(changed) if changed else "paper material"
 
 
