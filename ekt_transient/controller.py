@@ -71,12 +71,15 @@ class RestCriterion:
         recent: list[float] = []
 
         def until(state: BDF2State) -> bool:
-            kinetic, in_bed = problem.rest_measures(state.y)
+            if not problem.in_bed(state.y):          # the common case, and cheap
+                recent.clear()
+                return False
+            kinetic, _ = problem.rest_measures(state.y)
             recent.append(kinetic)
             del recent[:-(self.falling_steps + 1)]
             falling = (len(recent) > self.falling_steps
                        and all(b < a for a, b in zip(recent[:-1], recent[1:])))
-            return in_bed and kinetic < self.kinetic and falling
+            return kinetic < self.kinetic and falling
 
         return until
 
@@ -169,10 +172,11 @@ class Run:
 
             def until(state):
                 # a run ends at rest only where its slope does not rise again later
-                rising = schedule is not None and any(
+                if not watch(state):
+                    return False
+                return schedule is None or not any(
                     th > self.case.control.inclination_at(state.t) + 1e-12
                     for tk, th in schedule if tk > state.t)
-                return watch(state) and not rising
         stop = self.observe(stepper.state)
         try:
             while stepper.t < end * (1 - 1e-14):

@@ -44,6 +44,7 @@ class PhysicalTimeProblem(ColumnProblem):
         self.mass = np.ones(PHYSICAL.size(self.N))
         PHYSICAL.view(self.mass, "ln_T_h")[:] = 0.0
         self._ln_T_h = PHYSICAL.n * self.N + PHYSICAL.extras.index("ln_T_h")
+        self._ln_nu_c = math.log(self.prm[kernels.NUC])
         self.set_time(0.0)
 
     @classmethod
@@ -156,6 +157,11 @@ class PhysicalTimeProblem(ColumnProblem):
         nu, T, u, _ = self.cell_states(y)
         p = np.array([kernels.cell_pressure(a, b, self.prm) for a, b in zip(nu, T)])
         return self.steady_residual_norm(p, T, u, self.top_temperature_of(y))
+
+    def in_bed(self, y) -> bool:
+        """Every cell at or above nu_c (read off ln nu, no exponentials: the rest criterion
+        asks it after every step)."""
+        return bool(np.min(PHYSICAL.view(y, "ln_nu")) >= self._ln_nu_c)
 
     def rest_measures(self, y) -> tuple[float, bool]:
         """(kinetic energy per unit hold-up, every cell in the bed) of a state: what the

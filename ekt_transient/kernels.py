@@ -148,11 +148,14 @@ def bumpy_base(u0, eta0, h0, N_b, w0, prm):
 @subroutine
 def top_state(T_h, prm):
     """Top of the collisional layer: nu_h from (3.12) and p_h from (2.1) (the paper's
-    top), or p_h the fixed load and nu_h from (2.1) at (p_h, T_h) (``top = "fixed_load"``)."""
+    top), or p_h the fixed load (``top = "fixed_load"``; nu_h NaN here, see below)."""
     if prm[TOPC] == 0.0:
         nu_h = cl.top_volume_fraction(T_h)
         return nu_h, cell_pressure(nu_h, T_h, prm)
-    return nu_of_pressure(prm[PTOP], T_h, prm), prm[PTOP]
+    # the fixed load: nu_h enters no residual, so the kernels leave it out (inverting the
+    # equation of state in every entry point cost a third more compile time);
+    # ColumnProblem.top_point computes it where it is reported
+    return math.nan, prm[PTOP]
 
 
 @subroutine

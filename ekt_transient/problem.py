@@ -90,12 +90,19 @@ class ColumnProblem:
         else:
             self.prm[kernels.WALL] = value
 
+    def top_point(self, T_h: float) -> tuple[float, float]:
+        """(nu_h, p_h) of the top condition at T_h: (3.12) with (2.1), or the fixed load
+        with nu_h from the equation of state at (p_h, T_h)."""
+        nu_h, p_h = kernels.top_state(T_h, self.prm)
+        if not math.isfinite(nu_h):
+            nu_h = float(kernels.nu_of_pressure(p_h, T_h, self.prm))
+        return float(nu_h), float(p_h)
+
     def collisional_top(self, ln_T_h: float) -> bool:
-        """nu_h < nu_c at the top temperature exp(ln_T_h), by the top condition ((3.12),
-        or the pressure law at the fixed load): a top at nu_c is where the flowing branch
-        ends (both problems' admissibility)."""
-        nu_h, _ = kernels.top_state(math.exp(ln_T_h), self.prm)
-        return bool(nu_h < self.prm[kernels.NUC])
+        """nu_h < nu_c at the top temperature exp(ln_T_h), by the top condition
+        (:meth:`top_point`): a top at nu_c is where the flowing branch ends (both problems'
+        admissibility)."""
+        return bool(self.top_point(math.exp(ln_T_h))[0] < self.prm[kernels.NUC])
 
     def top_temperature(self, nu, T) -> float:
         """T_h of the top condition for given cell states (``kernels.top_extrapolation``):
@@ -126,6 +133,8 @@ class ColumnProblem:
         h = float(z_faces[-1])
         T_h, nu_h, p_h, u_h = (top[k] for k in (kernels.TOP_TH, kernels.TOP_NUH,
                                                  kernels.TOP_PH, kernels.TOP_UH))
+        if not math.isfinite(nu_h):
+            nu_h = self.top_point(T_h)[0]        # the fixed load's (kernels.top_state)
         nu_base, T_base, p_base = base
         s_face, Q_face = face[:, kernels.SFACE], face[:, kernels.QFACE]
 

@@ -424,7 +424,7 @@ class SteadySolve:
                 step *= 0.5
                 if step < THETA_STEP_MIN:
                     problem.set_parameter("theta", theta_ok)
-                    nu_h = problem.diagnostics(x).top_nu_h
+                    nu_h = problem.top_point(problem.diagnostics(x).top_T_h)[0]
                     problem.set_parameter("theta", target_deg)
                     if nu_h < DENSE_END:
                         # the flowing branch ends where the top densifies towards nu_c; with a

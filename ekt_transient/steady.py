@@ -49,6 +49,8 @@ class Diagnostics(NamedTuple):
 
     @property
     def top_nu_h(self) -> float:
+        """nu_h as the kernels report it (NaN for the fixed-load top:
+        ``ColumnProblem.top_point`` gives it)."""
         return float(self.top[kernels.TOP_NUH])
 
     @property

@@ -216,7 +216,7 @@ def check_steady(kind, label, prob, x):
     # the residual, its scale and the diagnostics are those of kernels.evaluate, bit for bit
     R0, scale0, cell0, face0, top0 = prob.diagnostics(x)
     for a, b in ((R, R0), (scale, scale0), (cell, cell0), (face, face0), (top, top0)):
-        assert np.array_equal(a, b)
+        assert np.array_equal(a, b, equal_nan=True)   # (the fixed load reports no nu_h)
 
     def residual(xx):
         out = np.empty(xx.size)
