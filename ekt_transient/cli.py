@@ -7,124 +7,30 @@ converge exits with status 1 and says where and why.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 
 from .case import CaseError, case_from_overrides, dump_toml, load_case
+from .cli_args import (
+    CASE_FLAGS,
+    EXIT_FAILED,
+    EXIT_OK,
+    EXIT_USAGE,
+    Parser,
+    UsageError,
+    add_case_arguments,
+    case_from_args,
+    checked_output,
+    compile_notice,
+    headless,
+    output_path,
+    parse_angle,
+    parse_number,
+    parse_positive,
+    report_failure,
+    warn_small_angle,
+)
 from .io import ResultFileError
-
-EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
-
-
-class UsageError(Exception):
-    pass
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, exit 2, no usage dump
-        raise UsageError(f"{message} (see '{self.prog} --help')")
-
-
-# Command-line flags that override fields of the case file: (field, kind, help, metavar).
-CASE_FLAGS = {
-    "M": ("case.mass_holdup", float, "mass hold-up M, units rho_p d, >= 1", "M"),
-    "theta": ("case.inclination_deg", float, "inclination theta in degrees", "DEG"),
-    "W": ("case.wall_spacing", float, "sidewall spacing W in diameters, >= 2", "W"),
-    "cells": ("numerics.cells", int, "number of mass cells", "N"),
-}
-
-
-def warn_small_angle(theta_deg, name="theta") -> None:
-    """An inclination below one degree is most likely radians given by mistake."""
-    if 0.0 < theta_deg < 1.0:
-        print(f"warning: {name} = {theta_deg:g} is in degrees ({theta_deg:g} deg, not"
-              f" {math.degrees(theta_deg):.4g} deg as radians would be)", file=sys.stderr)
-
-
-def _number(text: str, kind, field: str):
-    try:
-        value = float(text)
-    except ValueError:
-        raise CaseError(f"{field} = {text!r} must be a number") from None
-    if kind is int:
-        if not value.is_integer():
-            raise CaseError(f"{field} = {text} must be an integer")
-        return int(value)
-    return value
-
-
-def add_case_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("case", nargs="?", help="case file (TOML); optional if --M --theta --W")
-    for flag, (field, _kind, text, metavar) in CASE_FLAGS.items():
-        parser.add_argument(f"--{flag}", metavar=metavar, help=f"override {field} ({text})")
-    parser.add_argument("--model", action="append", metavar="KEY=VALUE",
-                        help="set a [model] option or parameter, e.g. --model top=fixed_load"
-                             " (repeatable; docs/model_options.md)")
-
-
-def model_overrides(items) -> dict:
-    """``--model KEY=VALUE`` flags as case overrides ``model.KEY``: numbers as numbers,
-    names as strings; the case's validation checks them."""
-    out = {}
-    for item in items or ():
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise CaseError(f"--model {item!r} must be KEY=VALUE, e.g. --model top=fixed_load")
-        try:
-            out[f"model.{key.strip()}"] = float(value)
-        except ValueError:
-            out[f"model.{key.strip()}"] = value.strip()
-    return out
-
-
-def slope_schedule(args) -> list | None:
-    """``--ramp FROM:TO:RATE`` or ``--schedule t0:theta0,t1:theta1,...`` as a slope
-    schedule [[t, theta], ...] (None without either); the case validates the angles."""
-    if getattr(args, "ramp", None):
-        parts = args.ramp.split(":")
-        if len(parts) != 3:
-            raise UsageError(f"--ramp {args.ramp!r} must be FROM:TO:RATE (degrees, degrees,"
-                             " degrees per time unit), e.g. --ramp 30:18:0.01")
-        a, b = (_number(x, float, "--ramp angle") for x in parts[:2])
-        rate = _number(parts[2], float, "--ramp rate")
-        if not rate > 0.0 or not math.isfinite(rate):
-            raise UsageError(f"--ramp rate = {parts[2]} is outside (0, inf) (degrees per time unit)")
-        if a == b:
-            raise UsageError(f"--ramp {args.ramp}: FROM and TO are the same angle; use --theta")
-        return [[0.0, a], [abs(b - a) / rate, b]]
-    if getattr(args, "schedule", None):
-        points = []
-        for item in args.schedule.split(","):
-            t, sep, th = item.partition(":")
-            if not sep:
-                raise UsageError(f"--schedule item {item!r} must be t:theta, e.g. --schedule"
-                                 " 0:30,100:30,1300:18")
-            points.append([_number(t, float, "--schedule time"),
-                           _number(th, float, "--schedule angle")])
-        return points
-    return None
-
-
-def case_from_args(args):
-    if not args.case and all(getattr(args, f, None) is None
-                             for f in ("M", "theta", "W", "ramp", "schedule")):
-        raise UsageError(f"ekt {args.command} needs a case file (CASE.toml) or --M, --theta"
-                         " and --W")
-    overrides = {}
-    for flag, (field, kind, _text, _metavar) in CASE_FLAGS.items():
-        value = getattr(args, flag)
-        if value is not None:
-            overrides[field] = _number(value, kind, field)
-    overrides.update(model_overrides(getattr(args, "model", None)))
-    schedule = slope_schedule(args)
-    if schedule is not None:
-        if args.theta is not None:
-            raise UsageError("--theta and --ramp/--schedule both set the slope; give one")
-        overrides["case.inclination_deg"] = schedule
-    case = load_case(args.case, overrides) if args.case else case_from_overrides(overrides)
-    warn_small_angle(case.theta_deg)
-    return case
 
 
 def cmd_check(args) -> int:
@@ -141,22 +47,6 @@ def cmd_check(args) -> int:
     case = case_from_args(args)
     sys.stdout.write(dump_toml(case))
     return EXIT_OK
-
-
-def compile_notice(*jobs, quiet=False) -> None:
-    """One line on stderr before a run that compiles the kernels (a cold Numba cache)."""
-    from .warmup import notice_if_cold
-
-    notice_if_cold(*jobs, quiet=quiet)
-
-
-def headless() -> None:
-    """Select matplotlib's Agg backend before a command draws: its figures go to files, and
-    a display (or its absence) must not matter.  Only the commands that draw call this, so
-    that ``import ekt_transient`` and the other commands never import matplotlib."""
-    import matplotlib
-
-    matplotlib.use("Agg")
 
 
 def cmd_plot(args) -> int:
@@ -186,45 +76,6 @@ def cmd_plot(args) -> int:
     return EXIT_OK
 
 
-def checked_output(text, allowed, what="output"):
-    """An output path checked before any work: known suffix, existing folder."""
-    from pathlib import Path
-
-    path = Path(text)
-    if path.suffix.lower() not in allowed:
-        raise UsageError(f"{what} {path} must end in {' or '.join(allowed)}")
-    if str(path.parent) and not path.parent.is_dir():
-        raise UsageError(f"output folder {path.parent} does not exist")
-    return path
-
-
-def output_path(args, allowed=(".npz", ".csv", ".nc")):
-    """The -o path, checked before any work."""
-    return checked_output(args.output, allowed)
-
-
-def report_failure(exc) -> int:
-    rep = getattr(exc, "report", {}) or {}
-    per = rep.get("per_equation")
-    detail = ""
-    if per:
-        detail = "; residual per equation: " + ", ".join(f"{k} {v:.2e}" for k, v in per.items())
-    print(f"error: solver did not converge: {exc}{detail}", file=sys.stderr)
-    return EXIT_FAILED
-
-
-def _positive(text, name, kind=float):
-    try:
-        value = kind(float(text)) if kind is int else float(text)
-    except ValueError:
-        raise UsageError(f"{name} = {text!r} must be a number") from None
-    if kind is int and float(text) != int(float(text)):
-        raise UsageError(f"{name} = {text} must be an integer")
-    if not (value > 0 and value < float("inf")):
-        raise UsageError(f"{name} = {text} is outside (0, inf)")
-    return value
-
-
 def cmd_run(args) -> int:
     from .controller import RunFailed, StartError, check_start, run_history
     from .io import read_result, write_result
@@ -235,7 +86,8 @@ def cmd_run(args) -> int:
     final = checked_output(args.final, (".npz", ".csv", ".nc"), "--final") if args.final else None
     if args.netcdf:
         checked_output(args.netcdf, (".nc",), "--netcdf")
-    every_ckpt = _positive(args.checkpoint_every, "--checkpoint-every") if args.checkpoint_every else None
+    every_ckpt = (parse_positive(args.checkpoint_every, "--checkpoint-every")
+                  if args.checkpoint_every else None)
     checkpoint = args.checkpoint or (str(path.with_suffix("")) + ".ckpt.npz" if every_ckpt else None)
     if checkpoint:
         checked_output(checkpoint, (".npz",), "--checkpoint")
@@ -250,7 +102,7 @@ def cmd_run(args) -> int:
             raise UsageError(f"--restart takes the case, the protocol and the snapshot cadence"
                              f" from the checkpoint, not {given[0]}; give -o, and --t-end to"
                              " extend the run to a later end")
-        t_end = _positive(args.t_end, "--t-end") if args.t_end else None
+        t_end = parse_positive(args.t_end, "--t-end") if args.t_end else None
         # (the checkpoint's interval goes on; --checkpoint-every only names the file)
         job = dict(restart=args.restart, t_end=t_end, checkpoint=checkpoint)
     else:
@@ -262,12 +114,12 @@ def cmd_run(args) -> int:
                              " (--ramp, --schedule or the case file): give one or the other")
         if args.t_end is None and schedule is None:
             raise UsageError("the following arguments are required: --t-end")
-        t_end = _positive(args.t_end, "--t-end") if args.t_end else float(schedule[-1][0])
-        snapshots = _positive(args.snapshots, "--snapshots", int) if args.snapshots else None
+        t_end = parse_positive(args.t_end, "--t-end") if args.t_end else float(schedule[-1][0])
+        snapshots = parse_positive(args.snapshots, "--snapshots", int) if args.snapshots else None
         if snapshots is not None and snapshots < 2:
             raise UsageError(f"--snapshots = {snapshots} is outside [2, inf)")
-        every = _positive(args.every, "--every") if args.every else None
-        steep = _angle(args.steep_deg, "--steep-deg") if args.protocol == "dem" else None
+        every = parse_positive(args.every, "--every") if args.every else None
+        steep = parse_angle(args.steep_deg, "--steep-deg") if args.protocol == "dem" else None
         start = read_result(args.start) if args.start else None
         if start is not None:
             try:
@@ -312,23 +164,13 @@ def cmd_run(args) -> int:
     return EXIT_OK
 
 
-def _angle(text, name):
-    try:
-        value = float(text)
-    except ValueError:
-        raise UsageError(f"{name} = {text!r} must be a number in (0, 90)") from None
-    if not 0.0 < value < 90.0:
-        raise UsageError(f"{name} = {text} is outside (0, 90)")
-    return value
-
-
 def cmd_animate(args) -> int:
     from .history import read_history
     from .io import check_output_folder
 
     out = output_path(args, allowed=(".gif", ".mp4"))
     check_output_folder(out)
-    fps = int(_positive(args.fps, "--fps", int))
+    fps = int(parse_positive(args.fps, "--fps", int))
     history = read_history(args.history)
     headless()
     from .plotting import save_animation
@@ -361,8 +203,8 @@ def cmd_bvp(args) -> int:
 
     case = case_from_args(args)
     path = output_path(args)
-    eps_i = _positive(args.eps_i, "--eps-i") if args.eps_i else None
-    factor = _positive(args.eps_factor, "--eps-factor")
+    eps_i = parse_positive(args.eps_i, "--eps-i") if args.eps_i else None
+    factor = parse_positive(args.eps_factor, "--eps-factor")
     if eps_i is None and factor <= 1.0:
         raise UsageError(f"--eps-factor = {args.eps_factor} is outside (1, inf)")
     guess = read_result(args.guess) if args.guess else None
@@ -406,8 +248,8 @@ def cmd_branch(args) -> int:
         raise UsageError(f"ekt branch needs both --{a.replace('_', '-')} and"
                          f" --{b.replace('_', '-')}")
     lo_name = f"--{a.replace('_', '-')}"
-    start = _number(getattr(args, a), float, lo_name)
-    end = _number(getattr(args, b), float, f"--{b.replace('_', '-')}")
+    start = parse_number(getattr(args, a), float, lo_name)
+    end = parse_number(getattr(args, b), float, f"--{b.replace('_', '-')}")
     # the start value stands in for the swept parameter of the case
     flag = {"theta": "theta", "M": "M", "W": "W"}[parameter]
     if getattr(args, flag) is None:
@@ -485,10 +327,10 @@ def cmd_sweep(args) -> int:
                         ("W", "case.wall_spacing")):
         for value in (lists[name][0], lists[name][-1]):   # validate the grid's ends
             case.with_overrides(**{field: value})
-    cells = _positive(args.cells, "--cells", int) if args.cells else case.numerics.cells
+    cells = parse_positive(args.cells, "--cells", int) if args.cells else case.numerics.cells
     if cells < 10:
         raise UsageError(f"--cells = {cells} is outside [10, inf)")
-    workers = _positive(args.workers, "--workers", int)
+    workers = parse_positive(args.workers, "--workers", int)
     path = checked_output(args.output, (".nc", ".csv"))
     if path.suffix.lower() == ".nc":
         try:
@@ -640,11 +482,11 @@ def cmd_fit(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     from ._version import __version__
 
-    parser = _Parser(prog="ekt", description="Extended kinetic theory of granular flow over"
+    parser = Parser(prog="ekt", description="Extended kinetic theory of granular flow over"
                      " and within an erodible bed: a column solver in pseudo-time and in"
                      " physical time (docs/model.md).")
     parser.add_argument("--version", action="version", version=f"ekt_transient {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     check = sub.add_parser("check", help="validate a case and print it fully resolved;"
                            " --compile: compile the kernels ahead")
     add_case_arguments(check)
