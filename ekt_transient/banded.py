@@ -5,7 +5,7 @@ these sizes LAPACK through scipy spends much of its time outside the arithmetic:
 n = 800, ``solve_banded`` (factor and solve) takes ~0.22 ms against ~0.15 ms here
 (``benchmarks/bench_steady.py``), and a factorisation by ``dgbtrf`` ~0.16-0.27 ms against
 ~0.19 ms; and :func:`band_solve` can be called from compiled code (the BDF corrector's
-update, ``stepper.chord_update``).  The algorithm is LAPACK's ``dgbtf2`` / ``dgbtrs``:
+update, ``timestepper.chord_update``).  The algorithm is LAPACK's ``dgbtf2`` / ``dgbtrs``:
 row i, column j of A at ``l + u + i - j`` of column j, with l extra diagonals above for
 the fill-in of the row interchanges, but each column contiguous in memory.
 """

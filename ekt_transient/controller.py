@@ -2,11 +2,11 @@
 
 case -> PhysicalTimeProblem -> BDF2 (stepper) -> History (snapshots) -> files.
 
-:class:`Run` advances a :class:`~ekt_transient.stepper.BDF2` stepper from one stopping
+:class:`Run` advances a :class:`~ekt_transient.timestepper.BDF2` stepper from one stopping
 point (a snapshot or checkpoint time, the end) to the next, as PyClaw's controller calls
 ``solver.evolve_to_time``, and records what is due at each.  A checkpoint holds the case
 (as TOML text), the run's settings, the integrator's state
-(:class:`~ekt_transient.stepper.BDF2State`, its counters included) and the history so
+(:class:`~ekt_transient.timestepper.BDF2State`, its counters included) and the history so
 far; ``restart`` continues it and reproduces the uninterrupted run (the same steps:
 checkpoint times are stopping points of the integrator in both).  A run that checkpoints
 also writes one at its end, and ``restart(..., t_end=later)`` extends it: the snapshots go
@@ -32,7 +32,8 @@ from .dynamics import REST_KINETIC, PhysicalTimeProblem
 from .history import DIAGNOSTICS, SNAPSHOT_FIELDS, History, output_times
 from .io import Profile, ResultFileError, atomic_write_bytes, load_npz, npz_bytes
 from .routes import rest_result
-from .stepper import BDF2, BDF2State, ConvergenceError, TimeOptions
+from .stepper import ConvergenceError
+from .timestepper import BDF2, BDF2State, TimeOptions
 
 # fault injection for the restart test: SIGKILL this process right after writing this many
 # checkpoints (a known point of the run, whatever the machine's speed)
@@ -67,7 +68,8 @@ class RestCriterion:
     falling_steps: int = 5
 
     def watcher(self, problem: PhysicalTimeProblem) -> Callable[[BDF2State], bool]:
-        """A callable ``until(state)`` for :meth:`~ekt_transient.stepper.BDF2.advance_to`: True at rest."""
+        """A callable ``until(state)`` for
+        :meth:`~ekt_transient.timestepper.BDF2.advance_to`: True at rest."""
         recent: list[float] = []
 
         def until(state: BDF2State) -> bool:

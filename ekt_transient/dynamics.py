@@ -17,7 +17,7 @@ from .case import Case
 from .column import PHYSICAL, Column
 from .io import Profile
 from .problem import ColumnProblem
-from .stepper import BDF2, TimeOptions
+from .timestepper import BDF2, TimeOptions
 
 #: kinetic energy per unit hold-up below which a column with every cell in the bed is at
 #: rest (controller.RestCriterion; the regime of each snapshot of a history)
@@ -202,9 +202,9 @@ def run_physical(case: Case, t_end: float, cells: int | None = None, start=None,
         Number of mass cells (default: the case's).
     start : Profile, optional
         A steady profile to start from; default the loose packing released at rest.
-    options : stepper.TimeOptions, optional
+    options : timestepper.TimeOptions, optional
     progress : callable, optional
-        Passed to :meth:`~ekt_transient.stepper.BDF2.advance_to`.
+        Passed to :meth:`~ekt_transient.timestepper.BDF2.advance_to`.
 
     Returns
     -------

@@ -89,7 +89,7 @@ class Progress:
             self._line(text, force=done in (0, total) and not self.last_text)
 
     def physical(self, step, t, dt, t_end, rate):
-        """One accepted step of ``stepper.bdf2``."""
+        """One accepted step of ``timestepper.bdf2``."""
         if self.quiet:
             return
         text = f"t = {t:.4g} of {t_end:.4g}, step {step}, dt {dt:.2g}, rate {rate:.2e}"

@@ -35,7 +35,8 @@ from .column import Column, pack, unpack
 from .io import Profile
 from .problem import ColumnProblem
 from .steady import SteadyProblem, coarse_levels, prolong, prolong_profile
-from .stepper import ConvergenceError, PseudoTimeOptions, PseudoTimeStats, StallError, TimeStats, pseudo_time
+from .stepper import ConvergenceError, PseudoTimeOptions, PseudoTimeStats, StallError, pseudo_time
+from .timestepper import TimeStats
 
 __all__ = ["SteadySolve", "relax", "relax_from", "trial_options", "deposition_branch", "jammed",
            "rest_result", "default_options", "RoutesExhausted", "BranchEnd"]

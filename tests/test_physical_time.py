@@ -9,7 +9,8 @@ import pytest
 from ekt_transient import paper_case
 from ekt_transient.dynamics import run_physical
 from ekt_transient.steady import solve_steady
-from ekt_transient.stepper import BDF2, BDF2State, ConvergenceError, TimeOptions, bdf2
+from ekt_transient.stepper import ConvergenceError
+from ekt_transient.timestepper import BDF2, BDF2State, TimeOptions, bdf2
 
 
 class StiffLinear:
