@@ -1,7 +1,7 @@
 """Implicit pseudo-time relaxation (Psi-tc) with banded Newton solves, generic over a
 problem: :class:`~ekt_transient.stepper.PseudoTimeProblem` is the contract
-(``typing.Protocol``) it relies on; :class:`ConvergenceError` is what both steppers raise
-(physical time: :mod:`ekt_transient.timestepper`).
+(``typing.Protocol``) it relies on; :class:`~ekt_transient.stepper.ConvergenceError` is
+what both steppers raise (physical time: :mod:`ekt_transient.timestepper`).
 
 The pseudo-time system  d * dx/dtau = R(x)  has the steady state R = 0 whatever positive
 masses d are chosen, so the masses are the per-equation pseudo-time scaling.  Each step is

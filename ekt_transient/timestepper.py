@@ -1,7 +1,8 @@
 """Variable-step BDF2 in physical time with banded chord-Newton solves, as a stepper that
-owns its state (:class:`BDF2`, :class:`BDF2State`; scipy's ``integrate/_ivp/bdf.py`` is the
-model), generic over a problem: :class:`TimeProblem` is the contract (``typing.Protocol``)
-it relies on.
+owns its state (:class:`~ekt_transient.timestepper.BDF2`,
+:class:`~ekt_transient.timestepper.BDF2State`; scipy's ``integrate/_ivp/bdf.py`` is the
+model), generic over a problem: :class:`~ekt_transient.timestepper.TimeProblem` is the
+contract (``typing.Protocol``) it relies on.
 """
 from __future__ import annotations
 
