@@ -93,11 +93,11 @@ def test_tilt(tmp_path):
 
 @pytest.mark.slow
 def test_paper_figures(tmp_path):
-    """The transient's steady states and the BVP seeded by them agree (delta to within
+    """The pseudo-time steady states and the BVP seeded by them agree (delta to within
     about a cell, h to 1 %); the gentler slope (25 deg) has the deeper bed."""
     out = run_example("paper_figures", tmp_path)
     rows = dict((m.group(1), tuple(map(float, m.groups()[1:]))) for m in re.finditer(
-        rf"(\w+): transient delta ({FLOAT}) h ({FLOAT}) \| BVP delta ({FLOAT}) h ({FLOAT})", out))
+        rf"(\w+): pseudo-time delta ({FLOAT}) h ({FLOAT}) \| BVP delta ({FLOAT}) h ({FLOAT})", out))
     assert set(rows) == {"paper_M25_theta30_W30", "paper_M25_theta25_W30", "paper_M37_theta35_W20"}
     for name, (d_tr, h_tr, d_bvp, h_bvp) in rows.items():
         assert abs(d_tr - d_bvp) < 0.5, name
@@ -140,7 +140,7 @@ def test_wall_friction_laws(tmp_path):
 @pytest.mark.slow
 def test_eps_sensitivity(tmp_path):
     """The BVP with p continuous at the interface: the base carries the column's weight,
-    no pressure jump, the flux of the transient at N = 800 to 0.2 %, and the interface
+    no pressure jump, the flux of the pseudo-time steady state at N = 800 to 0.2 %, and the interface
     higher the later the collisional region is stopped; the paper's literal nu-continuity
     leaves a pressure jump."""
     out = run_example("eps_sensitivity", tmp_path)
@@ -150,7 +150,7 @@ def test_eps_sensitivity(tmp_path):
                      rf"\s+p\(0\)/\(p_h\+M cos\) - 1 ({FLOAT})\s+jump ({FLOAT})", line)
         if m:
             rows[m.group(1)] = tuple(map(float, m.groups()[1:]))
-    (fine,) = [v for k, v in rows.items() if k.startswith("transient")]
+    (fine,) = [v for k, v in rows.items() if k.startswith("pseudo-time")]
     p_cont = sorted(v for k, v in rows.items() if k.startswith("p-continuous"))
     nu_cont = [v for k, v in rows.items() if k.startswith("nu-continuous")]
     assert len(p_cont) >= 4 and nu_cont
