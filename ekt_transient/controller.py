@@ -76,7 +76,7 @@ class RestCriterion:
             if not problem.in_bed(state.y):          # the common case, and cheap
                 recent.clear()
                 return False
-            kinetic, _ = problem.rest_measures(state.y)
+            kinetic = problem.kinetic_energy(state.y) / problem.M
             recent.append(kinetic)
             del recent[:-(self.falling_steps + 1)]
             falling = (len(recent) > self.falling_steps
@@ -204,8 +204,7 @@ class Run:
         y, t = stepper.y, stepper.t
         message = str(exc)
         problem = self.problem
-        T_h = problem.top_temperature_of(y)
-        nu_h, p_h = kernels.top_state(T_h, problem.prm)
+        nu_h, p_h = problem.top_point(problem.top_temperature_of(y))
         weight = problem.M * problem.prm[kernels.COS]
         if self.case.model.top == "paper" and nu_h > problem.prm[kernels.NUC] - 0.01:
             message += (f"; at t = {t:.6g} the top condition (3.12)-(3.14) is at the end of"

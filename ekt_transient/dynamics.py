@@ -163,13 +163,12 @@ class PhysicalTimeProblem(ColumnProblem):
         asks it after every step)."""
         return bool(np.min(PHYSICAL.view(y, "ln_nu")) >= self._ln_nu_c)
 
-    def rest_measures(self, y) -> tuple[float, bool]:
-        """(kinetic energy per unit hold-up, every cell in the bed) of a state: what the
-        rest criterion of physical time reads (``controller.RestCriterion``)."""
-        nu, _, u, v = self.cell_states(y)
+    def kinetic_energy(self, y) -> float:
+        """int nu (u^2 + v^2) / 2 dz = sum dm (u^2 + v^2) / 2, v at the cell centres: the
+        history's ``kinetic`` and what the rest criterion reads (per unit hold-up)."""
+        _, _, u, v = self.cell_states(y)
         v_centre = 0.5 * (v + np.concatenate([[0.0], v[:-1]]))
-        kinetic = float(np.sum(self.dm * 0.5 * (u ** 2 + v_centre ** 2))) / self.M
-        return kinetic, bool(np.all(nu >= self.prm[kernels.NUC]))
+        return float(np.sum(self.dm * 0.5 * (u ** 2 + v_centre ** 2)))
 
     def to_result(self, y, t, stats, label="") -> Profile:
         nu, T, u, _ = self.cell_states(y)

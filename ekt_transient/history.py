@@ -42,11 +42,10 @@ REGIME_CODES = {"no bed": 0.0, "bed": 1.0, "rest": 2.0}
 def snapshot(problem: PhysicalTimeProblem, y: np.ndarray) -> tuple[dict, dict]:
     """Profiles and diagnostics of one state of a PhysicalTimeProblem."""
     N = problem.N
-    nu, T, u, v = problem.cell_states(y)
+    nu, T, u, _ = problem.cell_states(y)
     cell, face, top = problem.state_terms(y)
     dz = cell[:, kernels.DZ]
     z = np.cumsum(dz) - 0.5 * dz
-    v_centre = 0.5 * (v + np.concatenate([[0.0], v[:-1]]))
     s_cell = 0.5 * (face[1:, kernels.SFACE] + face[:-1, kernels.SFACE])
     u_h = top[kernels.TOP_UH]
     prof = dict(z=z, nu=nu, u=u, T=T, p=cell[:, kernels.PCELL], s=s_cell)
@@ -54,7 +53,7 @@ def snapshot(problem: PhysicalTimeProblem, y: np.ndarray) -> tuple[dict, dict]:
     diag = dict(
         delta=delta, h=float(np.sum(dz)), flux=float(np.sum(nu * u * dz)),
         mass=float(np.sum(nu * dz)),
-        kinetic=float(np.sum(problem.dm * 0.5 * (u ** 2 + v_centre ** 2))),
+        kinetic=problem.kinetic_energy(y),
         fluctuation=float(np.sum(1.5 * problem.dm * T)),
         production=float(np.sum(cell[:, kernels.PROD])),
         dissipation=float(np.sum(cell[:, kernels.GAMMA])),
@@ -65,8 +64,8 @@ def snapshot(problem: PhysicalTimeProblem, y: np.ndarray) -> tuple[dict, dict]:
         theta_deg=problem.theta_deg,
         steady_residual=problem.steady_residual(y),
     )
-    kinetic, in_bed = problem.rest_measures(y)
-    regime = "rest" if in_bed and kinetic < REST_KINETIC else (
+    at_rest = problem.in_bed(y) and diag["kinetic"] / problem.M < REST_KINETIC
+    regime = "rest" if at_rest else (
         "bed" if math.isfinite(delta) else "no bed")
     diag["regime"] = REGIME_CODES[regime]
     return prof, diag
