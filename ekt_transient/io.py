@@ -88,6 +88,12 @@ TOP_BOUNDS = dict(
 )
 
 
+def past_top_bounds(record) -> list[str]:
+    """The validity numbers of a record (a headline record, a branch or sweep row) that
+    pass their bounds ``TOP_BOUNDS``; a number the record lacks, or NaN, passes none."""
+    return [k for k, bound in TOP_BOUNDS.items() if float(record.get(k, math.nan)) > bound]
+
+
 @dataclass
 class Profile:
     """A column state as profiles from base (index 0) to top, its scalars, headline
@@ -231,14 +237,10 @@ class Profile:
         (bounds ``TOP_BOUNDS``); [] inside it, and for a column at rest."""
         if self.regime == "rest":
             return []
-        out = []
-        if self.top_load > TOP_BOUNDS["top_load"]:
-            out.append(f"p_h = {self.top_load:.2g} x the weight")
-        if self.top_supply > TOP_BOUNDS["top_supply"]:
-            out.append(f"the top feeds {self.top_supply:.2g} x the shear work")
-        if self.top_jump > TOP_BOUNDS["top_jump"]:
-            out.append(f"T jumps {self.top_jump:.3g} x across the top half cell")
-        return out
+        texts = dict(top_load=f"p_h = {self.top_load:.2g} x the weight",
+                     top_supply=f"the top feeds {self.top_supply:.2g} x the shear work",
+                     top_jump=f"T jumps {self.top_jump:.3g} x across the top half cell")
+        return [texts[k] for k in past_top_bounds({k: getattr(self, k) for k in TOP_BOUNDS})]
 
     @property
     def outside_top_range(self) -> bool:

@@ -6,7 +6,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..io import TOP_BOUNDS
+from ..io import past_top_bounds
 from .common import _plt
 
 if TYPE_CHECKING:
@@ -66,10 +66,7 @@ def branch_figure(result: BranchResult, *, title: str | None = None) -> Figure:
             drawn.add(ls)
             ax.plot(x[i:i + 2], y[i:i + 2], color="C0", ls=ls, lw=1.6)
         ax.plot(x, y, "o", color="C0", ms=2.5)
-        outside = np.array([bool(p.get("top_load", 0.0) > TOP_BOUNDS["top_load"]
-                                 or p.get("top_supply", 0.0) > TOP_BOUNDS["top_supply"]
-                                 or p.get("top_jump", 0.0) > TOP_BOUNDS["top_jump"])
-                            for p in result.points])
+        outside = np.array([bool(past_top_bounds(p)) for p in result.points])
         if outside.any():
             ax.plot(x[outside], y[outside], "x", color="C1", ms=5)
             drawn.add("x")
