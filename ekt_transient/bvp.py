@@ -198,7 +198,7 @@ class TwoRegionBVP:
         base, bed_top = ya[:NV], yb[:NV]
         coll_bottom, top = ya[NV:], yb[NV:]
         T_h = math.exp(top[LNT])
-        if self.case.model.top == "paper":
+        if self.case.model.top == "mean_free_path":
             p_h = self.p_coll(top)
             top_row = 3.0 * T_h - math.sqrt(2.0) / (12.0 * top[NU])            # (3.12)
         else:                                   # the fixed load (docs/model.md 10.3)

@@ -120,7 +120,13 @@ class Numerics:
 #: the wall-friction laws of Appendix A and the base conditions (docs/model.md, "Model options")
 WALL_FRICTION_LAWS = ("louge", "jenkins1992", "constant")
 BASE_CONDITIONS = ("adiabatic", "bumpy")
-TOP_CONDITIONS = ("paper", "fixed_load")
+#: the two readings of the paper's lost equation (3.12) (docs/model.md 10.3): the top carries
+#: the load of a dilute ballistic layer (the default), or the top sits where twice the
+#: ballistic height is the mean free path, 3 T_h = 2^1/2 / (12 nu_h), with p_h from (2.1)
+TOP_CONDITIONS = ("fixed_load", "mean_free_path")
+#: choices of earlier versions, refused with a pointer to what they became (in a file the
+#: package wrote they are read as what they meant: :func:`upgrade_written`)
+RENAMED_CHOICES = {("model", "top"): {"paper": "mean_free_path"}}
 #: the load of a dilute ballistic layer, the limit of (3.12) with p = nu T: 2^1/2 / 36
 DILUTE_TOP_LOAD = math.sqrt(2.0) / 36.0
 
@@ -137,7 +143,7 @@ class Model:
     wall_friction_coefficient: float = _spec(0.5, 0.0, None, doc="mu_w of the constant law",
                                              why="without sidewall friction this model has"
                                                  " no steady flow")
-    top: str = _choice("paper", TOP_CONDITIONS, doc="top condition")
+    top: str = _choice("fixed_load", TOP_CONDITIONS, doc="top condition")
     top_load: float = _spec(DILUTE_TOP_LOAD, 0.0, None,
                             doc="p_h of the fixed-load top, units rho_p g d",
                             why="a top without load has nu_h = 0, where the closures end")
@@ -223,6 +229,11 @@ class Case:
         data = self.to_dict()
         for dotted, value in overrides.items():
             section, key = dotted.split(".")
+            if section == "model" and key in Model.OPTIONS and value != data["model"].get(key):
+                # a new choice: the parameters of the one it replaces go with it
+                for name in Model.PARAMETERS.get((key, data["model"].get(key)), ()):
+                    if f"model.{name}" not in overrides:
+                        data["model"].pop(name, None)
             data[section][key] = value
         return case_from_dict(data, name=self.name)
 
@@ -280,6 +291,12 @@ def _check_value(section: str, key: str, value, meta, dotted=True):
     name = f"{section}.{key}" if dotted else f"{section} {key}"
     kind = meta["kind"]
     if kind == "choice":
+        renamed = RENAMED_CHOICES.get((section, key), {})
+        if isinstance(value, str) and value in renamed:
+            raise CaseError(f"{name} = {value!r} is no longer a choice: the lost equation (3.12)"
+                            f" has two readings, " + " and ".join(repr(c) for c in meta["allowed"])
+                            + f" (the default {meta['allowed'][0]!r}; {value!r} was"
+                            f" {renamed[value]!r}), docs/model.md 10.3")
         if value not in meta["allowed"]:
             raise CaseError(f"{name} = {value!r} is not one of: " + ", ".join(meta["allowed"]))
         return value
@@ -306,6 +323,18 @@ def _check_value(section: str, key: str, value, meta, dotted=True):
         why = f": {meta['why']}" if meta.get("why") else ""
         raise CaseError(f"{name} = {_fmt(value)} is outside {_range_text(meta)}{why}")
     return value
+
+
+def upgrade_written(data: dict) -> dict:
+    """A case table written by an earlier version (a result's or checkpoint's
+    ``case_toml``) with its renamed choices replaced by what they meant; a case file a user
+    gives goes through :func:`case_from_dict` alone, where they are refused."""
+    out = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
+    for (section, key), renamed in RENAMED_CHOICES.items():
+        table = out.get(section)
+        if isinstance(table, dict) and table.get(key) in renamed:
+            table[key] = renamed[table[key]]
+    return out
 
 
 def case_from_dict(data: dict, name: str = "case") -> Case:

@@ -26,7 +26,7 @@ import numpy as np
 
 from . import kernels
 from ._typing import Progress, StrPath
-from .case import Case, CaseError, case_from_dict, dump_toml
+from .case import Case, CaseError, case_from_dict, dump_toml, upgrade_written
 from .column import PHYSICAL
 from .dynamics import REST_KINETIC, PhysicalTimeProblem
 from .history import DIAGNOSTICS, SNAPSHOT_FIELDS, History, output_times
@@ -206,12 +206,12 @@ class Run:
         problem = self.problem
         nu_h, p_h = problem.top_point(problem.top_temperature_of(y))
         weight = problem.M * problem.prm[kernels.COS]
-        if self.case.model.top == "paper" and nu_h > problem.prm[kernels.NUC] - 0.01:
+        if self.case.model.top == "mean_free_path" and nu_h > problem.prm[kernels.NUC] - 0.01:
             message += (f"; at t = {t:.6g} the top condition (3.12)-(3.14) is at the end of"
                         f" its range (nu_h = {nu_h:.4f} -> nu_c, p_h = {p_h:.4g} ="
-                        f" {p_h / weight:.2g} x the weight): with the paper's top a slowing flow"
-                        " has no state to go on to; [model] top = \"fixed_load\" brings it to"
-                        " rest (docs/model.md 10.3)")
+                        f" {p_h / weight:.2g} x the weight): with the mean-free-path top a slowing"
+                        " flow has no state to go on to; the default top = \"fixed_load\""
+                        " brings it to rest (docs/model.md 10.3)")
         if not self.history.t or self.history.t[-1] < t:
             self.history.record(t, y)
         self.history.failure = message
@@ -264,7 +264,8 @@ class Run:
         if str(data.get("kind", "")) != "ekt_transient checkpoint":
             raise ResultFileError(f"{path} is not an ekt_transient checkpoint")
         try:
-            case = case_from_dict(tomllib.loads(str(data["case_toml"])), name=str(data["case_name"]))
+            case = case_from_dict(upgrade_written(tomllib.loads(str(data["case_toml"]))),
+                                 name=str(data["case_name"]))
         except (tomllib.TOMLDecodeError, CaseError) as exc:
             raise ResultFileError(f"checkpoint {path} holds a bad case: {exc}") from None
         every = float(data["checkpoint_every"])
@@ -328,7 +329,7 @@ def check_start(case: Case, result, name: str = "start file") -> None:
                          " start from a flowing state, or from the loose packing")
     if result.case_toml:
         try:
-            theirs = tomllib.loads(str(result.case_toml))
+            theirs = upgrade_written(tomllib.loads(str(result.case_toml)))
         except tomllib.TOMLDecodeError:
             raise StartError(f"{name} holds an unreadable case (case_toml)") from None
         ours = case.to_dict()

@@ -309,7 +309,7 @@ class Profile:
         dense = f", dense top (nu_h = {self.nu_h:.2f})" if self.dense_top else ""
         violations = self.top_range_violations()
         if violations:
-            which = ("(3.12)-(3.14)" if "top = fixed_load" not in options
+            which = ("(3.12)-(3.14)" if "top = mean_free_path" in options
                      else "(the fixed load)")
             dense += f"; outside the range of the top condition {which}: {', '.join(violations)}"
         return (f"{bed}, h = {self.h:.3f}, flux = {self.flux:.4f}, u_top = {self.u_top:.4f}, "

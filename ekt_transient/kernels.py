@@ -26,7 +26,7 @@ import numpy as np
 
 from . import closures as cl
 from ._numba import jit, subroutine
-from .case import BASE_CONDITIONS, TOP_CONDITIONS, WALL_FRICTION_LAWS, Model
+from .case import BASE_CONDITIONS, WALL_FRICTION_LAWS, Model
 from .column import PHYSICAL, STEADY
 
 # the kernel parameter vector: one record of names; the index constants below follow it
@@ -57,6 +57,10 @@ T_LNNU, T_LNT, T_U, T_V = (PHYSICAL.index(f) for f in ("ln_nu", "ln_T", "u", "v"
 LN_LIMIT = 690.0
 
 
+#: the kernels' code of each top condition (0: the mean-free-path reading of (3.12))
+TOP_CODES = {"mean_free_path": 0.0, "fixed_load": 1.0}
+
+
 def make_params(material, theta: float, W: float, eta_n_max: float = 1e300,
                 model=None) -> np.ndarray:
     """Parameter vector for the kernels from a :class:`case.Material`, theta (radians), W,
@@ -68,7 +72,7 @@ def make_params(material, theta: float, W: float, eta_n_max: float = 1e300,
     prm[KJ] = cl.jenkins_wall_slope(material.restitution_normal, material.restitution_tangential)
     prm[MUWC] = model.wall_friction_coefficient
     prm[BASE] = BASE_CONDITIONS.index(model.base)
-    prm[TOPC] = TOP_CONDITIONS.index(model.top)
+    prm[TOPC] = TOP_CODES[model.top]
     prm[PTOP] = model.top_load
     prm[BSLIP], prm[BDISS] = cl.bumpy_base_coefficients(model.base_bumpiness,
                                                         model.base_restitution)
@@ -147,8 +151,9 @@ def bumpy_base(u0, eta0, h0, N_b, w0, prm):
 
 @subroutine
 def top_state(T_h, prm):
-    """Top of the collisional layer: nu_h from (3.12) and p_h from (2.1) (the paper's
-    top), or p_h the fixed load (``top = "fixed_load"``; nu_h NaN here, see below)."""
+    """Top of the collisional layer: p_h the fixed load (``top = "fixed_load"``, the
+    default; nu_h NaN here, see below), or nu_h from the mean-free-path reading of (3.12)
+    and p_h from (2.1) (``top = "mean_free_path"``)."""
     if prm[TOPC] == 0.0:
         nu_h = cl.top_volume_fraction(T_h)
         return nu_h, cell_pressure(nu_h, T_h, prm)

@@ -31,7 +31,7 @@ import numpy as np
 
 from ._typing import StrPath
 from ._version import __version__
-from .case import Case, Control, case_from_dict, dump_toml
+from .case import Case, Control, case_from_dict, dump_toml, upgrade_written
 from .io import (
     UNITS,
     Profile,
@@ -122,7 +122,7 @@ def from_neighbour(previous: Profile, case: Case, cells: int) -> Profile | None:
 
 def solve_line(case_toml: str, line: Line, cells: int) -> list[dict]:
     """Solve one line (runs in a worker: the case travels as TOML text)."""
-    base = case_from_dict(tomllib.loads(case_toml))
+    base = case_from_dict(upgrade_written(tomllib.loads(case_toml)))
     records: list[dict] = []
     previous: Profile | None = None
     rest: Profile | None = None
