@@ -25,7 +25,16 @@ from ._typing import StrPath
 from ._version import __version__
 from .case import dump_toml
 from .dynamics import REST_KINETIC, PhysicalTimeProblem
-from .io import UNITS, Profile, ResultFileError, atomic_write_bytes, load_npz, npz_bytes, write_netcdf
+from .io import (
+    REGIME_CODES,
+    UNITS,
+    Profile,
+    ResultFileError,
+    atomic_write_bytes,
+    load_npz,
+    npz_bytes,
+    write_netcdf,
+)
 from .problem import interface_height
 
 if TYPE_CHECKING:
@@ -35,8 +44,6 @@ SNAPSHOT_FIELDS = ("z", "nu", "u", "T", "p", "s")
 DIAGNOSTICS = ("delta", "h", "flux", "mass", "kinetic", "fluctuation", "production",
                "dissipation", "wall_work", "top_energy_flux", "top_work", "base_energy_flux",
                "theta_deg", "steady_residual", "regime")
-#: the regime of a snapshot (diagnostic "regime"), as branch files code it
-REGIME_CODES = {"no bed": 0.0, "bed": 1.0, "rest": 2.0}
 
 
 def snapshot(problem: PhysicalTimeProblem, y: np.ndarray) -> tuple[dict, dict]:

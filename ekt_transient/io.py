@@ -56,7 +56,12 @@ DERIVED_FIELDS = ("flux", "u_top", "s0", "p0", "nu_h", "T_base", "dense_top", "t
 HEADLINE_FIELDS = (("M", "theta_deg", "W", "delta", "h", "p_h") + DERIVED_FIELDS
                    + ("theta_stop", "regime", "route", "converged"))
 PROVENANCE_FIELDS = ("case_toml", "version", "solver", "route", "regime")
-REGIMES = ("bed", "no bed", "rest")
+#: every answer a mode can give: flowing over a bed, flowing without one, the column at
+#: rest, and "no state" (the mean-free-path top below its branch end: no steady state and
+#: no state of rest, docs/model.md 10.3)
+REGIMES = ("bed", "no bed", "rest", "no state")
+#: the regimes as numbers (a history's snapshots, a branch's NetCDF)
+REGIME_CODES = {"no bed": 0.0, "bed": 1.0, "rest": 2.0, "no state": 3.0}
 #: units of every named number of the package's results (profiles, scalars, headline
 #: numbers, history diagnostics, sweep and branch columns): the one table they all use
 UNITS = dict(
@@ -72,7 +77,7 @@ UNITS = dict(
     production="rho_p (g d)^3/2", dissipation="rho_p (g d)^3/2",
     wall_work="rho_p (g d)^3/2", top_energy_flux="rho_p (g d)^3/2",
     top_work="rho_p (g d)^3/2", base_energy_flux="rho_p (g d)^3/2", steady_residual="1",
-    regime="bed | no bed | rest (a history's snapshots: 1, 0, 2)", t_stop="(d/g)^1/2",
+    regime="bed | no bed | rest | no state (a history's snapshots: 1, 0, 2, 3)", t_stop="(d/g)^1/2",
     stability_note="why stable is NaN",
     # branches (branch.py)
     stable="1 (stable) / 0 (unstable)", rightmost_eigenvalue="(g/d)^1/2",
