@@ -181,8 +181,12 @@ class Model:
 
     def non_default(self) -> dict:
         """The options (and their parameters) that differ from the paper's."""
-        return {k: v for k, v in self.table().items()
-                if k not in self.OPTIONS or v != getattr(Model, k)}
+        table = self.table()
+        chosen = {name: option for (option, choice), names in self.PARAMETERS.items()
+                  for name in names if table.get(option) == choice}
+        # a parameter of a default choice is shown only where it is not its default
+        return {k: v for k, v in table.items()
+                if v != getattr(Model, k) or (k in chosen and table[chosen[k]] != getattr(Model, chosen[k]))}
 
     def describe(self) -> str:
         """``wall_friction = jenkins1992, base = bumpy (...)``, or "" for the paper's."""

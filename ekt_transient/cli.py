@@ -23,6 +23,7 @@ from .cli_args import (
     checked_output,
     compile_notice,
     headless,
+    model_overrides,
     output_path,
     parse_angle,
     parse_number,
@@ -322,6 +323,8 @@ def cmd_sweep(args) -> int:
         case = case_from_overrides({"case.mass_holdup": lists["M"][0],
                                     "case.inclination_deg": lists["theta"][0],
                                     "case.wall_spacing": lists["W"][0]}, name=name)
+    if args.model:
+        case = case.with_overrides(**model_overrides(args.model))
     warn_small_angle(lists["theta"][0], "--theta")
     for name, field in (("M", "case.mass_holdup"), ("theta", "case.inclination_deg"),
                         ("W", "case.wall_spacing")):
@@ -611,6 +614,9 @@ def build_parser() -> argparse.ArgumentParser:
         sw.add_argument(f"--{flag}", metavar="LIST", help=f"{text}: a,b,c or start:stop:step"
                         " (stop included)")
     sw.add_argument("--cells", metavar="N", help="number of mass cells (default the case's)")
+    sw.add_argument("--model", action="append", metavar="KEY=VALUE",
+                    help="set a [model] option or parameter of every case, e.g. --model"
+                         " top=mean_free_path (repeatable; docs/model_options.md)")
     sw.add_argument("--workers", default="1", metavar="N", help="lines in parallel on a local"
                     " process pool (default 1)")
     sw.add_argument("--scheduler", metavar="ADDRESS", help="a Dask distributed scheduler"

@@ -30,8 +30,8 @@ from .case import Case, CaseError, case_from_dict, dump_toml, upgrade_written
 from .column import PHYSICAL
 from .dynamics import REST_KINETIC, PhysicalTimeProblem
 from .history import DIAGNOSTICS, SNAPSHOT_FIELDS, History, output_times
-from .io import Profile, ResultFileError, atomic_write_bytes, load_npz, npz_bytes
-from .routes import rest_result
+from .io import REGIME_CODES, Profile, ResultFileError, atomic_write_bytes, load_npz, npz_bytes
+from .routes import SteadySolve, rest_result
 from .stepper import ConvergenceError
 from .timestepper import BDF2, BDF2State, TimeOptions
 
@@ -86,6 +86,36 @@ class RestCriterion:
         return until
 
 
+#: nu_c - nu_h at which the mean-free-path top has reached the end of its range
+NO_STATE_GAP = 1e-4
+
+
+@dataclass(frozen=True)
+class NoStateCriterion:
+    """When physical time reaches the end of the mean-free-path top's range (docs/model.md
+    10.3): nu_h within ``gap`` of nu_c.  Along that top nu_h T_h = 2^1/2/36, so a flow that
+    slows cools its top toward T_h = 2^1/2/(36 nu_c) and nu_h toward nu_c, where the
+    condition has no state to go on to (and no state of rest: T_h > 0 at any nu_h).
+
+    ``gap`` = 1e-4: the steady states of that top closer to nu_c lie within ~0.005 deg of
+    its branch end (at (25, 22 deg, 30) the steady top is 8e-4 below nu_c), and a slowing
+    flow passes 1e-4 a few hundred steps before its steps collapse (at (25, 21 deg, 30),
+    N = 200: step 3395 of the run against the collapse after step 3404, when p_h has grown
+    from 14 to 336, 15 x the weight)."""
+    gap: float = NO_STATE_GAP
+
+    def watcher(self, problem: PhysicalTimeProblem) -> Callable[[BDF2State], bool]:
+        """``until(state)`` for :meth:`~ekt_transient.timestepper.BDF2.advance_to`: True
+        at the end of the top condition's range."""
+        nu_c = float(problem.prm[kernels.NUC])
+
+        def until(state: BDF2State) -> bool:
+            nu_h = problem.top_point(problem.top_temperature_of(state.y))[0]
+            return nu_h > nu_c - self.gap
+
+        return until
+
+
 class RunFailed(ConvergenceError):
     """Physical time failed; ``history`` holds the run up to the last accepted step (its
     ``failure`` says why), for the caller to write."""
@@ -102,6 +132,7 @@ class RunSettings:
     checkpoint: str | None = None
     checkpoint_every: float | None = None
     rest: RestCriterion | None = RestCriterion()
+    no_state: NoStateCriterion | None = NoStateCriterion()   # the mean-free-path top only
 
 
 class Run:
@@ -179,15 +210,28 @@ class Run:
                 return schedule is None or not any(
                     th > self.case.control.inclination_at(state.t) + 1e-12
                     for tk, th in schedule if tk > state.t)
+        no_state = None
+        if self.settings.no_state is not None and self.case.model.top == "mean_free_path":
+            no_state = self.settings.no_state.watcher(self.problem)
+            at_rest = until
+
+            def until(state):
+                return no_state(state) or (at_rest is not None and at_rest(state))
         stop = self.observe(stepper.state)
         try:
             while stepper.t < end * (1 - 1e-14):
                 target = end if stop is None else min(end, stop)
                 stepper.advance_to(target, report, until=until)
-                if stepper.t < target * (1 - 1e-14):       # the rest criterion was met
-                    self.history.t_stop = stepper.t
-                    self.history.theta_stop = self.case.control.inclination_at(stepper.t)
+                if stepper.t < target * (1 - 1e-14):       # a criterion was met
+                    ended = no_state is not None and no_state(stepper.state)
+                    if ended:
+                        self.history.t_no_state = stepper.t
+                    else:
+                        self.history.t_stop = stepper.t
+                        self.history.theta_stop = self.case.control.inclination_at(stepper.t)
                     self.history.record(stepper.t, stepper.y)
+                    if ended:
+                        self.history.diagnostics["regime"][-1] = REGIME_CODES["no state"]
                     break
                 stop = self.observe(stepper.state)
         except ConvergenceError as exc:
@@ -218,6 +262,27 @@ class Run:
         self.final = (y, t, stepper.stats)
         self.history.final = problem.to_result(y, t, stepper.stats, label=self.case.name)
         return RunFailed(message, self.history, getattr(exc, "report", None))
+
+    def no_state_result(self) -> Profile:
+        """The last state of a run that reached the end of the mean-free-path top's range
+        (:class:`NoStateCriterion`), labelled "no state", with what ``ekt steady`` says of
+        the case at that slope: the end of its flowing branch (``theta_stop``), or the
+        steady flow it finds there that this run did not reach (``steady_flux``)."""
+        y, t, stats = self.final
+        result = self.problem.to_result(y, t, stats, label=self.case.name)
+        result.regime = "no state"
+        theta = self.case.control.inclination_at(t)
+        case = self.case.with_overrides(**{"case.inclination_deg": theta})
+        result.stats.update(t_no_state=float(t), theta_stop=math.nan, steady_flux=math.nan)
+        try:
+            steady = SteadySolve(case, self.problem.N).solve()
+        except ConvergenceError:
+            return result
+        if steady.regime == "no state":
+            result.stats["theta_stop"] = steady.theta_stop
+        else:
+            result.stats["steady_flux"] = steady.flux
+        return result
 
     def rest_result(self) -> Profile:
         """The static pile at the case's final slope, as ``ekt steady`` returns a column at
@@ -457,6 +522,8 @@ def run_history(case: Case | None = None, t_end: float | None = None,
     y, t, stats = run.final
     if math.isfinite(history.t_stop):
         history.final = run.rest_result()
+    elif math.isfinite(history.t_no_state):
+        history.final = run.no_state_result()
     else:
         history.final = run.problem.to_result(y, t, stats, label=run.case.name)
     return history

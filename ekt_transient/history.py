@@ -103,6 +103,8 @@ class History:
         self.final: Profile | None = None
         self.t_stop = math.nan   # when the column came to rest (controller.RestCriterion)
         self.theta_stop = math.nan   # the slope then
+        self.t_no_state = math.nan   # when the top reached the end of its range (the
+                                     # mean-free-path top: controller.NoStateCriterion)
         self.failure = ""        # why the run failed, for a history written up to there
 
     @classmethod
@@ -158,7 +160,7 @@ class History:
                 "label": np.asarray(self.problem.case.name),
                 "version": np.asarray(__version__),
                 "t_stop": np.asarray(self.t_stop), "theta_stop": np.asarray(self.theta_stop),
-                "failure": np.asarray(self.failure)}
+                "t_no_state": np.asarray(self.t_no_state), "failure": np.asarray(self.failure)}
 
     def observe(self, t: float, y: np.ndarray, *rest: object) -> float | None:
         """bdf2 observer: record when an output time is reached; return the next one."""
@@ -233,7 +235,7 @@ def _read_history_netcdf(path) -> dict:
     for key, name in (("M", "mass_holdup"), ("W", "wall_spacing"), ("cells", "cells"),
                       ("case_toml", "case_toml"), ("label", "label"), ("version", "version"),
                       ("t_stop", "t_stop"), ("theta_stop", "theta_stop"),
-                      ("failure", "failure")):
+                      ("t_no_state", "t_no_state"), ("failure", "failure")):
         if name in attrs:
             data[key] = np.asarray(attribute(name))
     return data
@@ -303,7 +305,7 @@ def _history_attributes(arrays: dict) -> dict:
     for key in ("case_toml", "label", "version", "failure"):
         if key in arrays and str(arrays[key]):
             attrs[key] = str(arrays[key])
-    for key in ("t_stop", "theta_stop"):
+    for key in ("t_stop", "theta_stop", "t_no_state"):
         if key in arrays:
             attrs[key] = float(arrays[key])
     if "case_toml" in arrays:

@@ -31,7 +31,7 @@ from ._typing import StrPath
 if TYPE_CHECKING:
     import xarray as xr
 from ._version import __version__
-from .case import Model
+from .case import Material, Model, upgrade_written
 from .files import (  # noqa: F401  (re-exported: the package's writers import them from io)
     ResultFileError,
     atomic_output,
@@ -82,6 +82,8 @@ UNITS = dict(
     # branches (branch.py)
     stable="1 (stable) / 0 (unstable)", rightmost_eigenvalue="(g/d)^1/2",
 )
+#: nu_c - nu_h below which a mean-free-path state is said to lie near that top's end
+NEAR_END_GAP = 0.01
 DENSE_TOP = 0.3   # nu_h above this: outside the dilute-top assumption of (3.12)-(3.14)
 #: bounds of the validity numbers (docs/model.md section 8, "Validity"): beyond them a
 #: state lies outside the range in which the top condition was derived
@@ -240,7 +242,7 @@ class Profile:
     def top_range_violations(self) -> list[str]:
         """What puts the state outside the range of its top condition, with the numbers
         (bounds ``TOP_BOUNDS``); [] inside it, and for a column at rest."""
-        if self.regime == "rest":
+        if self.regime in ("rest", "no state"):
             return []
         texts = dict(top_load=f"p_h = {self.top_load:.2g} x the weight",
                      top_supply=f"the top feeds {self.top_supply:.2g} x the shear work",
@@ -259,7 +261,7 @@ class Profile:
         if not self.case_toml:
             return ""
         try:
-            table = tomllib.loads(self.case_toml).get("model", {})
+            table = upgrade_written(tomllib.loads(self.case_toml)).get("model", {})
             return Model(**table).describe()
         except (tomllib.TOMLDecodeError, TypeError):
             return ""
@@ -310,6 +312,8 @@ class Profile:
                      else "was not found above this slope")
             return (f"at rest: the flowing branch for M = {self.M:g}, W = {self.W:g} {where}"
                     f" (theta = {self.theta_deg:g} deg); h = {self.h:.3f}, p(0) = {self.p0:.4f}{model}")
+        if self.regime == "no state":
+            return self._no_state_summary(model)
         bed = f"delta = {self.delta:.3f}" if self.has_bed else "no bed"
         dense = f", dense top (nu_h = {self.nu_h:.2f})" if self.dense_top else ""
         violations = self.top_range_violations()
@@ -317,8 +321,44 @@ class Profile:
             which = ("(3.12)-(3.14)" if "top = mean_free_path" in options
                      else "(the fixed load)")
             dense += f"; outside the range of the top condition {which}: {', '.join(violations)}"
+        if "top = mean_free_path" in options and self._nu_c() - self.nu_h < NEAR_END_GAP:
+            dense += ("; within 0.01 of the end of the mean-free-path top's range (nu_h -> nu_c):"
+                      " a flow slowing from a steeper slope can reach that end before this state"
+                      " (ekt run then ends with no state)")
         return (f"{bed}, h = {self.h:.3f}, flux = {self.flux:.4f}, u_top = {self.u_top:.4f}, "
                 f"s(0) = {self.s0:.4f}, p(0) = {self.p0:.4f}{dense}{model}")
+
+    def _nu_c(self) -> float:
+        """nu_c of the case (``case_toml``), else the paper's."""
+        try:
+            return float(tomllib.loads(self.case_toml)["material"]["critical_volume_fraction"])
+        except (tomllib.TOMLDecodeError, KeyError, TypeError, ValueError):
+            return Material().critical_volume_fraction
+
+    def _no_state_summary(self, model: str) -> str:
+        """The summary of the mean-free-path top below its branch end (regime "no state"),
+        from ``ekt steady`` (no profiles) or the end of ``ekt run`` (its last state)."""
+        stop = self.stats.get("theta_stop", math.nan)
+        end = (f"the flowing branch for M = {self.M:g}, W = {self.W:g} ends at theta ="
+               f" {stop:.2f} deg" if math.isfinite(stop) else "")
+        t = self.stats.get("t_no_state", math.nan)
+        if math.isfinite(t):
+            text = (f"no state: at t = {t:.6g} the top reached the end of the range of the"
+                    f" mean-free-path top (nu_h = {self.nu_h:.5f} -> nu_c, p_h = {self.p_h:.4g} ="
+                    f" {self.top_load:.2g} x the weight) while the flow still moves (flux"
+                    f" {self.flux:.4g}, theta = {self.theta_deg:g} deg)")
+            flux = self.stats.get("steady_flux", math.nan)
+            if math.isfinite(flux):
+                text += (f"; ekt steady finds a steady flow at this slope (flux {flux:.4g}) that"
+                         " this run did not reach")
+            elif end:
+                text += f"; {end}, and below it this top has no steady state"
+        else:
+            text = (f"no state: {end or 'the flowing branch ends above this slope'}, and below"
+                    " it the mean-free-path top has no steady state and no state of rest"
+                    f" (theta = {self.theta_deg:g} deg; it needs T_h = 2^1/2/(36 nu_h) > 0)")
+        return (text + "; the default top = fixed_load brings a slowing flow to rest"
+                " (docs/model.md 10.3)" + model)
 
     def __repr__(self) -> str:
         return (f"Profile({self.label or 'result'}: M={self.M:g}, theta={self.theta_deg:g} deg, "

@@ -39,7 +39,7 @@ from .stepper import ConvergenceError, PseudoTimeOptions, PseudoTimeStats, Stall
 from .timestepper import TimeStats
 
 __all__ = ["SteadySolve", "relax", "relax_from", "trial_options", "deposition_branch", "jammed",
-           "rest_result", "default_options", "RoutesExhausted", "BranchEnd"]
+           "rest_result", "no_state_result", "default_options", "RoutesExhausted", "BranchEnd"]
 
 SHALLOW_HOLDUP = 30.0    # deep beds start from this hold-up's state, its bed extended
 BASE_LAYER_MASS = 4.0    # the part of a bed next to the base that the base bends
@@ -236,6 +236,20 @@ def rest_result(case: Case, cells: int, theta_stop: float | None,
                                   h=float(z[-1]), delta=float(z[-1]), p_h=0.0, converged=True,
                                   stats=st, solver="steady", route=route, label=case.name)
     result.regime = "rest"
+    return result
+
+
+def no_state_result(case: Case, cells: int, theta_stop: float | None,
+                    stats: PseudoTimeStats, route: str) -> Profile:
+    """The mean-free-path top below the end of its flowing branch (docs/model.md 10.3):
+    no steady state and no state of rest (that top needs T_h = 2^1/2/(36 nu_h) > 0), so
+    the result has no profiles (NaN) but the hold-up coordinate m and the hydrostatic p;
+    regime "no state", ``stats["theta_stop"]`` the branch end."""
+    result = rest_result(case, cells, theta_stop, stats, route)
+    for key in ("z", "nu", "u", "T", "s", "Q"):
+        setattr(result, key, np.full_like(np.asarray(result.m), math.nan))
+    result.h = result.delta = result.p_h = math.nan
+    result.regime = "no state"
     return result
 
 
@@ -455,7 +469,7 @@ class SteadySolve:
         except ConvergenceError:
             self._deep_failed = True
             return None
-        if shallow.regime == "rest":
+        if shallow.regime in ("rest", "no state"):
             return self.at_rest(shallow.stats["theta_stop"],
                                 route=f"as for M = {SHALLOW_HOLDUP:g}: {shallow.route}")
         # on the finest level directly: the extension is close everywhere but at the base
@@ -470,9 +484,12 @@ class SteadySolve:
                              f"bed extended from M = {SHALLOW_HOLDUP:g}")
 
     def at_rest(self, theta_stop: float | None, route: str) -> Profile:
-        """The column at rest (:func:`rest_result`) with this solve's statistics; the
-        flowing branch ends at ``theta_stop``."""
+        """Below the end of the flowing branch (``theta_stop``): the column at rest
+        (:func:`rest_result`) with this solve's statistics, or, with the mean-free-path
+        top, which has no state of rest, no state (:func:`no_state_result`)."""
         self._clock()
+        if self.case.model.top == "mean_free_path":
+            return no_state_result(self.case, self.cells, theta_stop, self.stats, route=route)
         return rest_result(self.case, self.cells, theta_stop, self.stats, route=route)
 
     def from_neighbour(self, neighbour: Profile, dtau0: float) -> Profile | None:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from limits import LIMITS, differences
 
-from ekt_transient import paper_case
+from ekt_transient import closures, paper_case
 from ekt_transient.steady import solve_steady
 
 PAPER = [(25.0, 30.0, 30.0), (25.0, 25.0, 30.0), (37.0, 35.0, 20.0)]
@@ -32,8 +32,11 @@ def test_bvp_satisfies_its_own_conditions(case3, bvp_solution):
     assert np.trapezoid(r.nu, r.z) == pytest.approx(M, rel=1e-4)
     # base
     assert abs(r.u[0]) < 1e-6 and abs(r.Q[0]) < 1e-6 * abs(r.Q).max() and abs(r.m[0]) < 1e-6
-    # top (3.12)-(3.14)
-    assert 3 * r.T[-1] == pytest.approx(math.sqrt(2) / (12 * r.nu[-1]), rel=1e-6)
+    # top: the default fixed load p(nu_h, T_h) = p_h, then (3.13)-(3.14)
+    assert r.p_h == pytest.approx(paper_case(*case3).model.top_load, rel=1e-12)
+    mat = paper_case(*case3).material
+    p_top = closures.p_coll(r.nu[-1], r.T[-1], mat.restitution_normal, mat.stiffness, NU_C)
+    assert p_top == pytest.approx(r.p_h, rel=1e-6)
     assert r.s[-1] == pytest.approx(r.p_h * math.tan(th), rel=1e-6)
     assert r.Q[-1] == pytest.approx(-r.p_h * math.sqrt(r.T[-1]) * math.tan(th) ** 2, rel=1e-6)
     # continuity at delta, pressure included

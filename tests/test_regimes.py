@@ -57,16 +57,22 @@ def direct_column(case, N):
     return Column.graded(case.M, N, case.numerics.grading, math.cos(case.theta))
 
 
+@pytest.mark.parametrize("top", ["fixed_load", "mean_free_path"])
 @pytest.mark.parametrize("case3", [(25.0, 24.0, 30.0), (37.0, 28.0, 20.0)])
-def test_low_slopes_are_reached_and_match_the_bvp(case3, steady_solution):
+def test_low_slopes_are_reached_and_match_the_bvp(case3, top, steady_solution):
     """Two of the paper's DEM angles with dense tops, where the relaxation used to jam or
     stall: the flowing state on the DEM path (found directly or by stepping in theta) is the
-    BVP's, within the steady-vs-BVP tolerances at the N of that test (400)."""
+    BVP's, within the steady-vs-BVP tolerances at the N of that test (400), with either
+    reading of (3.12).  The mean-free-path top is dense there (nu_h > 0.4); the fixed load
+    keeps it looser (nu_h 0.47 and 0.25)."""
     from ekt_transient.bvp import solve_bvp_case
-    r = steady_solution(*case3, 400)
-    assert r.regime == "bed" and r.u_top > 1.0
-    assert r.dense_top and r.nu_h > 0.4
-    b = solve_bvp_case(paper_case(*case3), guess=r)
+    from ekt_transient.steady import solve_steady
+    case = paper_case(*case3).with_model(top=top)
+    r = steady_solution(*case3, 400) if top == "fixed_load" else solve_steady(case, cells=400)
+    assert r.regime == "bed" and r.u_top > 0.5
+    if top == "mean_free_path":
+        assert r.dense_top and r.nu_h > 0.4 and r.u_top > 1.0
+    b = solve_bvp_case(case, guess=r)
     d = differences(r, b)
     for key, limit in LIMITS.items():
         assert d[key] <= limit, (key, d[key], limit)
@@ -80,7 +86,8 @@ def test_at_rest_below_the_end_of_the_flowing_branch(tmp_path, ekt):
     assert "at rest: the flowing branch for M = 25, W = 30 ends at theta = " in proc.stdout
     r = read_result(out)
     assert r.regime == "rest" and not r.dense_top
-    assert 21.0 < r.theta_stop < 23.0 and r.theta_stop == r.stats["theta_stop"]
+    # the fixed-load branch ends at 23.06 deg here (docs/stopping.md: 22.4-25.3 deg over W)
+    assert 22.5 < r.theta_stop < 24.0 and r.theta_stop == r.stats["theta_stop"]
     # the static pile: no motion, no agitation, hydrostatic, nu from the elastic law
     assert np.all(r.u == 0.0) and np.all(r.T == 0.0)
     th = math.radians(20.0)
@@ -120,7 +127,7 @@ def test_stability_is_computed_about_the_steady_state_itself():
     physical-time right-hand side vanishes, and the dilute-top flow at 30 deg is stable."""
     from ekt_transient.branch import rightmost_eigenvalue, state_of
     from ekt_transient.dynamics import PhysicalTimeProblem
-    for theta in (30.0, 23.0):
+    for theta in (30.0, 24.0):          # 24: a dense top, above the branch end (23.06)
         case = paper_case(25.0, theta, 30.0)
         r = solve_steady(case, cells=60)
         problem = SteadyProblem(case, direct_column(case, 60), temperature_lag=100.0)
