@@ -198,18 +198,7 @@ class Run:
             def report(steps, t, dt, _stop, rate):   # the run's end, not the next stop
                 progress(steps, t, dt, end, rate)
         rest = self.settings.rest
-        until = None
-        if rest is not None:
-            watch = rest.watcher(self.problem)
-            schedule = self.case.control.schedule
-
-            def until(state):
-                # a run ends at rest only where its slope does not rise again later
-                if not watch(state):
-                    return False
-                return schedule is None or not any(
-                    th > self.case.control.inclination_at(state.t) + 1e-12
-                    for tk, th in schedule if tk > state.t)
+        until = None if rest is None else rest.watcher(self.problem)
         no_state = None
         if self.settings.no_state is not None and self.case.model.top == "mean_free_path":
             no_state = self.settings.no_state.watcher(self.problem)
@@ -232,12 +221,35 @@ class Run:
                     self.history.record(stepper.t, stepper.y)
                     if ended:
                         self.history.diagnostics["regime"][-1] = REGIME_CODES["no state"]
+                    elif self.slope_changes_after(stepper.t):
+                        self.carry_rest(stepper.y)
                     break
                 stop = self.observe(stepper.state)
         except ConvergenceError as exc:
             raise self.failed(exc) from None
-        self.final = (stepper.y, stepper.t, stepper.stats)
+        t_final = self.history.t[-1] if math.isfinite(self.history.t_stop) else stepper.t
+        self.final = (stepper.y, t_final, stepper.stats)
         return self.history
+
+    def slope_changes_after(self, t: float) -> bool:
+        """Whether the case's slope schedule has a corner after t."""
+        schedule = self.case.control.schedule
+        return schedule is not None and any(
+            abs(th - self.case.control.inclination_at(t)) > 1e-12 for tk, th in schedule if tk > t)
+
+    def carry_rest(self, y: np.ndarray) -> None:
+        """The pile at rest to the end of a run whose slope changes after t_stop: the
+        snapshots still due record the state at t_stop at their own slope.  A column at
+        rest is rigid in this model (docs/histories.md, "Coming to rest"): in the bed the
+        shear produces no fluctuation energy (P_s = 0 for nu >= nu_c) and du/dz =
+        s T^1/2 / (k p) vanishes at T = 0 at any shear stress, so nothing restarts it,
+        whatever the slope does later; marching it would only follow T decaying through
+        1e-25 (the steps fell to ~1e-14)."""
+        t_stop = self.history.t_stop
+        for t in self.history.times[self.history.times > t_stop * (1 + 1e-12)]:
+            self.problem.set_time(float(t))
+            self.history.observe(float(t), y)
+        self.problem.set_time(self.settings.t_end)
 
     def failed(self, exc: ConvergenceError) -> RunFailed:
         """The failure with the history up to the last accepted step, and what the top
@@ -290,11 +302,11 @@ class Run:
         y, t, stats = self.final
         theta = self.case.control.inclination_at(t)
         case = self.case.with_overrides(**{"case.inclination_deg": theta})
-        result = rest_result(case, self.problem.N, theta, stats,
-                             route=f"physical time: at rest at t = {t:.6g}")
+        result = rest_result(case, self.problem.N, self.history.theta_stop, stats,
+                             route=f"physical time: at rest at t = {self.history.t_stop:.6g}")
         result.solver = "physical"
         result.label = self.case.name
-        result.stats.update(t=float(t), t_stop=float(t), steps=stats.steps,
+        result.stats.update(t=float(t), t_stop=float(self.history.t_stop), steps=stats.steps,
                             rejected_steps=stats.rejected, wall_time=stats.wall_time,
                             steady_residual=math.nan)
         return result

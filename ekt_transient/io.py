@@ -305,6 +305,14 @@ class Profile:
         if self.regime == "rest":
             t_stop = self.stats.get("t_stop", math.nan)
             if math.isfinite(t_stop):
+                t_end = float(self.stats.get("t", t_stop))
+                if t_end > t_stop * (1 + 1e-12):
+                    theta_stop = self.stats.get("theta_stop", self.theta_deg)
+                    return (f"at rest: the column came to rest at t_stop = {t_stop:.6g} (theta ="
+                            f" {theta_stop:g} deg) and stays at rest to t = {t_end:.6g} (theta ="
+                            f" {self.theta_deg:g} deg): a pile at rest is rigid in this model (no"
+                            f" fluctuation energy is produced at T = 0); h = {self.h:.3f}, p(0) ="
+                            f" {self.p0:.4f}{model}")
                 return (f"at rest: the column came to rest at t_stop = {t_stop:.6g} (theta ="
                         f" {self.theta_deg:g} deg); h = {self.h:.3f}, p(0) = {self.p0:.4f}{model}")
             stop = self.stats.get("theta_stop", math.nan)
