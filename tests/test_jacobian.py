@@ -6,12 +6,15 @@ The oracle.  The coloured forward differences of ``kernels.steady_jacobian_fd`` 
 largest entry: truncation where the closures are strongly curved (cells within ~1e-4 of
 nu_c, G ~ 1/(nu_c - nu)) and roundoff in the cold-bed rows, whose terms are large against
 their derivatives.  They are checked at that level.  The strict check uses central
-differences of every unknown, Richardson-extrapolated (error O(h^4)), with h = 1e-3 and
-1e-4 for logarithms and h (|u| + 1e-6) for velocities; for ln nu of the physical-time
+differences of every unknown, Richardson-extrapolated (error O(h^4)), with h = 1e-3, 1e-4
+and 1e-5 for logarithms and h (|u| + 1e-6) for velocities; for ln nu of the physical-time
 state the step is also at most 1e-2 of the distance of nu to nu_c and to the cap nu_s(T),
-so that no difference straddles a kink of the cell's own closures.  Of the two estimates
-the closer is taken per entry: the larger step loses to truncation near nu_c and at a dense
-top, the smaller to roundoff far from equilibrium; a wrong exact entry differs from both.
+so that no difference straddles a kink of the cell's own closures.  Of the three estimates
+the closest is taken per entry: the larger steps lose to truncation near nu_c and at a
+dense top, and straddle a kink of the closures that lies within ~1e-4 of the state (the
+fixed-load state at (25, 25 deg, 30), N = 60: one-sided slopes of row 157 in column 161
+differ by 20 % at 1e-4 and agree to 1e-4 at 1e-5, e.g. L = max(1, ...) of (2.8)), the
+smallest to roundoff far from equilibrium; a wrong exact entry differs from all three.
 
 The criterion.  An entry J_ij is compared relative to its row's scale,
 |J_ij - J_fd,ij| <= 1e-6 max_j |J_fd,ij|: entries below 1e-6 of the row's largest are
@@ -166,6 +169,11 @@ def regimes(nu, T, phi, prm, nu_h):
     return out
 
 
+def top_nu(problem, top):
+    """nu_h of the top condition (the kernels leave it NaN for the fixed load)."""
+    return problem.top_point(float(top[kernels.TOP_TH]))[0]
+
+
 def deviation(Je, Jo):
     return np.abs(Je - Jo) / np.maximum(np.max(np.abs(Jo), axis=1), 1e-300)[:, None]
 
@@ -225,11 +233,12 @@ def check_steady(kind, label, prob, x):
 
     is_u = np.zeros(x.size, bool)
     STEADY.view(is_u, "u")[:] = True
-    oracles = [central(residual, x, np.where(is_u, h * (np.abs(x) + 1e-6), h)) for h in (1e-3, 1e-4)]
+    oracles = [central(residual, x, np.where(is_u, h * (np.abs(x) + 1e-6), h))
+               for h in (1e-3, 1e-4, 1e-5)]
     ab_fd = np.empty_like(ab)
     kernels.steady_jacobian_fd(x, prob.dm, prob.mc, prob.M, prob.prm, R, ab_fd)
     cells = regimes(cell[:, kernels.NUCELL], np.exp(STEADY.view(x, "ln_T")),
-                    cell[:, kernels.PHI], prob.prm, top[kernels.TOP_NUH])
+                    cell[:, kernels.PHI], prob.prm, top_nu(prob, top))
     check(kind, label, dense(ab, STEADY.bands, x.size), oracles, STEADY.bands, STEADY.n,
           cells, dense(ab_fd, STEADY.bands, x.size))
 
@@ -244,7 +253,7 @@ def check_physical(kind, label, tp, y):
     cell, _, top = tp.state_terms(y)
     prm = tp.prm
     oracles = []
-    for h in (1e-3, 1e-4):
+    for h in (1e-3, 1e-4, 1e-5):
         steps = np.empty(y.size)
         for name in PHYSICAL.fields + PHYSICAL.extras:
             PHYSICAL.view(steps, name)[:] = (h if name.startswith("ln_") else
@@ -254,7 +263,7 @@ def check_physical(kind, label, tp, y):
         gap = np.minimum(np.abs(nu - prm[kernels.NUC]), np.abs(nu - nus))
         PHYSICAL.view(steps, "ln_nu")[:] = np.minimum(h, 1e-2 * gap / nu)
         oracles.append(central(tp.rhs, y, steps))
-    cells = regimes(nu, T, cell[:, kernels.PHI], prm, top[kernels.TOP_NUH])
+    cells = regimes(nu, T, cell[:, kernels.PHI], prm, top_nu(tp, top))
     ab_fd = np.empty_like(ab)
     kernels.physical_jacobian_fd(y, tp.dm, tp.mc, tp.M, prm, f, ab_fd)
     check(kind, label, dense(ab, PHYSICAL.bands, y.size), oracles, PHYSICAL.bands,
@@ -280,13 +289,13 @@ def test_every_regime_is_checked(steady_states, physical_states):
         prob, x = steady_states[label]
         _, _, _, cell, _, top, _ = fused_steady(prob, x)
         met["steady"] |= set(regimes(cell[:, kernels.NUCELL], np.exp(STEADY.view(x, "ln_T")),
-                                     cell[:, kernels.PHI], prob.prm, top[kernels.TOP_NUH]))
+                                     cell[:, kernels.PHI], prob.prm, top_nu(prob, top)))
     for label in PHYSICAL_LABELS:
         tp, y = physical_states[label]
         nu, T, _, _ = tp.cell_states(y)
         cell, _, top = tp.state_terms(y)
         met["physical time"] |= set(regimes(nu, T, cell[:, kernels.PHI], tp.prm,
-                                            top[kernels.TOP_NUH]))
+                                            top_nu(tp, top)))
     for kind, found in met.items():
         assert not set(REGIMES) - found, (kind, set(REGIMES) - found)
     print()
