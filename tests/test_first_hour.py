@@ -244,7 +244,8 @@ def test_a_start_on_another_grid_is_carried_over(tmp_path, ekt):
     where the interpolated profile is out of balance at the top and the run failed."""
     from ekt_transient.history import read_history
     from ekt_transient.io import read_result
-    case = ("--M", "25", "--theta", "23", "--W", "30")
+    # the mean-free-path top (dense, p_h 3 x the weight), where this run failed
+    case = ("--M", "25", "--theta", "23", "--W", "30", "--model", "top=mean_free_path")
     steady = tmp_path / "s100.npz"
     assert ekt("steady", *case, "--cells", "100", "-o", steady, "--quiet").returncode == 0
     start = read_result(steady)

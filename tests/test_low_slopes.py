@@ -1,8 +1,9 @@
-"""Low slopes (issue 21, docs/low_slopes.md): the top condition has one root (T continuous
-at h), every mode gives the same answer to "does it flow?", and physical time brings a flow
-below theta_stop to rest by a stated criterion.
+"""Low slopes (docs/low_slopes.md): the top condition has one root (T continuous at h),
+every mode gives the same answer to "does it flow?", physical time brings a flow below
+theta_stop to rest by a stated criterion (the fixed load, the default), or ends with "no
+state" (the mean-free-path top, which has no state of rest).
 
-Cases at (M, W) = (25, 30), where the paper's flowing branch ends near 22 deg and the
+Cases at (M, W) = (25, 30), where the mean-free-path branch ends near 22 deg and the
 fixed-load top's near 23.1-23.8 deg (N = 100-200)."""
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import pytest
 
 from ekt_transient import kernels, paper_case
 from ekt_transient.branch import stability, state_of
-from ekt_transient.controller import RestCriterion, RunFailed, run_history
+from ekt_transient.controller import RestCriterion, run_history
 from ekt_transient.steady import SteadyProblem, solve_steady
 
 N = 100
@@ -39,25 +40,35 @@ def test_the_top_temperature_is_the_extrapolation_of_the_cells():
                                                                             rel=1e-12)
 
 
-def test_below_theta_stop_the_paper_top_ends_its_range_without_a_hot_top(tmp_path, ekt):
-    """(25, 20 deg, 30) from the DEM preparation with the paper's top: the flow slows until
-    nu_h reaches nu_c, where (3.12)-(3.14) have no state to go on to.  The run says so, and
-    writes its history to that point; T stays continuous at the top (before the top
-    condition had a second root, T_h ~ 1860 T_N, on which the flow crept for ever)."""
-    case = paper_case(25, 20, 30)
-    with pytest.raises(RunFailed) as info:
-        run_history(case, 3000.0, snapshots=10, cells=N, protocol="dem")
-    exc = info.value
-    assert "end of its range" in str(exc) and 'top = "fixed_load"' in str(exc)
-    assert exc.history.failure == str(exc)
-    assert top_jump(exc.history) < 1.01
-    assert exc.history.t[-1] < 3000.0
+def test_below_theta_stop_the_mean_free_path_top_ends_with_no_state(tmp_path, ekt):
+    """(25, 20 deg, 30) from the DEM preparation with the mean-free-path top: the flow slows
+    until nu_h reaches nu_c, where (3.12)-(3.14) have no state to go on to.  Every mode says
+    "no state" in the same words: ekt steady (with the branch end's theta) and ekt run,
+    which stops there (controller.NoStateCriterion) within a few thousand steps, writes its
+    history and last state, exits 0 like ekt steady, and keeps T continuous at the top
+    (before the top condition had a second root, T_h ~ 1860 T_N, on which the flow crept
+    for ever)."""
+    from ekt_transient.controller import NO_STATE_GAP
+    case = paper_case(25, 20, 30).with_model(top="mean_free_path")
+    history = run_history(case, 3000.0, snapshots=10, cells=N, protocol="dem")
+    final = history.final
+    assert final.regime == "no state" and math.isfinite(history.t_no_state)
+    assert final.nu_h > case.material.critical_volume_fraction - NO_STATE_GAP
+    assert final.steps < 20000 and history.t[-1] < 3000.0
+    assert top_jump(history) < 1.01
+    assert final.summary().startswith("no state: at t = ")
+    assert 21.5 < final.theta_stop < 22.5            # what ekt steady says of this case
+    steady = ekt("steady", "--M", "25", "--theta", "20", "--W", "30", "--cells", "50",
+                 "--model", "top=mean_free_path", "-o", tmp_path / "s.npz", "--quiet")
     proc = ekt("run", "--M", "25", "--theta", "20", "--W", "30", "--cells", "50",
-               "--protocol", "dem", "--t-end", "3000", "-o", tmp_path / "h.npz")
-    assert proc.returncode == 1
-    assert "end of its range" in proc.stderr and "h.npz" in proc.stderr
+               "--model", "top=mean_free_path", "--protocol", "dem", "--t-end", "3000",
+               "-o", tmp_path / "h.npz", "--quiet")
+    assert proc.returncode == steady.returncode == 0, proc.stderr
+    assert "no state: " in proc.stdout and "no state: " in steady.stdout
+    assert "fixed_load" in proc.stdout and "fixed_load" in steady.stdout
     data = np.load(tmp_path / "h.npz")
-    assert "end of its range" in str(data["failure"]) and math.isnan(float(data["t_stop"]))
+    assert data["regime"][-1] == 3.0 and math.isfinite(float(data["t_no_state"]))
+    assert math.isnan(float(data["t_stop"])) and str(data["failure"]) == ""
 
 
 @pytest.mark.slow
@@ -83,8 +94,8 @@ def test_a_fixed_load_flow_below_theta_stop_comes_to_rest():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("theta,top", [(23.0, "paper"), (24.0, "paper"), (24.0, "fixed_load"),
-                                       (26.0, "fixed_load")])
+@pytest.mark.parametrize("theta,top", [(23.0, "mean_free_path"), (24.0, "mean_free_path"),
+                                       (24.0, "fixed_load"), (26.0, "fixed_load")])
 def test_every_mode_gives_the_same_flowing_state_and_it_is_stable(theta, top):
     """Above theta_stop the DEM-protocol run ends at the steady state of ekt steady (flux
     within 1 %, delta within one grain), and the branch's linearisation of that state (the
@@ -155,18 +166,18 @@ def test_a_slow_lowering_ramp_stops_near_the_end_of_the_steady_branch(tmp_path, 
 
 # ------------------------------------------------------------------ validity numbers
 def test_states_outside_the_range_of_the_top_condition_say_so():
-    """The validity numbers (io.TOP_BOUNDS): the paper's top at 23 deg carries several
-    times the weight and says so on its summary line, in its headline record and in the
-    tables; the fixed load at the same slope, and the paper's top at 30 deg, do not."""
+    """The validity numbers (io.TOP_BOUNDS): the mean-free-path top at 23 deg carries
+    several times the weight and says so on its summary line, in its headline record and
+    in the tables; the fixed load (the default) at 24 and 30 deg does not."""
     from ekt_transient.io import TOP_BOUNDS
 
-    dense = solve_steady(paper_case(25, 23, 30), cells=N)
+    dense = solve_steady(paper_case(25, 23, 30).with_model(top="mean_free_path"), cells=N)
     assert dense.top_load > TOP_BOUNDS["top_load"] and dense.outside_top_range
     assert "outside the range of the top condition (3.12)-(3.14): p_h = " in dense.summary()
     head = dense.headline()
     assert head["outside_top_range"] is True and head["top_load"] == dense.top_load
     assert abs(dense.top_jump - 1.0) < 0.05          # T continuous at h
-    for case in (paper_case(25, 30, 30), paper_case(25, 24, 30).with_model(top="fixed_load")):
+    for case in (paper_case(25, 30, 30), paper_case(25, 24, 30)):
         r = solve_steady(case, cells=N)
         assert r.regime == "bed" and not r.outside_top_range, r.summary()
         assert r.top_load < TOP_BOUNDS["top_load"] and r.top_supply < 1.0

@@ -134,7 +134,9 @@ def test_diagnostics_have_names(steady_state):
     problem, x = steady_state
     d = problem.diagnostics(x)
     R, scale, cell, face, top = d                       # still a 5-tuple
-    assert d.top_nu_h == top[kernels.TOP_NUH] and d.top_u_h == top[kernels.TOP_UH]
+    # (the fixed load's nu_h is NaN in the kernels: ColumnProblem.top_point computes it)
+    assert np.array_equal(d.top_nu_h, top[kernels.TOP_NUH], equal_nan=True)
+    assert d.top_u_h == top[kernels.TOP_UH]
     assert d.top_p_h == top[kernels.TOP_PH] and d.top_T_h == top[kernels.TOP_TH]
     np.testing.assert_array_equal(d.nu, cell[:, kernels.NUCELL])
     np.testing.assert_array_equal(R, problem.residual(x)[0])

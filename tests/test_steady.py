@@ -79,12 +79,17 @@ def test_mass_and_momentum_balances(M, theta, W, steady_solution):
 
 
 def test_dense_top_at_25_degrees_as_in_model_notes(steady_solution):
-    # docs/model.md: the top densifies below ~30 deg for (M, W) = (25, 30): nu_h ~ 0.54, p_h ~ 2.4
+    # docs/model.md 10.3: the top densifies below ~30 deg for (M, W) = (25, 30); the fixed
+    # load keeps its load (nu_h 0.40 against the BVP's 0.40), the mean-free-path reading
+    # loads it with p_h ~ 2.4 (nu_h ~ 0.54)
     r = steady_solution(25.0, 25.0, 30.0, 400)
-    assert r.nu[-1] == pytest.approx(0.54, abs=0.02)
-    assert r.p_h == pytest.approx(2.4, rel=0.1)
+    assert r.nu[-1] == pytest.approx(0.40, abs=0.02)
+    assert r.p_h == pytest.approx(math.sqrt(2) / 36, rel=1e-12)
+    mfp = solve_steady(paper_case(25.0, 25.0, 30.0).with_model(top="mean_free_path"), cells=400)
+    assert mfp.nu[-1] == pytest.approx(0.54, abs=0.02)
+    assert mfp.p_h == pytest.approx(2.4, rel=0.1)
     dilute = steady_solution(25.0, 30.0, 30.0, 400)
-    assert dilute.nu[-1] < 0.06 and dilute.p_h == pytest.approx(math.sqrt(2) / 36, rel=0.3)
+    assert dilute.nu[-1] < 0.06 and dilute.p_h == pytest.approx(math.sqrt(2) / 36, rel=1e-12)
 
 
 def fitted_order(differences):

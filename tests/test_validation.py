@@ -97,9 +97,14 @@ def test_bad_case_file_is_refused_by_the_cli(tmp_path, ekt, name, text, fragment
     (["--M", "25", "--theta", "30", "--W", "30", "--cells", "3"], "numerics.cells = 3 is outside"),
     (["--M", "25", "--theta", "nan", "--W", "30"], "case.inclination_deg = nan must be a finite"),
     (["--M", "25", "--theta", "30", "--W", "30", "--model", "top=fixe"],
-     "model.top = 'fixe' is not one of: paper, fixed_load"),
-    (["--M", "25", "--theta", "30", "--W", "30", "--model", "top_load=0.1"],
-     "model.top_load applies only to model.top = 'fixed_load' (here 'paper')"),
+     "model.top = 'fixe' is not one of: fixed_load, mean_free_path"),
+    (["--M", "25", "--theta", "30", "--W", "30", "--model", "top=paper"],
+     "model.top = 'paper' is no longer a choice: the lost equation (3.12) has two readings,"
+     " 'fixed_load' and 'mean_free_path' (the default 'fixed_load'; 'paper' was"
+     " 'mean_free_path')"),
+    (["--M", "25", "--theta", "30", "--W", "30", "--model", "top=mean_free_path", "--model",
+      "top_load=0.1"],
+     "model.top_load applies only to model.top = 'fixed_load' (here 'mean_free_path')"),
     (["--M", "25", "--theta", "30", "--W", "30", "--model", "top=fixed_load", "--model",
       "top_load=0"], "model.top_load = 0 is outside (0, inf)"),
     (["--M", "25", "--theta", "30", "--W", "30", "--model", "top"], "must be KEY=VALUE"),
