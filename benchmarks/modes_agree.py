@@ -6,7 +6,7 @@ to the case's slope, then held for 3000), at N cells.  A row gives each mode's r
 flux and delta (or why it failed), and whether they agree: the same regime and, when
 flowing, the flux within 1 % and delta within 1 d.
 
-    python benchmarks/modes_agree.py [--cells 200] [--tops paper fixed_load] [--out DIR] [--smoke]
+    python benchmarks/modes_agree.py [--cells 200] [--tops fixed_load mean_free_path] [--out DIR] [--smoke]
 
 Results are cached in ``benchmarks/results/modes_agree/`` (delete to recompute); the table
 is printed as Markdown.  Several minutes per top condition on one core.  ``--smoke`` (one
@@ -93,7 +93,7 @@ def cell_text(m) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cells", type=int, default=200)
-    ap.add_argument("--tops", nargs="+", default=["paper", "fixed_load"])
+    ap.add_argument("--tops", nargs="+", default=["fixed_load", "mean_free_path"])
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "modes_agree"))
     ap.add_argument("--smoke", action="store_true", help="one case, 50 cells (CI)")
     args = ap.parse_args(argv)

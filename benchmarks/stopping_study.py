@@ -15,7 +15,7 @@ the part of the branch above the stop (the states a slowly lowered slope passes 
 and (c) to all points with a bed.
 
     python benchmarks/stopping_study.py [--W 10 20 30 40 50] [--M 37] [--cells 200]
-        [--tops paper fixed_load] [--grid 100 400] [--grid-W 30] [--M-check 25 60]
+        [--tops fixed_load mean_free_path] [--grid 100 400] [--grid-W 30] [--M-check 25 60]
         [--out benchmarks/results/stopping] [--figure docs/stopping_taberlet.png] [--smoke]
 
 Each trace is cached as one JSON file in ``--out`` (written atomically), so a second call
@@ -51,7 +51,7 @@ from ekt_transient.io import atomic_write_bytes  # noqa: E402
 from ekt_transient.plotting import save_figure  # noqa: E402
 from ekt_transient.steady import solve_steady  # noqa: E402
 
-TOPS = ("paper", "fixed_load")
+TOPS = ("fixed_load", "mean_free_path")
 TOP_LABELS = {"paper": "paper's top (3.12)-(3.14)", "fixed_load": "fixed load p_h = 2^½/36"}
 
 
@@ -216,8 +216,8 @@ def draw(results_by_top, fits, path):
     fig, axes = plt.subplots(2, 2, figsize=(12, 10.5))
     Ws = sorted({r["W"] for rs in results_by_top.values() for r in rs})
     colours = {W: plt.cm.viridis(k / max(len(Ws) - 1, 1) * 0.9) for k, W in enumerate(Ws)}
-    markers = {"paper": "o", "fixed_load": "s"}
-    top_colour = {"paper": "C0", "fixed_load": "C3"}
+    markers = {"mean_free_path": "o", "fixed_load": "s"}
+    top_colour = {"mean_free_path": "C0", "fixed_load": "C3"}
     for ax, top in zip(axes[0], tops):
         xmax = 0.0
         for res in results_by_top[top]:
@@ -319,7 +319,7 @@ def main(argv=None):
                     " N = 50, the paper's top, no checks, into a temporary folder")
     args = ap.parse_args(argv)
     if args.smoke:
-        args.W, args.cells, args.tops = [30.0], 50, ["paper"]
+        args.W, args.cells, args.tops = [30.0], 50, ["fixed_load"]
         args.grid, args.M_check, args.split_thetas = [], [], []
         with tempfile.TemporaryDirectory() as scratch:
             args.out = args.out or scratch

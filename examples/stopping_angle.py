@@ -6,17 +6,19 @@ Where the flow stops, and where it starts, against the sidewall spacing W for a 
 each by its definition:
 
 * theta_stop of the steady branch: where the flowing branch ends when the slope is lowered
-  (``ekt branch`` from 30 deg downwards), with the paper's top condition and with the
-  fixed-load top (``[model] top = "fixed_load"``, docs/model.md 10.3);
+  (``ekt branch`` from 30 deg downwards), with the default fixed-load top and with the
+  other reading of (3.12), ``[model] top = "mean_free_path"`` (docs/model.md 10.3);
 * theta_stop of the tilting table: a steady flow at 30 deg lowered slowly in physical time
   (``ekt run --ramp 30:18:RATE``, fixed-load top) comes to rest at this slope (the run's
   ``theta_stop``); it lags the branch end by less as RATE falls;
 * theta_start: the lowest slope at which a loose packing released at rest relaxes to the
   flowing state instead of jamming (``solve_steady(..., routes=False)``, fixed-load top).
 
-Between theta_stop and theta_start both outcomes exist: hysteresis.  (A raising ramp in
-physical time from a pile at rest is not used for theta_start: the integrator crawls
-through the static pile's creep, docs/low_slopes.md section 11.)
+Between theta_stop and theta_start both outcomes exist: hysteresis.  Which definitions
+exist in this model: both theta_stop, and theta_start of a released packing.  A theta_start
+of a pile at rest, raised until it moves, does not exist here: a pile at rest is rigid (in
+the bed the shear produces no fluctuation energy and du/dz vanishes at T = 0), so a raising
+ramp carries it unmoved to any slope (docs/histories.md, "Coming to rest").
 
     python examples/stopping_angle.py [--M 37] [--W 10 20 30 50] [--cells 100] [--rate 0.003] [--out stopping]
 
@@ -41,7 +43,8 @@ from ekt_transient.plotting import save_figure  # noqa: E402
 from ekt_transient.steady import solve_steady  # noqa: E402
 from ekt_transient.stepper import ConvergenceError  # noqa: E402
 
-FIXED = dict(top="fixed_load")
+FIXED = dict(top="fixed_load")            # the default, named for the reader
+MFP = dict(top="mean_free_path")
 
 
 def branch_end(M, W, cells, model) -> float:
@@ -96,8 +99,8 @@ def angles_figure(rows, M, cells, rate):
             label="θ_stop: end of the steady branch (fixed load)")
     ax.plot(Ws, [r["stop_ramp_fixed"] for r in rows], "v--", color="C2", mfc="none",
             label=f"θ_stop: lowered at {rate:g}°/unit, comes to rest (fixed load)")
-    ax.plot(Ws, [r["stop_branch_paper"] for r in rows], "s:", color="C0",
-            label="θ_stop: end of the steady branch (paper's top, ν_h → ν_c)")
+    ax.plot(Ws, [r["stop_branch_mfp"] for r in rows], "s:", color="C0",
+            label="θ_stop: end of the steady branch (mean-free-path top, ν_h → ν_c)")
     ax.fill_between(Ws, [r["stop_branch_fixed"] for r in rows],
                     [r["theta_start"] for r in rows], color="0.9",
                     label="hysteresis: flowing and static both exist (fixed load)")
@@ -130,14 +133,14 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     for W in args.W:
-        row = dict(W=W, stop_branch_paper=branch_end(args.M, W, args.cells, {}),
+        row = dict(W=W, stop_branch_mfp=branch_end(args.M, W, args.cells, MFP),
                    stop_branch_fixed=branch_end(args.M, W, args.cells, FIXED),
                    stop_ramp_fixed=ramp_stop(args.M, W, args.cells, args.rate))
         row["theta_start"] = theta_start(args.M, W, args.cells, lo=row["stop_branch_fixed"],
                                          tol=tol)
         rows.append(row)
-        print(f"W = {W:4g}: theta_stop = {row['stop_branch_paper']:.2f} deg (branch end, paper's"
-              f" top), {row['stop_branch_fixed']:.2f} deg (branch end, fixed load),"
+        print(f"W = {W:4g}: theta_stop = {row['stop_branch_mfp']:.2f} deg (branch end, mean-free-"
+              f"path top), {row['stop_branch_fixed']:.2f} deg (branch end, fixed load),"
               f" {row['stop_ramp_fixed']:.2f} deg (lowered at {args.rate:g} deg/unit, fixed"
               f" load); theta_start = {row['theta_start']:.2f} deg (fixed load)", flush=True)
     (out / "stopping_angle.json").write_text(json.dumps(rows, indent=1))

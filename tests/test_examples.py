@@ -173,13 +173,15 @@ def test_stopping_angle(tmp_path):
     rows = {r["W"]: r for r in json.loads((tmp_path / "stopping_angle.json").read_text())}
     assert set(rows) == {10.0, 30.0}
     for W, r in rows.items():
-        for key, model in (("stop_branch_paper", {}), ("stop_branch_fixed", {"top": "fixed_load"})):
+        for key, model in (("stop_branch_mfp", {"top": "mean_free_path"}),
+                           ("stop_branch_fixed", {})):
             below = solve_steady(paper_case(37, r[key] - 0.5, W).with_model(**model), cells=50)
-            assert below.regime == "rest", (W, key, below.regime)
+            # below the branch end: at rest with the fixed load, no state with the other
+            assert below.regime == ("no state" if model else "rest"), (W, key, below.regime)
             assert theta_stop_of(below) == pytest.approx(r[key], abs=0.1), (W, key)
         assert r["stop_branch_fixed"] - 1.0 < r["stop_ramp_fixed"] < r["stop_branch_fixed"], r
         assert r["stop_branch_fixed"] < r["theta_start"] < 30.0, r
-    assert rows[10.0]["stop_branch_paper"] > rows[30.0]["stop_branch_paper"]
+    assert rows[10.0]["stop_branch_mfp"] > rows[30.0]["stop_branch_mfp"]
     assert rows[10.0]["stop_ramp_fixed"] > rows[30.0]["stop_ramp_fixed"]
     assert (tmp_path / "stopping_angle.png").stat().st_size > 0
 
