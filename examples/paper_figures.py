@@ -142,7 +142,30 @@ def main(argv=None):
     save_figure(profile_figure(results, title="The paper's three cases: pseudo-time steady"
                                " states (lines) and the two-region BVP (open circles)"),
                 out / "overview.png")
+    readings = top_readings(load_case(RUNS / "paper_M25_theta25_W30.toml"), args.cells)
+    save_figure(profile_figure(readings, labels=[r.label for r in readings],
+                               title="(M, θ, W) = (25, 25°, 30): the two readings of the lost"
+                               " (3.12), pseudo-time (lines) and BVP (markers)"),
+                out / "top_readings.png")
     print(f"wrote figures to {out}/")
+
+
+def top_readings(case, cells):
+    """The 25 deg case with each reading of (3.12): the fixed load (the default) and the
+    mean free path, by pseudo-time and by the BVP, labelled, with a line each."""
+    results = []
+    for top in ("fixed_load", "mean_free_path"):
+        c = case.with_model(top=top)
+        steady = solve_steady(c, cells=cells)
+        bvp = solve_bvp_case(c, guess=steady)
+        what = ("fixed load p_h = 2^½/36 (the default)" if top == "fixed_load" else
+                f"mean free path, p_h = {steady.p_h:.2f}{' (outside its range)' * steady.outside_top_range}")
+        steady.label, bvp.label = f"{what}: pseudo-time", f"{what}: BVP"
+        print(f"(25, 25 deg, 30), top = {top}: flux {steady.flux:.4f} (BVP {bvp.flux:.4f}),"
+              f" delta {steady.delta:.2f}, p(0) {steady.p0:.3f} against the weight"
+              f" {case.M * np.cos(case.theta):.3f}, nu_h {steady.nu_h:.2f}")
+        results += [steady, bvp]
+    return results
 
 
 if __name__ == "__main__":
