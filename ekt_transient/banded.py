@@ -1,11 +1,13 @@
-"""Banded LU with partial pivoting, compiled: the linear algebra of every implicit step.
+"""Banded LU with partial pivoting, compiled: the linear algebra of the column's implicit
+steps (:class:`BandedLinearAlgebra` is the column problems' ``factor`` hook; the steppers
+take whatever factors a problem's hook returns, ``linalg.Factors``).
 
 The matrices are small (a few hundred to a few thousand unknowns, 7 + 8 bands), and at
 these sizes LAPACK through scipy spends much of its time outside the arithmetic: at
 n = 800, ``solve_banded`` (factor and solve) takes ~0.22 ms against ~0.15 ms here
 (``benchmarks/bench_steady.py``), and a factorisation by ``dgbtrf`` ~0.16-0.27 ms against
 ~0.19 ms; and :func:`band_solve` can be called from compiled code (the BDF corrector's
-update, ``timestepper.chord_update``).  The algorithm is LAPACK's ``dgbtf2`` / ``dgbtrs``:
+update, :func:`chord_update`).  The algorithm is LAPACK's ``dgbtf2`` / ``dgbtrs``:
 row i, column j of A at ``l + u + i - j`` of column j, with l extra diagonals above for
 the fill-in of the row interchanges, but each column contiguous in memory.
 """
@@ -103,6 +105,53 @@ def band_solve(lu, piv, l, u, b):
     return x
 
 
+@jit
+def chord_update(lu, piv, l, u, mass, z, history, gamma, f, w):
+    """One Newton update of the implicit step  mass (z - history) - gamma f(z) = 0  with
+    the banded factors of its matrix (:func:`band_factor_into`): z - A^-1 G and the RMS
+    of the update times w (inf when G or the update is not finite), in one compiled pass
+    instead of seven array operations and a solve."""
+    n = z.shape[0]
+    G = np.empty(n)
+    for k in range(n):
+        G[k] = gamma * f[k] - mass[k] * (z[k] - history[k])
+        if not np.isfinite(G[k]):
+            return z, np.inf
+    dz = band_solve(lu, piv, l, u, G)
+    total = 0.0
+    for k in range(n):
+        a = dz[k] * w[k]
+        total += a * a
+    size = np.sqrt(total / n)
+    if not np.isfinite(size):
+        return z, np.inf
+    for k in range(n):
+        dz[k] += z[k]
+    return dz, size
+
+
+@jit
+def step_error_norm(lu, piv, l, u, mass, z, predictor, w, filtered):
+    """RMS over the differential rows (mass != 0) of (z - predictor) w, the difference
+    first filtered by the Newton matrix, A^-1 mass (z - predictor), when ``filtered``."""
+    n = z.shape[0]
+    d = np.empty(n)
+    for k in range(n):
+        d[k] = z[k] - predictor[k]
+    if filtered:
+        for k in range(n):
+            d[k] *= mass[k]
+        d = band_solve(lu, piv, l, u, d)
+    total = 0.0
+    count = 0
+    for k in range(n):
+        if mass[k] != 0.0:
+            a = d[k] * w[k]
+            total += a * a
+            count += 1
+    return np.sqrt(total / max(count, 1))
+
+
 class BandedLU:
     """LU factors of a band matrix, for repeated solves with one matrix.  ``ok`` is False
     when a pivot vanished or was not finite.  The matrix is diag(w) (diag(d) + c A) for A
@@ -133,6 +182,36 @@ class BandedLU:
     def solve(self, b: np.ndarray) -> np.ndarray:
         return band_solve(self.lu, self.piv, self.bands[0], self.bands[1],
                           np.ascontiguousarray(b, dtype=np.float64))
+
+    # the compiled fast paths of the BDF corrector (``linalg.Factors``)
+    def chord_update(self, mass, z, history, gamma, f, w):
+        """(z - A^-1 G, RMS of the update times w) for G = gamma f - mass (z - history)
+        (:func:`chord_update`)."""
+        return chord_update(self.lu, self.piv, self.bands[0], self.bands[1], mass, z,
+                            history, gamma, f, w)
+
+    def error_norm(self, mass, z, predictor, w, filtered) -> float:
+        """The BDF step's error norm (:func:`step_error_norm`)."""
+        return step_error_norm(self.lu, self.piv, self.bands[0], self.bands[1], mass, z,
+                               predictor, w, filtered)
+
+
+class BandedLinearAlgebra:
+    """The linear algebra of a problem whose Jacobians are band matrices in LAPACK
+    storage with ``bands`` (l, u): the ``factor`` hook of the steppers' problem protocols
+    (``stepper.PseudoTimeProblem``, ``timestepper.TimeProblem``), by :class:`BandedLU`
+    and its compiled fast paths."""
+
+    bands: tuple[int, int]
+
+    def factor(self, J: np.ndarray, c: float, d: np.ndarray, w: np.ndarray | None = None,
+               reuse: BandedLU | None = None) -> BandedLU:
+        """Factors of diag(w) (diag(d) + c J) (w = 1 by default); ``reuse``, factors an
+        earlier call returned, lends its arrays (the BDF Newton matrix)."""
+        if reuse is None:
+            return BandedLU(J, self.bands, c, d, w)
+        reuse.refactor(J, c, d, w)
+        return reuse
 
 
 def solve_band(ab: np.ndarray, bands: tuple[int, int], b: np.ndarray) -> np.ndarray | None:

@@ -10,6 +10,7 @@ import math
 import numpy as np
 
 from . import kernels
+from .banded import BandedLinearAlgebra
 from .case import Case, dump_toml
 from .column import STEADY, Column
 from .io import Profile
@@ -19,8 +20,10 @@ CONTROL_FIELDS = {"theta": "case.inclination_deg", "M": "case.mass_holdup",
                   "W": "case.wall_spacing"}
 
 
-class ColumnProblem:
-    """The case, the mass grid and the kernels' parameter vector (own to this problem).
+class ColumnProblem(BandedLinearAlgebra):
+    """The case, the mass grid and the kernels' parameter vector (own to this problem);
+    its Jacobians are band matrices, factored by ``banded.BandedLU`` (the steppers'
+    ``factor`` hook).
 
     Parameters
     ----------

@@ -1,6 +1,7 @@
-"""Implicit pseudo-time relaxation (Psi-tc) with banded Newton solves, generic over a
-problem: :class:`~ekt_transient.stepper.PseudoTimeProblem` is the contract
-(``typing.Protocol``) it relies on; :class:`~ekt_transient.stepper.ConvergenceError` is
+"""Implicit pseudo-time relaxation (Psi-tc) with Newton solves, generic over a problem:
+:class:`~ekt_transient.stepper.PseudoTimeProblem` is the contract (``typing.Protocol``)
+it relies on, the linear algebra included (the problem's ``factor`` hook,
+:mod:`ekt_transient.linalg`); :class:`~ekt_transient.stepper.ConvergenceError` is
 what both steppers raise (physical time: :mod:`ekt_transient.timestepper`).
 
 The pseudo-time system  d * dx/dtau = R(x)  has the steady state R = 0 whatever positive
@@ -13,27 +14,32 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
 from ._numba import jit
-from .banded import BandedLU
+from .linalg import Factors
 
 
 class PseudoTimeProblem(Protocol):
     """What :func:`pseudo_time` needs of a steady problem."""
 
-    bands: tuple[int, int]
     row_groups: np.ndarray    # equation index of every row (for the step-control norm)
 
-    def residual_and_jacobian(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(R, scale, ab) in one call: the steady residual, a magnitude per row, and the
+    def residual_and_jacobian(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, Any]:
+        """(R, scale, J) in one call: the steady residual, a magnitude per row, and the
         Jacobian as :meth:`jacobian` gives it; R is NaN for a state outside the problem's
         domain."""
 
-    def jacobian(self, x: np.ndarray, R: np.ndarray) -> np.ndarray:
-        """dR/dx in LAPACK band storage with ``bands`` (l, u)."""
+    def jacobian(self, x: np.ndarray, R: np.ndarray) -> Any:
+        """dR/dx, in whatever format the problem's :meth:`factor` takes (the column: LAPACK
+        band storage; a sparse problem: a scipy.sparse matrix)."""
+
+    def factor(self, J: Any, c: float, d: np.ndarray, w: np.ndarray | None = None,
+               reuse: Any = None) -> Factors:
+        """Factors (``linalg.Factors``) of diag(w) (diag(d) + c J), w = 1 when None;
+        ``reuse``, factors an earlier call returned, may lend its storage."""
 
     def mass(self, x: np.ndarray) -> np.ndarray:
         """Pseudo-time mass per row (0 for constraints)."""
@@ -151,7 +157,6 @@ def pseudo_time(problem: PseudoTimeProblem, x0, options: PseudoTimeOptions, prog
     dtau = options.dtau0
     tau = 0.0
     cuts = 0
-    l, u = problem.bands
     best, best_step = rmax, 0
     while rmax > options.tolerance:
         if options.stall_steps and stats.steps - best_step > options.stall_steps:
@@ -173,7 +178,7 @@ def pseudo_time(problem: PseudoTimeProblem, x0, options: PseudoTimeOptions, prog
         # while the same columns (ln T) carry ~1e17 in the x-momentum rows, and unscaled
         # pivoting would lose the energy equation in round-off
         weight = 1.0 / np.maximum(scale, 1e-300)
-        lu = BandedLU(ab, (l, u), -1.0, problem.mass(x) / dtau, weight)
+        lu = problem.factor(ab, -1.0, problem.mass(x) / dtau, weight)
         dx = lu.solve(R * weight) if lu.ok else None
         ok = dx is not None and bool(np.all(np.isfinite(dx)))
         if ok:

@@ -1,27 +1,27 @@
-"""Variable-step BDF2 in physical time with banded chord-Newton solves, as a stepper that
+"""Variable-step BDF2 in physical time with chord-Newton solves, as a stepper that
 owns its state (:class:`~ekt_transient.timestepper.BDF2`,
 :class:`~ekt_transient.timestepper.BDF2State`; scipy's ``integrate/_ivp/bdf.py`` is the
 model), generic over a problem: :class:`~ekt_transient.timestepper.TimeProblem` is the
-contract (``typing.Protocol``) it relies on.
+contract (``typing.Protocol``) it relies on, the linear algebra included (the problem's
+``factor`` hook, :mod:`ekt_transient.linalg`).
 """
 from __future__ import annotations
 
 import math
 import time
 from dataclasses import asdict, dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
 from ._numba import jit
-from .banded import BandedLU, band_solve
+from .linalg import Factors
 from .stepper import ConvergenceError
 
 
 class TimeProblem(Protocol):
     """What :class:`BDF2` needs of a physical-time problem  mass * dy/dt = f(y)."""
 
-    bands: tuple[int, int]
     mass: np.ndarray     # 1 for a differential row, 0 for an algebraic one (a DAE of index 1)
 
     def set_time(self, t: float) -> None:
@@ -30,9 +30,15 @@ class TimeProblem(Protocol):
     def rhs(self, y: np.ndarray) -> np.ndarray:
         """f(y); NaN for a state outside the problem's domain."""
 
-    def rhs_and_jacobian(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(f, df/dy): f as :meth:`rhs` gives it and df/dy in LAPACK band storage with
-        ``bands`` (l, u), from one call."""
+    def rhs_and_jacobian(self, y: np.ndarray) -> tuple[np.ndarray, Any]:
+        """(f, df/dy): f as :meth:`rhs` gives it and df/dy in the format the problem's
+        :meth:`factor` takes (the column: LAPACK band storage), from one call."""
+
+    def factor(self, J: Any, c: float, d: np.ndarray, w: np.ndarray | None = None,
+               reuse: Any = None) -> Factors:
+        """Factors (``linalg.Factors``) of diag(w) (diag(d) + c J), w = 1 when None;
+        ``reuse``, factors an earlier call returned, may lend its storage (the BDF
+        Newton matrix passes its last ones)."""
 
     def error_weights(self, y: np.ndarray, rtol: float) -> np.ndarray:
         """Inverse error tolerance per unknown."""
@@ -147,10 +153,10 @@ class NewtonMatrix:
 
     def __init__(self, problem: TimeProblem, options: TimeOptions, stats: TimeStats):
         self.problem, self.options, self.stats = problem, options, stats
-        self.J: np.ndarray | None = None
+        self.J: Any = None
         self.fresh = False       # J evaluated at this step's start
         self.age = 0             # accepted steps since J was evaluated
-        self.lu: BandedLU | None = None   # its arrays reused by every factorisation
+        self.lu: Factors | None = None    # passed to every factorisation for reuse
         self.factored = False    # lu holds the factors of this J
         self.gamma = math.nan
         self.rate: float | None = None    # contraction rate of the chord iteration with these factors
@@ -168,10 +174,7 @@ class NewtonMatrix:
         if self.factored and abs(gamma / self.gamma - 1.0) <= self.options.refactor:
             assert self.lu is not None
             return self.lu.ok
-        if self.lu is None:
-            self.lu = BandedLU(self.J, self.problem.bands, -gamma, self.problem.mass)
-        else:
-            self.lu.refactor(self.J, -gamma, self.problem.mass)
+        self.lu = self.problem.factor(self.J, -gamma, self.problem.mass, None, self.lu)
         self.factored, self.gamma, self.rate = True, gamma, None
         self.stats.factorizations += 1
         return self.lu.ok
@@ -183,31 +186,6 @@ class NewtonMatrix:
     def forget(self) -> None:
         """Drop J, its factors and the carried rate (the state of a fresh start)."""
         self.J, self.factored, self.rate = None, False, None
-
-
-@jit
-def chord_update(lu, piv, l, u, mass, z, history, gamma, f, w):
-    """One Newton update of the implicit step  mass (z - history) - gamma f(z) = 0  with
-    the factors of its matrix: z - A^-1 G and the RMS of the update times w (inf when G
-    or the update is not finite), in one compiled pass instead of seven array operations
-    and a solve."""
-    n = z.shape[0]
-    G = np.empty(n)
-    for k in range(n):
-        G[k] = gamma * f[k] - mass[k] * (z[k] - history[k])
-        if not np.isfinite(G[k]):
-            return z, np.inf
-    dz = band_solve(lu, piv, l, u, G)
-    total = 0.0
-    for k in range(n):
-        a = dz[k] * w[k]
-        total += a * a
-    size = np.sqrt(total / n)
-    if not np.isfinite(size):
-        return z, np.inf
-    for k in range(n):
-        dz[k] += z[k]
-    return dz, size
 
 
 @jit
@@ -229,28 +207,6 @@ def bdf2_history_and_predictor(y, y_prev, ydot, dt, dt_prev, a1, a2, first):
     return history, predictor
 
 
-@jit
-def step_error_norm(lu, piv, l, u, mass, z, predictor, w, filtered):
-    """RMS over the differential rows (mass != 0) of (z - predictor) w, the difference
-    first filtered by the Newton matrix, A^-1 mass (z - predictor), when ``filtered``."""
-    n = z.shape[0]
-    d = np.empty(n)
-    for k in range(n):
-        d[k] = z[k] - predictor[k]
-    if filtered:
-        for k in range(n):
-            d[k] *= mass[k]
-        d = band_solve(lu, piv, l, u, d)
-    total = 0.0
-    count = 0
-    for k in range(n):
-        if mass[k] != 0.0:
-            a = d[k] * w[k]
-            total += a * a
-            count += 1
-    return np.sqrt(total / max(count, 1))
-
-
 def corrector(problem, newton, z, history, gamma, w, tol, options, stats):
     """Modified Newton on  mass (z - history) - gamma f(z) = 0  from the predictor z.
     Returns (converged, z, f at the last iterate but one): f(z) itself is not evaluated
@@ -264,9 +220,8 @@ def corrector(problem, newton, z, history, gamma, w, tol, options, stats):
     rate = None
     for it in range(options.max_newton):
         f = problem.rhs(z)
-        lu = newton.lu
-        z_new, size = chord_update(lu.lu, lu.piv, lu.bands[0], lu.bands[1], mass, z,
-                                   history, gamma, f, w)
+        assert newton.lu is not None              # factored above
+        z_new, size = newton.lu.chord_update(mass, z, history, gamma, f, w)
         if not math.isfinite(size):
             return False, z, None
         if it > 0:
@@ -310,11 +265,12 @@ class BDF2:
     of index 1), its state on itself, as scipy's ``integrate._ivp.BDF`` keeps t, y, the
     step and the Newton matrix.
 
-    The first step is backward Euler.  Each step is solved by modified Newton on a banded
-    Jacobian (:class:`NewtonMatrix`); the local error is estimated from the difference
-    between the corrector and a quadratic extrapolation (Milne's device), filtered by the
-    Newton matrix (``TimeOptions.error_filter``), over the differential rows; step sizes
-    follow a PI controller (``TimeOptions.pi_control``) on the error estimates of this
+    The first step is backward Euler.  Each step is solved by modified Newton with the
+    problem's Jacobian and its factors (:class:`NewtonMatrix`, the problem's ``factor``);
+    the local error is estimated from the difference between the corrector and a
+    quadratic extrapolation (Milne's device), filtered by the Newton matrix
+    (``TimeOptions.error_filter``), over the differential rows; step sizes follow a PI
+    controller (``TimeOptions.pi_control``) on the error estimates of this
     step and the last accepted one.
 
     The predictor's slope at t_n is the derivative of the BDF interpolant,
@@ -469,8 +425,7 @@ class BDF2:
                 # estimate does not fall as dt is cut
                 lu = newton.lu
                 assert lu is not None             # factored by the corrector
-                gap = step_error_norm(lu.lu, lu.piv, lu.bands[0], lu.bands[1], problem.mass,
-                                      z, y_pred, w, options.error_filter)
+                gap = lu.error_norm(problem.mass, z, y_pred, w, options.error_filter)
                 err = 0.5 * gap if first else 0.4 * gap
                 ok = err <= 1.0
                 if not ok:

@@ -7,13 +7,14 @@ import numpy as np
 import pytest
 
 from ekt_transient import paper_case
+from ekt_transient.banded import BandedLinearAlgebra
 from ekt_transient.dynamics import run_physical
 from ekt_transient.steady import solve_steady
 from ekt_transient.stepper import ConvergenceError
 from ekt_transient.timestepper import BDF2, BDF2State, TimeOptions, bdf2
 
 
-class StiffLinear:
+class StiffLinear(BandedLinearAlgebra):
     """y' = A (y - g(t)) with t carried as a variable: stiff, known solution."""
     bands = (1, 1)
     mass = np.ones(2)
