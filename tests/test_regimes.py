@@ -96,7 +96,9 @@ def test_at_rest_below_the_end_of_the_flowing_branch(tmp_path, ekt):
     assert np.trapezoid(r.nu, r.z) == pytest.approx(25.0, rel=1e-6)
     # ... and just above theta_stop the flow is there
     flowing = solve_steady(paper_case(25.0, r.theta_stop + 0.5, 30.0), cells=100)
-    assert flowing.regime == "bed" and flowing.u_top > 1.0
+    # (the fixed load there: u_top 0.57, flux 1.44 at N = 100; the mean-free-path top, whose
+    # branch ends at 22.0 deg, flowed faster just above its end)
+    assert flowing.regime == "bed" and flowing.u_top > 0.3 and flowing.flux > 1.0
     assert math.isnan(flowing.theta_stop)          # a flowing state has no stopping angle
 
 
