@@ -43,6 +43,9 @@ COLUMNS = ("theta_deg", "M", "W", "delta", "h", "flux", "u_top", "s0", "p0", "nu
            "T_base", "top_load", "top_supply", "top_jump", "regime", "stable",
            "rightmost_eigenvalue", "stability_note")
 TEXT_COLUMNS = ("regime", "stability_note")
+#: a step across a kink that changes the top velocity by more than this factor has left
+#: the arm (the relaxation found another steady state)
+ARM_JUMP = 1.5
 #: columns a table written by an earlier version may lack (read as NaN or "")
 LATER_COLUMNS = ("top_load", "top_supply", "top_jump", "stability_note")
 
@@ -57,6 +60,9 @@ class BranchResult:
     points: list = field(default_factory=list)
     profiles: list = field(default_factory=list)
     folds: list = field(default_factory=list)
+    #: one dict per fold: value, kind ("fold" or "branch point"), flux there, and the arms
+    #: on either side (flux and stability of the neighbouring points: fold_text)
+    fold_details: list = field(default_factory=list)
     bed_events: list = field(default_factory=list)     # (value, "appears" | "vanishes")
     stopped: str = ""
     case_name: str = ""
@@ -74,7 +80,9 @@ class BranchResult:
         name = PARAMETERS[self.parameter][1]
         v = self.values
         parts = [f"{len(self.points)} points, {name} {v.min():.4g} .. {v.max():.4g}"]
-        if self.folds:
+        if self.fold_details:
+            parts += [fold_text(f, name) for f in self.fold_details]
+        elif self.folds:
             parts.append("folds at " + ", ".join(f"{name} = {f:.6g}" for f in self.folds))
         else:
             parts.append("no fold")
@@ -87,6 +95,7 @@ class BranchResult:
         events, why the trace ended, its wall time."""
         return {"kind": "branch", "parameter": self.parameter, "case": self.case_name,
                 "folds": [float(f) for f in self.folds],
+                "fold_details": self.fold_details,
                 "bed_events": [[float(v), kind] for v, kind in self.bed_events],
                 "stopped": self.stopped, "wall_time": float(self.wall_time)}
 
@@ -110,6 +119,50 @@ class BranchResult:
                           "folds": " ".join(repr(float(f)) for f in self.folds)})
         else:
             raise ResultFileError(f"branch output {path} must end in .csv or .nc")
+
+
+def _stable_word(value) -> str:
+    return {1.0: "stable", 0.0: "unstable"}.get(value, "stability not known")
+
+
+def fold_text(fold: dict, name: str = "theta_deg") -> str:
+    """A fold for the summary line: where, the flux there, and which arm is stable, e.g.
+    ``fold at theta_deg = 23.04 (flux 0.2404): arm of flux 0.4861 stable, arm of flux
+    0.114 unstable``."""
+    arms = sorted(fold.get("arms", []), key=lambda a: -a["flux"])
+    sides = ", ".join(f"arm of flux {a['flux']:.4g} {_stable_word(a['stable'])}" for a in arms)
+    return (f"{fold['kind']} at {name} = {fold['value']:.6g} (flux {fold['flux']:.4g})"
+            + (f": {sides}" if sides else ""))
+
+
+def fold_details(points: list, turns: list, refined: list, singular: list,
+                 key: str) -> list[dict]:
+    """The folds of a traced branch: every point where the parameter turns (``turns``,
+    indices into ``points``), its value the located fold (``refined``, regula falsi on
+    dlam/ds) where one lies within the turn's bracket, else the turning point's own; and
+    every branch point (``singular``: where the bordered matrix was singular).  Each with
+    the flux there and, per arm (the neighbouring points before and after), its flux and
+    stability label."""
+    out = []
+    for k in turns:
+        a, b, c = points[k - 1], points[k], points[k + 1]
+        lo, hi = sorted((a[key], c[key]))
+        lo, hi = min(lo, b[key]), max(hi, b[key])
+        near = [f for f in refined if lo - 1e-9 <= f <= hi + 1e-9]
+        value = min(near, key=lambda f: abs(f - b[key])) if near else b[key]
+        out.append({"value": float(value), "kind": "fold", "flux": float(b["flux"]),
+                    "index": int(k),
+                    "arms": [{"flux": float(p["flux"]), "stable": _as_label(p["stable"])}
+                             for p in (a, c)]})
+    for value in singular:
+        k = int(np.argmin([abs(p[key] - value) for p in points]))
+        out.append({"value": float(value), "kind": "branch point",
+                    "flux": float(points[k]["flux"]), "index": k, "arms": []})
+    return sorted(out, key=lambda f: f["index"])
+
+
+def _as_label(stable) -> float | None:
+    return None if stable is None or not math.isfinite(stable) else float(stable)
 
 
 def at_parameter(problem: SteadyProblem, parameter: str, value: float) -> SteadyProblem:
@@ -156,6 +209,7 @@ def read_branch(path: StrPath) -> BranchResult:
     elif not isinstance(folds, list):
         folds = [float(folds)]
     return BranchResult(str(meta["parameter"]), points=points, folds=[float(f) for f in folds],
+                        fold_details=list(meta.get("fold_details", [])),
                         bed_events=[(float(v), str(k)) for v, k in meta.get("bed_events", [])],
                         stopped=str(meta.get("stopped", "")), case_name=str(meta.get("case", "")),
                         wall_time=float(meta.get("wall_time", 0.0)))
@@ -291,7 +345,10 @@ def trace(case: Case, parameter: str, start: float, end: float, cells: int | Non
 
     def fallback(x, lam, direction):
         """Across a kink: a natural-parameter step relaxed in pseudo-time (with the
-        regime trials of routes.relax), from the current state."""
+        regime trials of routes.relax), from the current state.  A relaxation that lands
+        on another arm (the top velocity changed by more than ARM_JUMP for a step of a
+        fraction of a degree) is not the branch going on: the trace ends there."""
+        u_here = problem_at(lam).diagnostics(x).top_u_h
         for fraction in (0.002, 0.01):
             target = min(hi, max(lo, lam + direction * fraction * span))
             if abs(target - lam) < 1e-12 * max(1.0, span):
@@ -302,9 +359,14 @@ def trace(case: Case, parameter: str, start: float, end: float, cells: int | Non
             except ConvergenceError:
                 continue
             if problem.admissible(x_new):
+                u_new = problem.diagnostics(x_new).top_u_h
+                if max(u_new, u_here) > ARM_JUMP * max(min(u_new, u_here), 1e-300):
+                    jumped.append((lam, target))
+                    return None
                 return x_new, target
         return None
 
+    jumped: list = []
     options = default_options(case)
     lo, hi = sorted((start, end))
     x_scale = np.ones_like(x0)
@@ -327,10 +389,15 @@ def trace(case: Case, parameter: str, start: float, end: float, cells: int | Non
     branch = trace_branch(system, x0, float(start), float(end), ds=ds, ds_max=ds_max,
                           max_points=max_points, on_point=on_point,
                           lam_bounds=(lo - 1e-9, hi + 1e-9), fallback=fallback)
-    result.folds = [float(f) for f in branch.folds]
+    key = PARAMETERS[parameter][1]
+    result.fold_details = fold_details(result.points, branch.turns, branch.folds,
+                                       branch.singular, key)
+    result.folds = [f["value"] for f in result.fold_details]
     # the continuation's parameter is "lam": say which it is
     result.stopped = re.sub(r"\blam\b", parameter, branch.stopped)
-    key = PARAMETERS[parameter][1]
+    if jumped:
+        result.stopped += (f" (the arm ends there: relaxed at {parameter} ="
+                           f" {jumped[-1][1]:.6g} it goes to another steady state)")
     for a, b in zip(result.points[:-1], result.points[1:]):
         if (a["regime"] == "bed") != (b["regime"] == "bed"):
             result.bed_events.append((0.5 * (a[key] + b[key]),

@@ -9,7 +9,12 @@ the unit tangent (dx/ds, dlam/ds) and corrects with Newton on the bordered syste
     [ t_x^T    t_lam ] [dlam] = - [ t . (x - x_pred) + t_lam (lam - lam_pred) ]
 
 solved by a sparse LU of the band plus the border (well posed at folds, where R_x alone
-is singular).  Folds are where dlam/ds changes sign.  The norm that defines arclength
+is singular), equilibrated first (rows, then columns, scaled by their largest entry: a
+deep cold bed puts derivatives 1e-30 apart in one matrix).  A bordered matrix that is
+still singular is a branch point (R_x singular in two directions, or the arclength row in
+the span of the others): the corrector treats it as a failed step, and the tangent there
+is the null vector of (R_x R_lam) closest to the previous one (a dense SVD), the point
+recorded in ``Branch.singular``.  Folds are where dlam/ds changes sign.  The norm that defines arclength
 weights each unknown by a fixed scale, so that lam and the profiles count alike.
 """
 from __future__ import annotations
@@ -44,6 +49,32 @@ def band_to_csc(ab: np.ndarray, bands: tuple[int, int], border_col: np.ndarray,
                       shape=(n + 1, n + 1))
 
 
+class SingularSystem(ArithmeticError):
+    """The bordered matrix is singular even after equilibration (a branch point)."""
+
+
+class EquilibratedLU:
+    """The sparse LU of ``D_r A D_c`` (``D_r`` the inverse of each row's largest entry,
+    then ``D_c`` of each column's), solving ``A x = b`` as ``x = D_c (D_r A D_c)^-1 D_r b``.
+    Raises SingularSystem when that matrix is singular."""
+
+    def __init__(self, A: csc_matrix):
+        A = csc_matrix(A)
+        row = np.asarray(abs(A).max(axis=1).toarray()).ravel()
+        self.r = 1.0 / np.where(row > 0.0, row, 1.0)
+        A = csc_matrix(A.multiply(self.r[:, None]))
+        col = np.asarray(abs(A).max(axis=0).toarray()).ravel()
+        self.c = 1.0 / np.where(col > 0.0, col, 1.0)
+        A = csc_matrix(A.multiply(self.c[None, :]))
+        try:
+            self.lu = splu(A)
+        except RuntimeError as exc:          # "Factor is exactly singular"
+            raise SingularSystem(str(exc)) from None
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        return self.c * self.lu.solve(self.r * b)
+
+
 @dataclass
 class BranchPoint:
     lam: float
@@ -56,6 +87,8 @@ class BranchPoint:
 class Branch:
     points: list = field(default_factory=list)
     folds: list = field(default_factory=list)     # lam at each fold (dlam/ds = 0)
+    turns: list = field(default_factory=list)     # index of each point where lam turns
+    singular: list = field(default_factory=list)  # lam where the bordered matrix was singular
     stopped: str = ""                             # why the trace ended
 
 
@@ -75,6 +108,7 @@ class ArclengthSystem:
         self.weight = 1.0 / (np.asarray(x_scale, dtype=float) * math.sqrt(len(x_scale)))
         self.admissible = admissible or (lambda x, lam: True)
         self.tol, self.newton_max, self.lam_step = tol, newton_max, lam_step
+        self.singular_at: list[float] = []     # lam where a tangent met a singular matrix
 
     def _bordered(self, x, lam, row, corner):
         R, scale = self.residual(x, lam)
@@ -83,7 +117,35 @@ class ArclengthSystem:
             R_lam = self.parameter_derivative(x, lam)
         else:
             R_lam = (self.residual(x, lam + self.lam_step)[0] - R) / self.lam_step
-        return R, scale, splu(band_to_csc(ab, self.bands, R_lam, row, corner))
+        return R, scale, EquilibratedLU(band_to_csc(ab, self.bands, R_lam, row, corner))
+
+    def null_tangent(self, x, lam, previous=None):
+        """The tangent where the bordered matrix is singular: the right singular vector of
+        (R_x R_lam) (dense SVD) with the smallest singular value; at a branch point, of
+        the two smallest the combination closest to ``previous``.  Returns ((t_x, t_lam),
+        rank deficiency seen)."""
+        R, _ = self.residual(x, lam)
+        ab = self.jacobian(x, lam, R)
+        R_lam = (self.parameter_derivative(x, lam) if self.parameter_derivative is not None
+                 else (self.residual(x, lam + self.lam_step)[0] - R) / self.lam_step)
+        n = x.size
+        A = band_to_csc(ab, self.bands, R_lam, np.zeros(n), 0.0).toarray()[:n, :]
+        # in the arclength metric: unknowns scaled by their weights
+        scale = np.concatenate([1.0 / self.weight, [1.0]])
+        A = A * scale[None, :]
+        A /= np.maximum(np.max(np.abs(A), axis=1, keepdims=True), 1e-300)
+        _, sv, vt = np.linalg.svd(A)
+        null = vt[-2:] if sv[-1] < 1e-8 * sv[0] else vt[-1:]
+        if previous is not None and len(null) > 1:
+            ref = np.concatenate([previous[0] * self.weight, [previous[1]]])
+            v = null.T @ (null @ ref)
+        else:
+            v = null[-1]
+        v = v / np.linalg.norm(v)
+        if previous is not None and np.dot(v, np.concatenate([previous[0] * self.weight,
+                                                            [previous[1]]])) < 0:
+            v = -v
+        return (v[:n] * scale[:n], float(v[n])), len(null)
 
     def tangent(self, x, lam, previous=None, towards=None):
         """Unit tangent (t_x, t_lam); oriented along ``previous``, or towards increasing
@@ -93,7 +155,14 @@ class ArclengthSystem:
             row, corner = np.zeros(n), 1.0
         else:
             row, corner = previous[0] * self.weight ** 2, previous[1]
-        *_, lu = self._bordered(x, lam, row, corner)
+        try:
+            *_, lu = self._bordered(x, lam, row, corner)
+        except SingularSystem:
+            t, _ = self.null_tangent(x, lam, previous)
+            if previous is None and towards is not None and towards * t[1] < 0:
+                t = (-t[0], -t[1])
+            self.singular_at.append(lam)
+            return t
         rhs = np.zeros(n + 1)
         rhs[n] = 1.0
         sol = lu.solve(rhs)
@@ -113,7 +182,10 @@ class ArclengthSystem:
         n = x.size
         w2 = self.weight ** 2
         for it in range(self.newton_max):
-            R, scale, lu = self._bordered(xc, lc, t_x * w2, t_lam)
+            try:
+                R, scale, lu = self._bordered(xc, lc, t_x * w2, t_lam)
+            except SingularSystem:
+                return None
             if not np.all(np.isfinite(R)):
                 return None
             g = float(np.sum(t_x * w2 * (xc - x_pred)) + t_lam * (lc - lam_pred))
@@ -170,7 +242,10 @@ def trace_branch(system: ArclengthSystem, x0: np.ndarray, lam0: float, lam_end: 
     pseudo-arclength (it may pass folds and come back).  Stops on reaching ``lam_end``,
     leaving ``lam_bounds``, after ``max_points``, when the step falls below ``ds_min``
     (the message says where), or when ``stop(point)`` says so.  Folds are located to
-    ~1e-8 in lam (:meth:`ArclengthSystem.refine_fold`).
+    ~1e-8 in lam (:meth:`ArclengthSystem.refine_fold`); every point where lam turns
+    (the sequence of points goes down then up, or up then down: a smooth fold or one at a
+    kink of the discrete equations, where the tangent jumps instead of passing dlam/ds =
+    0) is in ``Branch.turns`` (its index).
 
     ``fallback(x, lam, direction) -> (x, lam) | None`` is tried where the corrector fails
     at the smallest step (a kink of the discrete equations, e.g. a cell changing regime):
@@ -179,9 +254,20 @@ def trace_branch(system: ArclengthSystem, x0: np.ndarray, lam0: float, lam_end: 
     branch = Branch()
     t = system.tangent(x0, lam0, towards=direction)
     point = BranchPoint(lam0, x0.copy(), t[1])
-    branch.points.append(point)
-    if on_point:
-        on_point(point)
+
+    def add(point):
+        """Append ``point``; where lam turns at the point before it, that is a turn (a
+        fold of the traced branch, smooth or at a kink of the discrete equations)."""
+        pts = branch.points
+        if len(pts) >= 2:
+            a, b = pts[-1].lam - pts[-2].lam, point.lam - pts[-1].lam
+            if a * b < 0.0:
+                branch.turns.append(len(pts) - 1)
+        pts.append(point)
+        if on_point:
+            on_point(point)
+
+    add(point)
     while len(branch.points) < max_points:
         lam = point.lam
         if (lam_end - lam) * direction <= 1e-12:
@@ -204,9 +290,7 @@ def trace_branch(system: ArclengthSystem, x0: np.ndarray, lam0: float, lam_end: 
                 xj, lj = jump
                 t = system.tangent(xj, lj, previous=t)
                 point = BranchPoint(lj, xj, t[1])
-                branch.points.append(point)
-                if on_point:
-                    on_point(point)
+                add(point)
                 ds = max(10 * ds_min, 0.05)
             continue
         xc, lc, its = res
@@ -217,13 +301,12 @@ def trace_branch(system: ArclengthSystem, x0: np.ndarray, lam0: float, lam_end: 
                 branch.folds.append(fold)
         t = t_new
         point = BranchPoint(lc, xc, t_new[1], newton=its)
-        branch.points.append(point)
-        if on_point:
-            on_point(point)
+        add(point)
         if stop is not None and stop(point):
             branch.stopped = "stopped by the caller"
             break
         ds = min(ds_max, ds * (1.5 if its <= 4 else 1.0))
     else:
         branch.stopped = f"{max_points} points"
+    branch.singular = list(system.singular_at)
     return branch
