@@ -273,7 +273,8 @@ def point_record(case: Case, problem: SteadyProblem, x, with_stability) -> dict:
 def trace(case: Case, parameter: str, start: float, end: float, cells: int | None = None,
           ds: float = 0.5, ds_max: float = 2.0, max_points: int = 200, stability: bool = True,
           progress: Callable[[dict], object] | None = None,
-          profiles: bool = False) -> BranchResult:
+          profiles: bool = False, stop: Callable[[list], bool] | None = None,
+          start_profile=None) -> BranchResult:
     """Trace the steady branch of ``case`` in ``parameter`` ("theta" in degrees, "M" or
     "W") from ``start`` (solved by :func:`~ekt_transient.steady.solve_steady`) towards ``end``.
 
@@ -295,6 +296,10 @@ def trace(case: Case, parameter: str, start: float, end: float, cells: int | Non
         Called with each point's record.
     profiles : bool
         Keep each point's steady profile in ``BranchResult.profiles``.
+    stop : callable, optional
+        ``stop(records)`` (the points so far) ends the trace when true.
+    start_profile : Profile, optional
+        The steady state at ``start`` (default: solved here, by the direct route).
 
     Returns
     -------
@@ -306,7 +311,7 @@ def trace(case: Case, parameter: str, start: float, end: float, cells: int | Non
     field_name = PARAMETERS[parameter][0]
     at_start = case.with_overrides(**{field_name: float(start)})
     N = cells or case.numerics.cells
-    profile = SteadySolve(at_start, N).solve()
+    profile = start_profile or SteadySolve(at_start, N, arms=False).solve()
     if profile.regime == "rest":
         raise ValueError(f"no flowing steady state at {parameter} = {start:g} to start from"
                          f" ({profile.summary()})")
@@ -388,7 +393,8 @@ def trace(case: Case, parameter: str, start: float, end: float, cells: int | Non
 
     branch = trace_branch(system, x0, float(start), float(end), ds=ds, ds_max=ds_max,
                           max_points=max_points, on_point=on_point,
-                          lam_bounds=(lo - 1e-9, hi + 1e-9), fallback=fallback)
+                          lam_bounds=(lo - 1e-9, hi + 1e-9), fallback=fallback,
+                          stop=(lambda point: stop(result.points)) if stop else None)
     key = PARAMETERS[parameter][1]
     result.fold_details = fold_details(result.points, branch.turns, branch.folds,
                                        branch.singular, key)

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -39,7 +39,7 @@ from .stepper import ConvergenceError, PseudoTimeOptions, PseudoTimeStats, Stall
 from .timestepper import TimeStats
 
 __all__ = ["SteadySolve", "relax", "relax_from", "trial_options", "deposition_branch", "jammed",
-           "rest_result", "default_options", "RoutesExhausted", "BranchEnd"]
+           "rest_result", "default_options", "RoutesExhausted", "BranchEnd", "FastArm", "fast_arm"]
 
 SHALLOW_HOLDUP = 30.0    # deep beds start from this hold-up's state, its bed extended
 BASE_LAYER_MASS = 4.0    # the part of a bed next to the base that the base bends
@@ -57,6 +57,11 @@ FINE_STALL = 100         # stall window on the finer grid levels (they start clo
 FINE_TRUST = 1e3         # ... and the pseudo-step up to which a rising residual is taken
 FINE_GROWTH = 2.0        # ... and the growth of the pseudo-step while the residual holds
 NEAR_STALL = 40
+ARM_NU = 0.45            # nu_h above which a case may have more than one steady state
+ARM_REFERENCE = tuple(30.0 + 3.0 * k for k in range(11))   # slopes the fast arm starts from
+ARM_DILUTE = 0.3         # ... with a top this dilute (a single steady state there)
+ARM_EXTRA = 12           # points traced past the fast arm's first fold (the other arm)
+ARM_JUMP = 1.5           # a relaxed state whose top velocity is off the arm's by more
 
 
 class RoutesExhausted(ConvergenceError):
@@ -262,6 +267,87 @@ def _extended_bed(shallow: Profile, problem: SteadyProblem):
     return pack(p, np.exp(lnT), np.exp(lnu), float(shallow.T[-1]))
 
 
+# ------------------------------------------------------------------ the fast arm
+@dataclass
+class FastArm:
+    """The steady branch of one (M, W, model, grid) followed down in theta from a steep
+    flow by continuation (:func:`fast_arm`): the DEM preparation's arm.
+
+    ``thetas`` and ``states`` are its points from ``start`` down to its first fold,
+    ``theta_stop`` (None when the trace reached its end without one); ``others`` the
+    (theta, flux) of the points traced past that fold (the other arm, a creeping flow);
+    ``stopped`` why the trace ended."""
+    start: float
+    theta_stop: float | None
+    thetas: np.ndarray
+    states: list
+    fluxes: np.ndarray
+    others: list
+    stopped: str
+
+    def other_flux(self, theta: float) -> float:
+        """The flux of the other arm at ``theta`` (linear between its points; NaN where
+        it does not reach)."""
+        for (t0, f0), (t1, f1) in zip(self.others[:-1], self.others[1:]):
+            if min(t0, t1) <= theta <= max(t0, t1):
+                w = 0.0 if t1 == t0 else (theta - t0) / (t1 - t0)
+                return f0 + w * (f1 - f0)
+        return math.nan
+
+
+_ARMS: dict = {}
+
+
+def _arm_key(case: Case, cells: int) -> str:
+    from .case import dump_toml
+    return dump_toml(case.with_overrides(**{"case.inclination_deg": 45.0})) + f"\ncells={cells}"
+
+
+def fast_arm(case: Case, cells: int) -> FastArm | None:
+    """The fast arm of ``case``'s (M, W, model) on ``cells`` cells, computed once per
+    process (cached): the first of ARM_REFERENCE (30, 33, ... deg) at which the direct
+    relaxation gives a flow with a dilute top, then pseudo-arclength continuation in theta
+    (``branch.trace``, no stability) down to its first fold and ARM_EXTRA points past it.
+    None when no reference slope flows so, or the trace fails."""
+    key = _arm_key(case, cells)
+    if key in _ARMS:
+        return _ARMS[key]
+    from .branch import state_of, trace
+    arm = None
+    for theta in ARM_REFERENCE:
+        start_case = case.with_overrides(**{"case.inclination_deg": theta})
+        try:
+            start = SteadySolve(start_case, cells, arms=False).solve()
+        except ConvergenceError:
+            continue
+        if start.regime == "rest" or not start.nu_h < ARM_DILUTE:
+            continue
+
+        def past_fold(records):
+            thetas = [r["theta_deg"] for r in records]
+            turns = [k for k in range(1, len(thetas) - 1)
+                     if (thetas[k] - thetas[k - 1]) * (thetas[k + 1] - thetas[k]) < 0]
+            return bool(turns) and len(thetas) - turns[0] > ARM_EXTRA
+        try:
+            branch = trace(start_case, "theta", theta, 0.5, cells=cells, stability=False,
+                           profiles=True, max_points=400, stop=past_fold, start_profile=start)
+        except (ConvergenceError, ValueError):
+            break
+        folds = [f for f in branch.fold_details if f["kind"] == "fold"]
+        end = folds[0]["index"] if folds else len(branch.points) - 1
+        thetas = branch.values
+        arm = FastArm(start=theta, theta_stop=folds[0]["value"] if folds else None,
+                      thetas=thetas[:end + 1],
+                      states=[state_of(p) for p in branch.profiles[:end + 1]],
+                      fluxes=branch.column("flux")[:end + 1],
+                      others=[(float(t), float(f)) for t, f in
+                              zip(thetas[end:], branch.column("flux")[end:])],
+                      stopped=branch.stopped)
+        break
+    _ARMS[key] = arm
+    return arm
+
+
 # ------------------------------------------------------------------ the solve
 class SteadySolve:
     """One steady solve of ``case``: its grid levels, step options, statistics, clock,
@@ -286,11 +372,15 @@ class SteadySolve:
         Called after every pseudo-step.
     temperature_lag : float
     sequencing, deposition, routes : bool
+    arms : bool
+        Where more than one steady state may exist (a dense top, or no direct
+        relaxation), give the one on the fast arm (:meth:`on_fast_arm`).
     """
 
     def __init__(self, case: Case, cells: int | None = None, progress: Progress | None = None,
                  options: PseudoTimeOptions | None = None, temperature_lag: float = 100.0,
-                 sequencing: bool = True, deposition: bool = True, routes: bool = True) -> None:
+                 sequencing: bool = True, deposition: bool = True, routes: bool = True,
+                 arms: bool = True) -> None:
         self.case = case
         self.cells = cells or case.numerics.cells
         self.levels = coarse_levels(self.cells) if sequencing else [self.cells]
@@ -300,6 +390,7 @@ class SteadySolve:
         self.progress = progress
         self.temperature_lag = temperature_lag
         self.sequencing, self.deposition, self.routes = sequencing, deposition, routes
+        self.arms = arms and routes
         self._deep_failed = False      # the deep-bed route is tried once per solve
 
     # -------------------------------------------------------------- helpers
@@ -323,15 +414,22 @@ class SteadySolve:
         where the direct relaxation fails.  Raises ConvergenceError (RoutesExhausted when
         every route was tried)."""
         try:
-            return self.direct()
+            result = self.direct()
         except ConvergenceError as first:
             if not self.routes or self.case.M <= SHALLOW_HOLDUP or isinstance(first, RoutesExhausted):
                 raise
             # the direct route failed on the finer levels: a deep bed from a shallow one
-            result = self.deep_bed()
-            if result is None:
+            deep = self.deep_bed()
+            if deep is None:
                 raise first from None
-            return result
+            result = deep
+        if (self.arms and result.regime != "rest" and result.nu_h > ARM_NU
+                and "fast arm" not in result.route):
+            # near the end of the flowing branch: the one on the fast arm
+            chosen = self.on_fast_arm()
+            if chosen is not None:
+                return chosen
+        return result
 
     def direct(self) -> Profile:
         """Direct relaxation of the loose packing on the coarsest level (else, for a deep
@@ -350,6 +448,9 @@ class SteadySolve:
                 result = self.deep_bed()
                 if result is not None:
                     return result
+            chosen = self.on_fast_arm() if self.arms else None
+            if chosen is not None:
+                return chosen
             try:
                 x, theta_start = self.step_in_theta(problem)
             except BranchEnd as end:
@@ -440,6 +541,52 @@ class SteadySolve:
             x, theta_ok = x_new, trial
             step *= 1.5
         return x, start
+
+    def on_fast_arm(self) -> Profile | None:
+        """The steady state on the fast arm (:func:`fast_arm`): the branch followed down in
+        theta from a steep flow, at its first passage through the case's slope (the DEM
+        preparation's state: pour steep, lower the slope); below its first fold
+        (``theta_stop``) the column at rest.  The state is relaxed at the slope from the
+        arm's nearest point (no deposition rule: the arm's own discrete state).  Its
+        ``stats``: ``arm`` ("fast"), ``theta_stop``, ``other_flux`` (the flux of the other
+        arm at this slope, NaN where it has none), also said in the route.  None when the
+        arm is not known or does not reach this slope."""
+        arm = fast_arm(self.case, self.cells)
+        theta = self.case.theta_deg
+        if arm is None or theta > arm.start:
+            return None
+        stop = arm.theta_stop
+        if stop is not None and theta < stop:
+            result = self.at_rest(stop, route=f"below the fold of the flowing branch followed"
+                                  f" down from {arm.start:g} deg (theta_stop ="
+                                  f" {stop:.4f} deg)")
+            result.stats["arm"] = "rest"
+            return result
+        below = np.nonzero(arm.thetas <= theta)[0]
+        if not below.size:
+            return None          # the trace ended above this slope without a fold
+        k = int(below[0])
+        i = k if k == 0 or theta - arm.thetas[k] < arm.thetas[k - 1] - theta else k - 1
+        problem = self.problem(self.cells)
+        try:
+            x = self.relax(problem, arm.states[i], trial_options(self.options))
+        except ConvergenceError:
+            return None
+        self._clock()
+        other = arm.other_flux(theta)
+        route = f"fast arm of the branch followed down from {arm.start:g} deg"
+        if stop is not None:
+            route += f" (theta_stop = {stop:.4f} deg)"
+        if math.isfinite(other):
+            route += f"; another steady state here: flux {other:.4g} (creeping arm past the fold)"
+        result = problem.to_result(x, True, self.stats, label=self.case.name, route=route)
+        flux_lo, flux_hi = sorted((float(arm.fluxes[k]), float(arm.fluxes[max(k - 1, 0)])))
+        if not flux_lo / ARM_JUMP <= result.flux <= flux_hi * ARM_JUMP + 1e-12:
+            return None          # relaxed off the arm
+        result.stats.update(route=route, arm="fast", other_flux=other,
+                            theta_stop=stop if stop is not None else math.nan,
+                            levels=1, regime_trials=self.stats.regime_trials)
+        return result
 
     def deep_bed(self) -> Profile | None:
         """A deep, cold bed from the M = SHALLOW_HOLDUP state: the flowing layer does not

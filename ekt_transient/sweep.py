@@ -2,9 +2,12 @@
 
 The grid is cut into lines of theta at fixed (M, W).  A line is solved from its steepest
 angle down, each state relaxed from the one above it (the DEM path: pour steep, lower the
-slope; neighbours seed each other), and once the flowing branch has ended the rest of the
-line is at rest.  Lines are independent: they run on a local process pool (``workers``)
-or on a Dask distributed cluster (``scheduler``).  Every finished line is written
+slope; neighbours seed each other) where the top is dilute; near the end of the flowing
+branch (a dense top, where a case can have more than one steady state) each case is
+solved as ``ekt steady`` solves it (the state on the fast arm: docs/steady.md), and once
+the flowing branch has ended the rest of the line is at rest.  Lines are independent:
+they run on a local process pool (``workers``) or on a Dask distributed cluster
+(``scheduler``).  Every finished line is written
 atomically as a part file beside the output, so a killed sweep restarted with the same
 command skips what is done; the parts are gathered into an ``xarray.Dataset`` (NetCDF)
 or a CSV table with one row per case.
@@ -41,7 +44,7 @@ from .io import (
     read_table,
     write_csv,
 )
-from .routes import SteadySolve
+from .routes import ARM_NU, SteadySolve
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -114,10 +117,18 @@ def failed_record(exc, wall_time, M, theta, W) -> dict:
 def from_neighbour(previous: Profile, case: Case, cells: int) -> Profile | None:
     """The steady state of ``case`` relaxed from the neighbouring state ``previous`` (the
     next steeper angle of the line), on the column ``ekt steady`` uses for this case, with
-    the same deposition rule; None when that relaxation does not converge or jams (the
-    cold solve decides between the flow and the column at rest)."""
+    the same deposition rule; None when that relaxation does not converge or jams, or
+    where the case may have more than one steady state (a top denser than
+    ``routes.ARM_NU``): the cold solve then decides, as ``ekt steady`` does (the flow on
+    the fast arm, or the column at rest), so that the sweep and ``ekt steady`` give the
+    same state whatever the path."""
     # the neighbour is close: start near Newton (a long first pseudo-step)
-    return SteadySolve(case, cells).from_neighbour(previous, NEIGHBOUR_DTAU0)
+    if previous.nu_h > ARM_NU:
+        return None
+    result = SteadySolve(case, cells).from_neighbour(previous, NEIGHBOUR_DTAU0)
+    if result is None or result.nu_h > ARM_NU:
+        return None
+    return result
 
 
 def solve_line(case_toml: str, line: Line, cells: int) -> list[dict]:
