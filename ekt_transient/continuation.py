@@ -59,15 +59,24 @@ class EquilibratedLU:
     Raises SingularSystem when that matrix is singular."""
 
     def __init__(self, A: csc_matrix):
-        A = csc_matrix(A)
-        row = np.asarray(abs(A).max(axis=1).toarray()).ravel()
+        A = csc_matrix(A, copy=True)
+        A.sum_duplicates()
+        n = A.shape[0]
+        cols = np.repeat(np.arange(n), np.diff(A.indptr))
+        mag = np.abs(A.data)
+        row = np.zeros(n)
+        np.maximum.at(row, A.indices, mag)
         self.r = 1.0 / np.where(row > 0.0, row, 1.0)
-        A = csc_matrix(A.multiply(self.r[:, None]))
-        col = np.asarray(abs(A).max(axis=0).toarray()).ravel()
+        mag *= self.r[A.indices]
+        col = np.zeros(n)
+        np.maximum.at(col, cols, mag)
         self.c = 1.0 / np.where(col > 0.0, col, 1.0)
-        A = csc_matrix(A.multiply(self.c[None, :]))
+        A.data *= self.r[A.indices] * self.c[cols]
         try:
-            self.lu = splu(A)
+            # in band order with a threshold on the diagonal pivot: the factors keep the
+            # band's profile (left to itself, SuperLU pivots on the border row and fills
+            # the matrix, 4-5x the entries and ~40x the time at N = 200)
+            self.lu = splu(A, permc_spec="NATURAL", diag_pivot_thresh=0.1)
         except RuntimeError as exc:          # "Factor is exactly singular"
             raise SingularSystem(str(exc)) from None
 
