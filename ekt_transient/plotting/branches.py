@@ -34,7 +34,8 @@ def stop_text(stopped, parameter) -> str:
 
 def branch_figure(result: BranchResult, *, title: str | None = None) -> Figure:
     """Bifurcation diagram of a :class:`~ekt_transient.branch.BranchResult`: the mass flux
-    and the bed thickness delta against the parameter, unstable parts dashed, folds marked;
+    and the bed thickness delta against the parameter, unstable parts dashed, folds marked
+    (a line, and the turning point with its value and flux);
     the stability entries of the legend only where eigenvalues were computed.  Returns the
     Figure."""
     from ..branch import PARAMETERS
@@ -72,6 +73,13 @@ def branch_figure(result: BranchResult, *, title: str | None = None) -> Figure:
             drawn.add("x")
         for fold in result.folds:
             ax.axvline(fold, color="C3", lw=0.9, ls="-.")
+        for k, fold in enumerate(result.fold_details):
+            at = min(max(int(fold.get("index", 0)), 0), len(x) - 1)
+            ax.plot([fold["value"]], [y[at]], "D", color="C3", ms=5, mfc="none")
+            if name == "flux":
+                ax.annotate(f"{fold['kind']} {k + 1}: {fold['value']:.4g}, flux {fold['flux']:.3g}",
+                            (fold["value"], y[at]), textcoords="offset points",
+                            xytext=(6, 6 + 10 * k), fontsize=7, color="C3")
         ax.plot(x[-1:], y[-1:], "s", color="C3", ms=6, mfc="none")
         ax.set_xlabel(labels[key])
         ax.set_ylabel(ylabel)
