@@ -332,7 +332,8 @@ def solve_bvp_case(case: Case, guess: Profile | None = None, eps_i: float | None
     Raises
     ------
     BVPError
-        solve_bvp did not converge (the message says why).
+        solve_bvp did not converge, or its iterates overflowed (a guess far from a steady
+        state of the case: the message says which).
     """
     start = time.perf_counter()
     if guess is None:
@@ -347,6 +348,12 @@ def solve_bvp_case(case: Case, guess: Profile | None = None, eps_i: float | None
                             max_nodes=max_nodes)
         except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
             raise BVPError(f"solve_bvp failed for {case.name}: {exc}") from None
+        except (OverflowError, ZeroDivisionError) as exc:
+            # Newton's iterates left the closures' range (e^(ln T) past the largest float)
+            raise BVPError(f"solve_bvp failed for {case.name}: its iterates overflowed ({exc}:"
+                           " T past 1e308): the guess is too far from a steady state of this"
+                           " case (a swelling or unsteady column, or another case's state);"
+                           " seed it with the steady state of this case (ekt steady)") from None
         if not sol.success:
             raise BVPError(f"solve_bvp did not converge for {case.name} at tol {stage_tol:g}: "
                            f"{sol.message} (max rms residual {np.max(sol.rms_residuals):.2e}, "

@@ -71,3 +71,45 @@ def test_theta_stop_is_one_number_whatever_the_slope():
              for theta in (21.0, 20.0, 1.0)]
     assert stops[0] == stops[1] == stops[2], stops
     assert 21.9 < stops[0] < 22.0, stops
+
+
+@pytest.mark.slow
+def test_the_creeping_arm_is_stable_in_physical_time():
+    """The creeping arm past the fold of (25, theta, 30) (default top, 100 cells) is
+    labelled stable (rightmost eigenvalue ~ -0.3).  Integrated in physical time, its state
+    perturbed by +-5 % in u returns to it; halved it comes to rest, tripled it flows on the
+    fast arm: at these slopes three stable states (the fast flow, the creeping flow, the
+    pile at rest), and the label is right."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from ekt_transient.branch import rightmost_eigenvalue, state_of
+    from ekt_transient.controller import run_history
+    from ekt_transient.steady import SteadyProblem
+
+    branch = trace(paper_case(25, 26, 30), "theta", 26.0, 18.0, cells=100, stability=False,
+                   max_points=40, profiles=True)
+    fold = branch.fold_details[0]["index"]
+    k = fold + 2                                     # on the creeping arm
+    profile = branch.profiles[k]
+    theta = float(profile.theta_deg)
+    case = paper_case(25, theta, 30)
+    assert profile.flux < 0.2 and theta > branch.folds[0]
+    problem = SteadyProblem.for_case(paper_case(25, 26, 30), 100)   # the branch's column
+    problem.set_parameter("theta", theta)
+    assert rightmost_eigenvalue(case, problem, state_of(profile)) < -0.01
+
+    def final_flux(factor):
+        start = replace(profile, u=profile.u * factor)
+        history = run_history(case, 100.0, snapshots=3, cells=100, start=start)
+        return history.final
+
+    here = final_flux(1.0 + 1e-6)
+    assert here.regime == "bed" and abs(here.flux - profile.flux) < 0.05 * profile.flux
+    for factor in (1.05, 0.95):
+        assert final_flux(factor).flux == pytest.approx(here.flux, rel=1e-3), factor
+    assert final_flux(0.5).regime == "rest"
+    fast = final_flux(3.0)
+    assert fast.flux > 5.0 * profile.flux
+    assert np.max(fast.u) > 5.0 * np.max(profile.u)
