@@ -6,7 +6,11 @@ stalls or jams, the other routes are tried: a deep bed from the state of a shall
 (:meth:`SteadySolve.deep_bed`), stepping in theta from a steeper slope
 (:meth:`SteadySolve.step_in_theta`, the steady analogue of the DEM preparation), and,
 where that flowing branch ends above the target slope, the column at rest
-(:meth:`SteadySolve.at_rest`).  :func:`~ekt_transient.steady.solve_steady` is
+(:meth:`SteadySolve.at_rest`).  Where a case may have more than one steady state (a dense
+top near the end of the flowing branch, or no direct relaxation), the answer is the state
+on the fast arm (:meth:`SteadySolve.on_fast_arm`: the branch followed down in theta from a
+steep flow by continuation, :func:`fast_arm`, once per process), and theta_stop that
+branch's first fold.  :func:`~ekt_transient.steady.solve_steady` is
 ``SteadySolve(case, ...).solve()``.
 
 Public API (what ``sweep``, ``branch``, ``controller`` and ``fit`` use):
