@@ -113,3 +113,14 @@ def test_the_creeping_arm_is_stable_in_physical_time():
     fast = final_flux(3.0)
     assert fast.flux > 5.0 * profile.flux
     assert np.max(fast.u) > 5.0 * np.max(profile.u)
+
+
+def test_an_overflowing_bvp_seed_ends_in_one_clear_error():
+    """(25, 22 deg, 30) with the mean-free-path top seeded from the steady state of
+    another case, (37, 40 deg, 50): the collocation's iterates overflow (math range error),
+    which escaped solve_bvp_case as an OverflowError."""
+    from ekt_transient.bvp import BVPError, solve_bvp_case
+    from ekt_transient.steady import solve_steady
+    seed = solve_steady(paper_case(37, 40, 50), cells=100)
+    with pytest.raises(BVPError, match="overflowed"):
+        solve_bvp_case(mean_free_path(22.0), guess=seed, max_nodes=5000)
