@@ -20,7 +20,9 @@ Public API (what ``sweep``, ``branch``, ``controller`` and ``fit`` use):
 * :func:`relax` (one relaxation with its regime trials), :func:`relax_from` (the same and
   the deposition rule), :func:`trial_options` (the step control of a start close to its
   solution), :func:`deposition_branch`, :func:`jammed` and :func:`rest_result`;
-* :class:`RoutesExhausted`, :class:`BranchEnd`.
+* :class:`RoutesExhausted`, :class:`BranchEnd`;
+* :func:`fast_arm` (:class:`FastArm`) and ``ARM_NU``, the top density above which a case
+  may have more than one steady state.
 
 SteadyProblem (steady.py) -> SteadySolve -> Profile.
 """
@@ -43,7 +45,8 @@ from .stepper import ConvergenceError, PseudoTimeOptions, PseudoTimeStats, Stall
 from .timestepper import TimeStats
 
 __all__ = ["SteadySolve", "relax", "relax_from", "trial_options", "deposition_branch", "jammed",
-           "rest_result", "default_options", "RoutesExhausted", "BranchEnd", "FastArm", "fast_arm"]
+           "rest_result", "default_options", "RoutesExhausted", "BranchEnd", "FastArm", "fast_arm",
+           "ARM_NU"]
 
 SHALLOW_HOLDUP = 30.0    # deep beds start from this hold-up's state, its bed extended
 BASE_LAYER_MASS = 4.0    # the part of a bed next to the base that the base bends
