@@ -310,12 +310,46 @@ def _arm_key(case: Case, cells: int) -> str:
     return dump_toml(case.with_overrides(**{"case.inclination_deg": 45.0})) + f"\ncells={cells}"
 
 
+FOLD_BISECTIONS = 8      # halvings of the bracket of a fold at a kink
+
+
+def _bisect_fold(case: Case, cells: int, x: np.ndarray, theta: float, above: float) -> float:
+    """The lowest slope, within (theta - (above - theta), theta], at which the state ``x``
+    of the turning point ``theta`` (its neighbours on the branch at ``above`` and higher)
+    still relaxes to a steady state next to it (top velocity within ARM_JUMP):
+    FOLD_BISECTIONS halvings of that bracket, each a relaxation from ``x``."""
+    problem = SteadySolve(case, cells, arms=False).problem(cells)
+    u_ref = problem.diagnostics(x).top_u_h
+    options = trial_options(default_options(case))
+
+    def flows(t):
+        problem.set_parameter("theta", t)
+        try:
+            x_t = relax(problem, x, options, PseudoTimeStats())
+        except ConvergenceError:
+            return False
+        u = problem.diagnostics(x_t).top_u_h
+        return problem.admissible(x_t) and max(u, u_ref) <= ARM_JUMP * max(min(u, u_ref), 1e-300)
+
+    hi, lo = theta, theta - max(above - theta, 1e-6)
+    if flows(lo):
+        return lo
+    for _ in range(FOLD_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        if flows(mid):
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
 def fast_arm(case: Case, cells: int) -> FastArm | None:
     """The fast arm of ``case``'s (M, W, model) on ``cells`` cells, computed once per
     process (cached): the first of ARM_REFERENCE (30, 33, ... deg) at which the direct
     relaxation gives a flow with a dilute top, then pseudo-arclength continuation in theta
-    (``branch.trace``, no stability) down to its first fold and ARM_EXTRA points past it.
-    None when no reference slope flows so, or the trace fails."""
+    (``branch.trace``, no stability) down to its first fold and ARM_EXTRA points past it;
+    a fold at a kink (the branch's turning point) is then located by bisection
+    (:func:`_bisect_fold`).  None when no reference slope flows so, or the trace fails."""
     key = _arm_key(case, cells)
     if key in _ARMS:
         return _ARMS[key]
@@ -343,7 +377,14 @@ def fast_arm(case: Case, cells: int) -> FastArm | None:
         folds = [f for f in branch.fold_details if f["kind"] == "fold"]
         end = folds[0]["index"] if folds else len(branch.points) - 1
         thetas = branch.values
-        arm = FastArm(start=theta, theta_stop=folds[0]["value"] if folds else None,
+        theta_stop = None
+        if folds:
+            theta_stop = folds[0]["value"]
+            if theta_stop == thetas[end]:        # a fold at a kink: its turning point
+                theta_stop = _bisect_fold(start_case, cells, state_of(branch.profiles[end]),
+                                          float(thetas[end]),
+                                          float(min(thetas[end - 1], thetas[end + 1])))
+        arm = FastArm(start=theta, theta_stop=theta_stop,
                       thetas=thetas[:end + 1],
                       states=[state_of(p) for p in branch.profiles[:end + 1]],
                       fluxes=branch.column("flux")[:end + 1],
@@ -570,9 +611,10 @@ class SteadySolve:
             result.stats["arm"] = "rest"
             return result
         below = np.nonzero(arm.thetas <= theta)[0]
-        if not below.size:
+        if not below.size and stop is None:
             return None          # the trace ended above this slope without a fold
-        k = int(below[0])
+        # between the fold and the arm's lowest point: from that point
+        k = int(below[0]) if below.size else len(arm.thetas) - 1
         i = k if k == 0 or theta - arm.thetas[k] < arm.thetas[k - 1] - theta else k - 1
         problem = self.problem(self.cells)
         try:
