@@ -627,7 +627,7 @@ class SteadySolve:
         if stop is not None:
             route += f" (theta_stop = {stop:.4f} deg)"
         if math.isfinite(other):
-            route += f"; another steady state here: flux {other:.4g} (creeping arm past the fold)"
+            route += f"; another steady state here: flux {other:.4g} (the arm past the fold)"
         result = problem.to_result(x, True, self.stats, label=self.case.name, route=route)
         flux_lo, flux_hi = sorted((float(arm.fluxes[k]), float(arm.fluxes[max(k - 1, 0)])))
         if not flux_lo / ARM_JUMP <= result.flux <= flux_hi * ARM_JUMP + 1e-12:
