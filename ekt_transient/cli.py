@@ -14,6 +14,7 @@ from .case import CaseError, case_from_overrides, dump_toml, load_case
 from .cli_args import (
     CASE_FLAGS,
     EXIT_FAILED,
+    EXIT_INTERRUPTED,
     EXIT_OK,
     EXIT_USAGE,
     Parser,
@@ -23,6 +24,7 @@ from .cli_args import (
     checked_output,
     compile_notice,
     headless,
+    interrupts,
     output_path,
     parse_angle,
     parse_number,
@@ -77,8 +79,8 @@ def cmd_plot(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from .controller import RunFailed, StartError, check_start, run_history
-    from .io import read_result, write_result
+    from .controller import RunFailed, RunInterrupted, StartError, check_start, run_history
+    from .io import read_result, shielded, write_result
     from .progress import Progress
     from .stepper import ConvergenceError
 
@@ -139,6 +141,18 @@ def cmd_run(args) -> int:
 
     try:
         history = run_history(**job, progress=progress.physical, on_start=on_start)
+    except RunInterrupted as exc:
+        progress.close(interrupted=True)
+        with shielded():     # a second Ctrl-C does not cut the history short
+            exc.history.write(path)
+        t = exc.history.t[-1]
+        if exc.checkpoint:
+            resume = (f"; the checkpoint {exc.checkpoint} (t = {exc.checkpoint_t:.6g}) continues"
+                      f" it: ekt run --restart {exc.checkpoint} -o {path}")
+        else:
+            resume = "; no checkpoint (--checkpoint-every DT lets a run be continued)"
+        raise KeyboardInterrupt(f"at t = {t:.6g}; wrote {path}: the history so far"
+                                f" ({len(exc.history.t)} snapshots){resume}") from None
     except RunFailed as exc:
         progress.close()
         exc.history.write(path)
@@ -342,11 +356,21 @@ def cmd_sweep(args) -> int:
     compile_notice("sweep", quiet=args.quiet)
     bar = Progress(f"sweep {total} cases", quiet=args.quiet)
     start = time.perf_counter()
+    done = [0]
+
+    def count(n, of):
+        done[0] = n
+        bar.count(n, of)
+
     try:
         records = run_sweep(case, lists["M"], lists["theta"], lists["W"], path, cells=cells,
-                            workers=workers, scheduler=args.scheduler, progress=bar.count,
+                            workers=workers, scheduler=args.scheduler, progress=count,
                             overwrite=args.overwrite)
         write_sweep(path, records, case, cells)
+    except KeyboardInterrupt:
+        bar.close(interrupted=True)
+        raise KeyboardInterrupt(f"{done[0]} of {total} cases done, kept in {path}.parts/;"
+                                " the same command goes on from them") from None
     except SweepError as exc:
         bar.close()
         raise UsageError(str(exc)) from None
@@ -653,18 +677,22 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     parser = build_parser()
-    try:
-        args = parser.parse_args(argv)
-        if args.command is None:
-            parser.print_help()
+    with interrupts() as received:
+        try:
+            args = parser.parse_args(argv)
+            if args.command is None:
+                parser.print_help()
+                return EXIT_USAGE
+            return args.func(args)
+        except (UsageError, CaseError, ResultFileError, ValueError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
             return EXIT_USAGE
-        return args.func(args)
-    except (UsageError, CaseError, ResultFileError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
-        return 130
+        except KeyboardInterrupt as exc:
+            # the one line of an interrupted command; a command that keeps something (a
+            # run's history, a sweep's parts) wrote it on the way out and says so here
+            detail = f": {exc}" if str(exc) else ""
+            print(f"error: interrupted ({received()}){detail}", file=sys.stderr)
+            return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

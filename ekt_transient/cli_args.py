@@ -5,12 +5,15 @@ checks of numbers and output paths done before any work, and the exit codes.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
+import signal
 import sys
 
 from .case import CaseError, case_from_overrides, load_case
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+EXIT_INTERRUPTED = 130   # SIGINT or SIGTERM, as a shell reports Ctrl-C (128 + 2)
 
 
 class UsageError(Exception):
@@ -121,6 +124,29 @@ def case_from_args(args):
     case = load_case(args.case, overrides) if args.case else case_from_overrides(overrides)
     warn_small_angle(case.theta_deg)
     return case
+
+
+@contextlib.contextmanager
+def interrupts():
+    """SIGTERM handled as SIGINT for the duration (both raise KeyboardInterrupt in the main
+    thread, so that every command ends the same way: what it keeps written, one line, exit
+    130); yields a callable naming the signal received.  The previous handlers come back on
+    exit (``main`` is also called in-process, by the tests)."""
+    received = ["SIGINT"]
+
+    def on_signal(signum, _frame):
+        received[0] = signal.Signals(signum).name
+        raise KeyboardInterrupt
+
+    previous = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(ValueError):   # not the main thread: leave the handlers
+            previous[sig] = signal.signal(sig, on_signal)
+    try:
+        yield lambda: received[0]
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def compile_notice(*jobs, quiet=False) -> None:

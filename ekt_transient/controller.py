@@ -30,7 +30,7 @@ from .case import Case, CaseError, case_from_dict, dump_toml
 from .column import PHYSICAL
 from .dynamics import REST_KINETIC, PhysicalTimeProblem
 from .history import DIAGNOSTICS, SNAPSHOT_FIELDS, History, output_times
-from .io import Profile, ResultFileError, atomic_write_bytes, load_npz, npz_bytes
+from .io import Profile, ResultFileError, atomic_write_bytes, load_npz, npz_bytes, shielded
 from .routes import rest_result
 from .stepper import ConvergenceError
 from .timestepper import BDF2, BDF2State, TimeOptions
@@ -86,6 +86,19 @@ class RestCriterion:
         return until
 
 
+class RunInterrupted(KeyboardInterrupt):
+    """A run stopped by SIGINT/SIGTERM (a KeyboardInterrupt still): ``history`` holds it up
+    to the last accepted step (its ``failure`` says so), ``checkpoint`` and
+    ``checkpoint_t`` the last checkpoint written (None, NaN: none), for the caller to
+    write and name."""
+
+    def __init__(self, history: History, checkpoint: str | None, checkpoint_t: float):
+        super().__init__(history.failure)
+        self.history = history
+        self.checkpoint = checkpoint
+        self.checkpoint_t = checkpoint_t
+
+
 class RunFailed(ConvergenceError):
     """Physical time failed; ``history`` holds the run up to the last accepted step (its
     ``failure`` says why), for the caller to write."""
@@ -132,6 +145,7 @@ class Run:
         self.stepper: BDF2 | None = None
         self.options = TimeOptions()
         self.checkpoints_written = 0
+        self.last_checkpoint: tuple[str, float] | None = None   # (path, t) of the last one
 
     def observe(self, state: BDF2State) -> float | None:
         """At a stopping point: record the snapshot and write the checkpoint that are due
@@ -192,8 +206,33 @@ class Run:
                 stop = self.observe(stepper.state)
         except ConvergenceError as exc:
             raise self.failed(exc) from None
+        except KeyboardInterrupt:
+            with shielded():
+                interrupted = self.interrupted()
+            raise interrupted from None
         self.final = (stepper.y, stepper.t, stepper.stats)
         return self.history
+
+    def _record_last(self, message: str) -> None:
+        """The history closed at the stepper's last accepted state, ``message`` its
+        ``failure``, and ``final`` set there (what an interrupted run keeps; ``failed``
+        does the same with its own message)."""
+        stepper = self.stepper
+        assert stepper is not None, "a run that stopped early has a stepper"
+        y, t = stepper.y, stepper.t
+        if not self.history.t or self.history.t[-1] < t:
+            self.history.record(t, y)
+        self.history.failure = message
+        self.final = (y, t, stepper.stats)
+        self.history.final = self.problem.to_result(y, t, stepper.stats, label=self.case.name)
+
+    def interrupted(self) -> RunInterrupted:
+        """The interrupt with the history up to the last accepted step and the last
+        checkpoint (which ``--restart`` continues)."""
+        assert self.stepper is not None, "interrupted() reports an interrupt of run()"
+        self._record_last(f"interrupted at t = {self.stepper.t:.6g}")
+        path, t = self.last_checkpoint or (None, math.nan)
+        return RunInterrupted(self.history, path, t)
 
     def failed(self, exc: ConvergenceError) -> RunFailed:
         """The failure with the history up to the last accepted step, and what the top
@@ -252,6 +291,7 @@ class Run:
             data[f"history_d_{k}"] = np.asarray(h.diagnostics[k], dtype=float)
         atomic_write_bytes(self.settings.checkpoint, npz_bytes(data))
         self.checkpoints_written += 1
+        self.last_checkpoint = (self.settings.checkpoint, float(state.t))
         if os.environ.get(KILL_AFTER_CHECKPOINTS) == str(self.checkpoints_written):
             os.kill(os.getpid(), signal.SIGKILL)
 
@@ -283,6 +323,7 @@ class Run:
                                   " (without the top temperature unknown); run again")
         run.next_checkpoint = float(data["next_checkpoint"])
         run.state = BDF2State.from_arrays(data)
+        run.last_checkpoint = (str(path), float(run.state.t))   # continues it until a newer one
         h = run.history
         h._next = int(data["history_next"])
         h.t = list(map(float, data["history_t"]))

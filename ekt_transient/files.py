@@ -10,6 +10,7 @@ import io as _io
 import json
 import math
 import os
+import signal
 import tempfile
 from pathlib import Path
 
@@ -41,6 +42,19 @@ def atomic_output(path):
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+@contextlib.contextmanager
+def shielded():
+    """SIGINT and SIGTERM held back while what an interrupted command keeps is made and
+    written (a run's history so far): a second Ctrl-C cannot cut it short.  They are
+    delivered on exit."""
+    sigs = {signal.SIGINT, signal.SIGTERM}
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def atomic_write_bytes(path, data: bytes) -> None:

@@ -42,6 +42,7 @@ from .files import (  # noqa: F401  (re-exported: the package's writers import t
     npz_bytes,
     read_sidecar,
     read_table,
+    shielded,
     sidecar_path,
     write_csv,
     write_netcdf,

@@ -101,10 +101,12 @@ class Progress:
         else:
             self._line(text)
 
-    def close(self):
+    def close(self, interrupted: bool = False):
+        """End the bar, or print the last line (``done: ...``; not when ``interrupted``:
+        the command's one line says where it stopped)."""
         if self.quiet:
             return
         if self.bar is not None:
             self.bar.close()
-        elif self.last_text:
+        elif self.last_text and not interrupted:
             self._line(f"done: {self.last_text}", force=True)

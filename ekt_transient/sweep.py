@@ -152,6 +152,42 @@ def solve_line(case_toml: str, line: Line, cells: int) -> list[dict]:
     return records
 
 
+def _solve_job(job: tuple) -> tuple[Line, list[dict]]:
+    case_toml, line, cells = job
+    return line, solve_line(case_toml, line, cells)
+
+
+_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
+def _worker_init() -> None:
+    """A pool worker leaves interrupts to the parent: SIGINT (a Ctrl-C reaches the whole
+    process group) is ignored, and SIGTERM (``Pool.terminate``) ends it at once with no
+    Python handler, so no worker prints a traceback; then the signals blocked around the
+    fork (:func:`start_pool`) are let through."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _SIGNALS)
+
+
+def start_pool(workers: int):
+    """A process pool of ``workers`` whose workers ignore interrupts (:func:`_worker_init`).
+    The signals are blocked while the workers are forked, so that none arrives between a
+    worker's birth and its initializer (it would run the parent's handler there); the
+    parent receives them once the pool is up."""
+    import multiprocessing
+    import sys
+
+    # fork on Linux (the default there before Python 3.14): no server process to outlive
+    # the sweep; elsewhere the platform's default
+    ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else None)
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
+    try:
+        return ctx.Pool(workers, initializer=_worker_init)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 # ------------------------------------------------------------------ the store
 def fingerprint(case: Case, Ms: Collection[float], thetas: Collection[float], Ws: Collection[float],
                 cells: int) -> str:
@@ -265,12 +301,19 @@ def run_sweep(case: Case, Ms: Collection[float], thetas: Collection[float], Ws: 
             for job in dask_completed(jobs):
                 finished(jobs[job], job.result())
     elif workers > 1 and len(todo) > 1:
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(solve_line, case_toml, line, cells): line for line in todo}
-            for future in as_completed(futures):
-                finished(futures[future], future.result())
+        pool = start_pool(min(workers, len(todo)))
+        try:
+            jobs = [(case_toml, line, cells) for line in todo]
+            for line, records in pool.imap_unordered(_solve_job, jobs):
+                finished(line, records)
+            pool.close()
+        except BaseException:
+            # an interrupt (or a worker's error): end the workers now, not after their
+            # lines; the parts written so far stay, so the same command resumes
+            pool.terminate()
+            raise
+        finally:
+            pool.join()
     else:
         for line in todo:
             finished(line, solve_line(case_toml, line, cells))
