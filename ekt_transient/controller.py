@@ -291,7 +291,7 @@ class Run:
             data[f"history_d_{k}"] = np.asarray(h.diagnostics[k], dtype=float)
         atomic_write_bytes(self.settings.checkpoint, npz_bytes(data))
         self.checkpoints_written += 1
-        self.last_checkpoint = (self.settings.checkpoint, float(state.t))
+        self.last_checkpoint = (str(self.settings.checkpoint), float(state.t))
         if os.environ.get(KILL_AFTER_CHECKPOINTS) == str(self.checkpoints_written):
             os.kill(os.getpid(), signal.SIGKILL)
 

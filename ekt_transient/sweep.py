@@ -303,8 +303,8 @@ def run_sweep(case: Case, Ms: Collection[float], thetas: Collection[float], Ws: 
     elif workers > 1 and len(todo) > 1:
         pool = start_pool(min(workers, len(todo)))
         try:
-            jobs = [(case_toml, line, cells) for line in todo]
-            for line, records in pool.imap_unordered(_solve_job, jobs):
+            for line, records in pool.imap_unordered(_solve_job,
+                                                     [(case_toml, ln, cells) for ln in todo]):
                 finished(line, records)
             pool.close()
         except BaseException:
