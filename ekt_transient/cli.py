@@ -90,24 +90,32 @@ def cmd_run(args) -> int:
         checked_output(args.netcdf, (".nc",), "--netcdf")
     every_ckpt = (parse_positive(args.checkpoint_every, "--checkpoint-every")
                   if args.checkpoint_every else None)
-    checkpoint = args.checkpoint or (str(path.with_suffix("")) + ".ckpt.npz" if every_ckpt else None)
-    if checkpoint:
-        checked_output(checkpoint, (".npz",), "--checkpoint")
     if args.restart:
         flags = [(f"--{f}", getattr(args, f)) for f in CASE_FLAGS] + [
             ("--protocol", args.protocol), ("--start", args.start),
-            ("--snapshots", args.snapshots), ("--every", args.every), ("--ramp", args.ramp),
+            ("--snapshots", args.snapshots), ("--ramp", args.ramp),
             ("--schedule", args.schedule), ("--log-snapshots", args.log_snapshots),
             ("--model", args.model)]
         given = [name for name, value in [("a case file", args.case)] + flags if value]
         if given:
             raise UsageError(f"--restart takes the case, the protocol and the snapshot cadence"
                              f" from the checkpoint, not {given[0]}; give -o, and --t-end to"
-                             " extend the run to a later end")
+                             " extend the run to a later end (--every and --checkpoint-every"
+                             " change its cadence)")
         t_end = parse_positive(args.t_end, "--t-end") if args.t_end else None
-        # (the checkpoint's interval goes on; --checkpoint-every only names the file)
-        job = dict(restart=args.restart, t_end=t_end, checkpoint=checkpoint)
+        every = parse_positive(args.every, "--every") if args.every else None
+        if args.checkpoint:
+            checked_output(args.checkpoint, (".npz",), "--checkpoint")
+        # the checkpoints go beside the restart file (controller.restart_checkpoint) unless
+        # --checkpoint names one; the checkpoint's cadence goes on unless told otherwise
+        job = dict(restart=args.restart, t_end=t_end, checkpoint=args.checkpoint, every=every,
+                   checkpoint_every=every_ckpt)
+        checkpoint = None
     else:
+        checkpoint = args.checkpoint or (str(path.with_suffix("")) + ".ckpt.npz" if every_ckpt else None)
+        if checkpoint:
+            checked_output(checkpoint, (".npz",), "--checkpoint")
+    if not args.restart:
         case = case_from_args(args)
         schedule = case.control.schedule
         if args.protocol == "dem" and schedule is not None:
@@ -135,7 +143,10 @@ def cmd_run(args) -> int:
             job["steep_deg"] = steep
     progress = Progress("run", quiet=args.quiet)
 
+    started = []
+
     def on_start(run):
+        started.append(run)
         compile_notice("run", quiet=args.quiet)
         progress.label = f"run {run.case.name} N={run.problem.N}"
 
@@ -172,9 +183,12 @@ def cmd_run(args) -> int:
     if final is not None:
         write_result(final, last)
     st = last.stats
+    run = started[0] if started else None
+    saved = (f"; checkpoint {run.last_checkpoint[0]} (t = {run.last_checkpoint[1]:.6g})"
+             if run is not None and run.checkpoints_written and run.last_checkpoint else "")
     print(f"wrote {path}: {len(history.t)} snapshots to t = {st['t']:.4g}, {st['steps']} steps "
           f"({st['rejected_steps']} rejected); final state: {last.summary()}, "
-          f"steady residual {st['steady_residual']:.2e}; {st['wall_time']:.1f} s")
+          f"steady residual {st['steady_residual']:.2e}; {st['wall_time']:.1f} s{saved}")
     return EXIT_OK
 
 
@@ -561,11 +575,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--netcdf", metavar="FILE", help="also write the history as NetCDF (.nc)")
     run.add_argument("--checkpoint-every", metavar="DT", help="write a checkpoint every DT")
     run.add_argument("--checkpoint", metavar="FILE", help="checkpoint file (default"
-                     " OUTPUT.ckpt.npz); alone, only the end is checkpointed")
+                     " OUTPUT.ckpt.npz; with --restart, beside the checkpoint restarted, named"
+                     " by the run's end: CKPT.tEND.npz); alone, only the end is checkpointed")
     run.add_argument("--restart", metavar="CKPT", help="continue a checkpointed run (the case,"
-                     " the protocol and the snapshot cadence come from the checkpoint); with"
+                     " the protocol, the snapshot spacing and the checkpoint interval come"
+                     " from the checkpoint; --every and --checkpoint-every change them); with"
                      " --t-end later than its end, extend it (a run that checkpoints writes"
-                     " one at its end)")
+                     " one at its end); CKPT itself is never written over")
     run.add_argument("-o", "--output", default="history.npz", help="history (.npz;"
                      " default history.npz)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")

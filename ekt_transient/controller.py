@@ -17,10 +17,12 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import signal
 import tomllib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -115,6 +117,8 @@ class RunSettings:
     checkpoint: str | None = None
     checkpoint_every: float | None = None
     rest: RestCriterion | None = RestCriterion()
+    #: the snapshot interval an extension goes on at (None: read off the output times)
+    spacing: float | None = None
 
 
 class Run:
@@ -283,6 +287,7 @@ class Run:
             t_end=np.asarray(self.settings.t_end), output_times=np.asarray(self.settings.output_times),
             checkpoint_every=np.asarray(self.settings.checkpoint_every or math.nan),
             next_checkpoint=np.asarray(self.next_checkpoint),
+            snapshot_spacing=np.asarray(self.settings.spacing or math.nan),
             history_next=np.asarray(h._next), history_t=np.asarray(h.t), **state.to_arrays(),
         )
         for k in SNAPSHOT_FIELDS:
@@ -297,9 +302,13 @@ class Run:
 
     @classmethod
     def restart(cls, path: StrPath, checkpoint: str | None = None,
-                t_end: float | None = None) -> Run:
+                t_end: float | None = None, every: float | None = None,
+                checkpoint_every: float | None = None) -> Run:
         """Continue the run checkpointed in ``path``; ``t_end`` later than the run's end
-        extends it (:func:`extended_times`)."""
+        extends it (:func:`extended_times`), its snapshots at the run's spacing (or
+        ``every``).  The checkpoints go to ``checkpoint`` (default: beside ``path``,
+        :func:`restart_checkpoint`; never ``path`` itself, which stays the state it was)
+        at the run's interval (or ``checkpoint_every``)."""
         data = load_npz(path, "checkpoint")
         if str(data.get("kind", "")) != "ekt_transient checkpoint":
             raise ResultFileError(f"{path} is not an ekt_transient checkpoint")
@@ -307,22 +316,37 @@ class Run:
             case = case_from_dict(tomllib.loads(str(data["case_toml"])), name=str(data["case_name"]))
         except (tomllib.TOMLDecodeError, CaseError) as exc:
             raise ResultFileError(f"checkpoint {path} holds a bad case: {exc}") from None
-        every = float(data["checkpoint_every"])
+        ckpt_every = float(data["checkpoint_every"])
         times, end = data["output_times"], float(data["t_end"])
+        spacing = float(data.get("snapshot_spacing", math.nan))
+        spacing = spacing if math.isfinite(spacing) else None
+        if every is not None and not (t_end is not None and t_end > end):
+            raise RestartError("--every sets the snapshots of an extension: give it with a"
+                               f" --t-end after the checkpointed run's end, t = {end:g}")
         if t_end is not None and t_end != end:
             if not t_end > end:
                 raise RestartError(f"--t-end = {t_end:g} is not after the end of the"
                                    f" checkpointed run, t = {end:g}; give a later end to"
                                    " extend it, or none to finish it")
-            times, end = extended_times(times, end, t_end), float(t_end)
-        settings = RunSettings(end, times, checkpoint=checkpoint or str(path),
-                               checkpoint_every=every if math.isfinite(every) else None)
+            spacing = every or spacing
+            times, end = extended_times(times, end, t_end, spacing), float(t_end)
+        target = checkpoint or restart_checkpoint(path, end, float(data["t"]))
+        if Path(target).resolve() == Path(path).resolve():
+            raise RestartError(f"--checkpoint {target} is the checkpoint being restarted;"
+                               " name another file (a restart never writes over its start)")
+        if checkpoint_every is None:
+            checkpoint_every = ckpt_every if math.isfinite(ckpt_every) else None
+        settings = RunSettings(end, times, checkpoint=str(target),
+                               checkpoint_every=checkpoint_every, spacing=spacing)
         run = cls(case, settings, cells=int(data["cells"]))
         if data["y"].size != PHYSICAL.size(run.problem.N) or "ydot" not in data:
             raise ResultFileError(f"checkpoint {path} was written by an older version"
                                   " (without the top temperature unknown); run again")
-        run.next_checkpoint = float(data["next_checkpoint"])
         run.state = BDF2State.from_arrays(data)
+        run.next_checkpoint = float(data["next_checkpoint"])
+        if checkpoint_every is not None and checkpoint_every != ckpt_every:
+            # a new interval counts from the checkpoint's time
+            run.next_checkpoint = float(run.state.t) + checkpoint_every
         run.last_checkpoint = (str(path), float(run.state.t))   # continues it until a newer one
         h = run.history
         h._next = int(data["history_next"])
@@ -337,12 +361,38 @@ class Run:
         return run
 
 
-def extended_times(times, t_end: float, later: float) -> np.ndarray:
-    """The output times of a run to ``t_end`` extended to ``later``: its own, then on at
-    its spacing (the first interval: ``--every`` or ``t_end / (snapshots - 1)``) as
-    :func:`~ekt_transient.history.output_times` lays them out to ``later``, which ends them."""
+def restart_checkpoint(path: StrPath, t_end: float, t: float) -> str:
+    """Where a restart of the checkpoint ``path`` writes its own: beside it, named by the
+    run's end (``int.ckpt.npz`` -> ``int.ckpt.t3000.npz``; a ``.tEND`` of ``path`` is
+    replaced), and by the start time too where that name is ``path`` itself (a
+    checkpoint from within a run finished by the restart)."""
+    text = str(path)
+    stem = text[:-4] if text.lower().endswith(".npz") else text
+    stem = re.sub(r"\.t[0-9][0-9.e+-]*(\.from[0-9][0-9.e+-]*)?$", "", stem)
+    target = f"{stem}.t{t_end:g}.npz"
+    if Path(target).resolve() == Path(path).resolve():
+        target = f"{stem}.t{t_end:g}.from{t:g}.npz"
+    return target
+
+
+def snapshot_spacing(times) -> float:
+    """The snapshot interval of output times whose spacing was not recorded (checkpoints
+    before ``snapshot_spacing``): the largest interval, as the corners of a slope schedule
+    only shorten them (the first one is a corner under the DEM protocol)."""
     times = np.asarray(times, dtype=float)
-    spacing = float(times[1] - times[0]) if times.size > 1 else float(t_end)
+    return float(np.max(np.diff(times))) if times.size > 1 else math.nan
+
+
+def extended_times(times, t_end: float, later: float, spacing: float | None = None) -> np.ndarray:
+    """The output times of a run to ``t_end`` extended to ``later``: its own, then on at
+    its ``spacing`` (``--every`` or ``t_end / (snapshots - 1)``; default
+    :func:`snapshot_spacing`) as :func:`~ekt_transient.history.output_times` lays them out
+    to ``later``, which ends them."""
+    times = np.asarray(times, dtype=float)
+    if spacing is None or not math.isfinite(spacing):
+        spacing = snapshot_spacing(times)
+    if not math.isfinite(spacing):
+        spacing = float(t_end)
     more = [t for t in output_times(later, every=spacing) if t > t_end * (1 + 1e-12)]
     return np.asarray(sorted(set(map(float, times)) | set(more)))
 
@@ -442,12 +492,16 @@ def run_history(case: Case | None = None, t_end: float | None = None,
         The steep angle of ``protocol="dem"`` (default 70).
     checkpoint : path, optional
         Checkpoint file, written atomically every ``checkpoint_every`` and at the end.
-        With ``restart``: default the restart file itself.
+        With ``restart``: default beside the restart file, named by the run's end
+        (:func:`restart_checkpoint`); never the restart file itself.
     checkpoint_every : float, optional
-        Checkpoint interval (needs ``checkpoint``); None: only the end.
+        Checkpoint interval (needs ``checkpoint``); None: only the end.  With
+        ``restart``: default the checkpoint's interval.
     restart : path, optional
         Continue the run checkpointed there (:meth:`Run.restart`): the case, the grid,
-        the protocol, the output times and the checkpoint interval are the checkpoint's.
+        the protocol, the output times and the checkpoint interval are the checkpoint's
+        (``every`` sets the snapshot interval of an extension, ``checkpoint_every`` a
+        new checkpoint interval).
     on_start : callable, optional
         Called with the :class:`Run` once it is set up, before it integrates (``ekt run``
         labels its progress there).
@@ -463,16 +517,16 @@ def run_history(case: Case | None = None, t_end: float | None = None,
     """
     if restart is not None:
         given = [name for name, value in (("case", case), ("snapshots", snapshots),
-                                          ("every", every), ("cells", cells), ("start", start),
+                                          ("cells", cells), ("start", start),
                                           ("protocol", protocol),
-                                          ("checkpoint_every", checkpoint_every),
                                           ("log_snapshots", log_snapshots or None))
                  if value is not None]
         if given:
             raise ValueError(f"run_history(restart=...) takes {given[0]} from the checkpoint;"
-                             " give only t_end (to extend the run) and checkpoint")
+                             " give only t_end (to extend the run), checkpoint, and every or"
+                             " checkpoint_every to change the cadence")
         run = Run.restart(restart, checkpoint=None if checkpoint is None else str(checkpoint),
-                          t_end=t_end)
+                          t_end=t_end, every=every, checkpoint_every=checkpoint_every)
     else:
         if case is None or t_end is None:
             raise ValueError("run_history needs a case and t_end, or restart=CHECKPOINT")
@@ -485,10 +539,11 @@ def run_history(case: Case | None = None, t_end: float | None = None,
         if start is not None:
             check_start(case, start)
         corners = [tk for tk, _ in case.control.schedule or ()]
+        spacing = None if log_snapshots else (every or t_end / ((snapshots or 50) - 1))
         settings = RunSettings(t_end, output_times(t_end, snapshots, every, corners=corners,
                                                    log=log_snapshots),
                                checkpoint=None if checkpoint is None else str(checkpoint),
-                               checkpoint_every=checkpoint_every)
+                               checkpoint_every=checkpoint_every, spacing=spacing)
         run = Run(case, settings, cells=cells)
     if on_start is not None:
         on_start(run)

@@ -190,11 +190,19 @@ def test_a_finished_run_is_extended_exactly(tmp_path, ekt):
     assert_same_history(extended, full)
     # the first part of the history is the first run's
     np.testing.assert_array_equal(extended["u"][:5], read_history(first)["u"])
-    # the checkpoint now holds the extended run: an earlier end is refused
-    refused(ekt("run", "--restart", ckpt, "--t-end", "30", "-o", tmp_path / "x.npz"),
+    # the extension checkpointed beside the first run's checkpoint, which is kept as it was
+    with np.load(ckpt) as data:
+        assert float(data["t"]) == float(data["t_end"]) == 20.0
+    later = tmp_path / "first.ckpt.t40.npz"
+    with np.load(later) as data:
+        assert float(data["t"]) == 40.0 and float(data["checkpoint_every"]) == 7.0
+    # an earlier end than the restarted checkpoint's is refused; --every needs an extension
+    refused(ekt("run", "--restart", later, "--t-end", "30", "-o", tmp_path / "x.npz"),
             "--t-end = 30 is not after the end of the checkpointed run, t = 40")
-    refused(ekt("run", "--restart", ckpt, "--t-end", "50", "--every", "2", "-o",
-                tmp_path / "x.npz"), "not --every")
+    refused(ekt("run", "--restart", later, "--every", "2", "-o", tmp_path / "x.npz"),
+            "--every sets the snapshots of an extension")
+    refused(ekt("run", "--restart", later, "--t-end", "50", "--checkpoint", later, "-o",
+                tmp_path / "x.npz"), "is the checkpoint being restarted")
     assert not (tmp_path / "x.npz").exists()
 
 

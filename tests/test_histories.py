@@ -192,6 +192,40 @@ def test_restart_after_sigkill_reproduces_the_uninterrupted_run(tmp_path):
         assert np.max(np.abs(x - y)) <= 1e-10 * max(1.0, np.max(np.abs(x))), key
 
 
+def test_a_restart_of_a_restart_keeps_every_checkpoint(tmp_path):
+    """1500 -> 3000, then 2000 from the first checkpoint (here 15 -> 30 -> 20): each restart
+    writes its own checkpoint beside the one it came from and keeps the run's cadence
+    (the snapshot spacing t_end / 49, not the DEM protocol's first interval, a corner;
+    the checkpoint interval), so the second restart from the first checkpoint works and is
+    the first run extended to 20."""
+    case = ["--M", "25", "--theta", "30", "--W", "30", "--cells", "20", "--protocol", "dem"]
+    first, ckpt = tmp_path / "int.npz", tmp_path / "int.ckpt.npz"
+    proc = run_cli(["run", *case, "--t-end", "15", "--checkpoint-every", "4", "-o", first,
+                    "--quiet"])
+    assert proc.returncode == 0, proc.stderr
+    assert "checkpoint " + str(ckpt) in proc.stdout
+    proc = run_cli(["run", "--restart", ckpt, "--t-end", "30", "-o", tmp_path / "ext.npz",
+                    "--quiet"])
+    assert proc.returncode == 0, proc.stderr
+    assert str(tmp_path / "int.ckpt.t30.npz") in proc.stdout
+    proc = run_cli(["run", "--restart", ckpt, "--t-end", "20", "-o", tmp_path / "t20.npz",
+                    "--quiet"])
+    assert proc.returncode == 0, proc.stderr
+    for name, t in (("int.ckpt.npz", 15.0), ("int.ckpt.t30.npz", 30.0), ("int.ckpt.t20.npz", 20.0)):
+        with np.load(tmp_path / name) as data:
+            assert float(data["t"]) == float(data["t_end"]) == t, name
+            assert float(data["checkpoint_every"]) == 4.0, name
+    spacing = 15.0 / 49
+    for name in ("ext.npz", "t20.npz"):
+        t = read_history(tmp_path / name)["t"]
+        beyond = np.diff(t[t >= 15.0])[:-1]           # the last interval ends at t_end
+        np.testing.assert_allclose(beyond, spacing, rtol=1e-9, err_msg=name)
+    a, b = read_history(tmp_path / "ext.npz"), read_history(tmp_path / "t20.npz")
+    n = len(b["t"]) - 1                    # t = 20 itself is a stop of the second only
+    np.testing.assert_array_equal(a["t"][:n], b["t"][:n])
+    np.testing.assert_allclose(a["u"][:n], b["u"][:n], rtol=0, atol=1e-10)
+
+
 def test_restart_refuses_bad_checkpoints(tmp_path, ekt):
     bad = tmp_path / "bad.npz"
     np.savez(bad, x=np.zeros(3))
