@@ -318,8 +318,8 @@ class Run:
             raise ResultFileError(f"checkpoint {path} holds a bad case: {exc}") from None
         ckpt_every = float(data["checkpoint_every"])
         times, end = data["output_times"], float(data["t_end"])
-        spacing = float(data.get("snapshot_spacing", math.nan))
-        spacing = spacing if math.isfinite(spacing) else None
+        recorded = float(data.get("snapshot_spacing", math.nan))
+        spacing = recorded if math.isfinite(recorded) else None
         if every is not None and not (t_end is not None and t_end > end):
             raise RestartError("--every sets the snapshots of an extension: give it with a"
                                f" --t-end after the checkpointed run's end, t = {end:g}")
