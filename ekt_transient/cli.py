@@ -25,6 +25,7 @@ from .cli_args import (
     compile_notice,
     headless,
     interrupts,
+    model_overrides,
     output_path,
     parse_angle,
     parse_number,
@@ -472,15 +473,19 @@ def fit_case(args, control: dict):
     from pathlib import Path
 
     flags = any(getattr(args, f) is not None for f in ("M", "theta", "W"))
+    # --cells and --model count with the data's run as with a case file
+    extra = model_overrides(args.model)
+    if args.cells is not None:
+        extra["numerics.cells"] = parse_number(args.cells, int, "numerics.cells")
     if not args.case and not flags:
-        return case_from_overrides(control)
+        return case_from_overrides({**control, **extra})
     if args.case and not flags:
         try:
             has_case = "case" in tomllib.loads(Path(args.case).read_text())
         except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
             has_case = True      # load_case says what is wrong with the file
         if not has_case:
-            return load_case(args.case, control)
+            return load_case(args.case, {**control, **extra})
     return case_from_args(args)
 
 
@@ -490,15 +495,22 @@ def cmd_fit(args) -> int:
     from .fit import FitError, fit
     from .io import atomic_write_bytes, read_measured
 
+    if args.sample:
+        return fit_sample(args)
     if not args.data:
-        raise UsageError("ekt fit needs at least one --data FILE.csv")
+        raise UsageError("ekt fit needs at least one --data FILE (or --sample to make one)")
+    if not args.params:
+        raise UsageError("ekt fit needs --params NAME[,NAME] (the numbers to fit)")
     params = [p.strip() for p in args.params.split(",") if p.strip()]
     fields_ = [f.strip() for f in args.fields.split(",") if f.strip()]
-    out = checked_output(args.output, (".json",))
+    out = checked_output(args.output or "fit.json", (".json",))
     figure = checked_output(args.figure, (".png", ".pdf", ".svg")) if args.figure else None
     data = [read_measured(path) for path in args.data]
-    case = fit_case(args, data[0].control())
     say = None if args.quiet else (lambda line: print(line, file=sys.stderr))
+    if say is not None:
+        for d in data:
+            say(d.note())
+    case = fit_case(args, data[0].control())
     compile_notice("steady", quiet=args.quiet)
     try:
         result = fit(case, data, params, fields_, max_evaluations=args.max_evaluations,
@@ -514,6 +526,51 @@ def cmd_fit(args) -> int:
         save_figure(fit_figure(result), figure)
     print(result.summary())
     print(f"wrote {out}" + (f" and {figure}" if figure else ""))
+    return EXIT_OK
+
+
+def fit_sample(args) -> int:
+    """``ekt fit CASE --sample -o data.csv``: the case's steady state sampled at
+    ``--points`` heights with relative noise ``--noise`` (seeded), written as measured
+    data with its M, theta, W: a first data file to try the fit on."""
+    import numpy as np
+
+    from .fit import sample
+    from .io import write_measured
+    from .steady import solve_steady
+    from .stepper import ConvergenceError
+
+    if args.data or args.params:
+        raise UsageError("--sample makes a data file from the case: give it -o data.csv, not"
+                         " --data or --params (fit it afterwards with --data data.csv)")
+    out = checked_output(args.output or "sample.csv", (".csv",))
+    points = int(parse_positive(args.points, "--points", int))
+    if points < 2:
+        raise UsageError(f"--points = {points} is outside [2, inf)")
+    noise = parse_number(args.noise, float, "--noise")
+    if not 0.0 <= noise < 1.0:
+        raise UsageError(f"--noise = {args.noise} is outside [0, 1) (relative)")
+    fields_ = [f.strip() for f in args.fields.split(",") if f.strip()]
+    unknown = [f for f in fields_ if f not in ("nu", "u", "T", "p", "s")]
+    if unknown or not fields_:
+        raise UsageError(f"--fields {args.fields!r}: give some of nu, u, T, p, s")
+    case = case_from_args(args)
+    compile_notice("steady", quiet=args.quiet)
+    try:
+        result = solve_steady(case)
+    except ConvergenceError as exc:
+        return report_failure(exc)
+    if result.regime == "rest":
+        raise UsageError(f"{case.name} is at rest ({result.summary()}): no profiles to sample")
+    # inside the flow: away from the base and from the top half cell
+    z = np.linspace(0.0, result.h, points + 2)[1:-1]
+    data = sample(result, z, fields_, noise=noise, rng=np.random.default_rng(args.seed),
+                  label=f"sample of {case.name}")
+    write_measured(out, data)
+    print(f"wrote {out}: {points} heights of {', '.join(fields_)} from the steady state of"
+          f" {case.name} (M = {result.M:g}, theta = {result.theta_deg:g}, W = {result.W:g}),"
+          f" relative noise {noise:g}, seed {args.seed}; fit it: ekt fit --data {out}"
+          " --params NAME")
     return EXIT_OK
 
 
@@ -669,12 +726,23 @@ def build_parser() -> argparse.ArgumentParser:
     add_case_arguments(ft)
     ft.add_argument("--data", action="append", metavar="FILE", help="measured profiles (.csv:"
                     " z and any of u, nu, T, p, s, optional u_sd ...; '# M = ..', '# theta = ..',"
-                    " '# W = ..' header lines give the run); repeat for several runs")
-    ft.add_argument("--params", required=True, metavar="NAME[,NAME]", help="[material] or [model]"
+                    " '# W = ..' header lines or its sidecar give the run; other columns are"
+                    " ignored), or a result of ekt steady (.npz/.csv/.nc); repeat for several"
+                    " runs")
+    ft.add_argument("--params", metavar="NAME[,NAME]", help="[material] or [model]"
                     " numbers to fit, e.g. wall_friction_constant,effective_restitution")
     ft.add_argument("--fields", default="u,nu,T", metavar="F[,F]", help="fields compared"
-                    " (default u,nu,T; T in ln T)")
-    ft.add_argument("-o", "--output", default="fit.json", help="the fit (.json; default fit.json)")
+                    " (default u,nu,T; T in ln T); with --sample, the fields sampled")
+    ft.add_argument("--sample", action="store_true", help="instead of fitting, write synthetic"
+                    " data: the case's steady state at --points heights with relative noise"
+                    " --noise (seed --seed) to -o data.csv, with its M, theta, W")
+    ft.add_argument("--points", default="20", metavar="K", help="heights of --sample (default 20)")
+    ft.add_argument("--noise", default="0.02", metavar="X", help="relative noise of --sample"
+                    " (default 0.02; also its standard deviations)")
+    ft.add_argument("--seed", type=int, default=1, metavar="S", help="random seed of --sample"
+                    " (default 1)")
+    ft.add_argument("-o", "--output", help="the fit (.json; default fit.json); with --sample"
+                    " the data (.csv; default sample.csv)")
     ft.add_argument("--figure", metavar="FILE", help="data and fitted profiles (.png/.pdf/.svg)")
     ft.add_argument("--max-evaluations", type=int, default=60, metavar="K",
                     help="residual evaluations allowed (default 60)")

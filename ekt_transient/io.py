@@ -359,6 +359,16 @@ class MeasuredProfile:
     label: str
     path: str = ""
     meta: dict = field(default_factory=dict)
+    #: the file's columns left out (a result's Q and m, any other name) and what the
+    #: control parameters came from: what :meth:`note` tells the user
+    ignored: list = field(default_factory=list)
+    source: str = ""
+
+    def note(self) -> str:
+        """One line: the columns used and ignored, and where M, theta, W came from."""
+        used = ", ".join(self.columns)
+        left = f"; ignored {', '.join(self.ignored)}" if self.ignored else ""
+        return f"data file {self.path}: {self.source or 'measured profiles'}, columns {used}{left}"
 
     def control(self) -> dict:
         """The control parameters the header gives (``# M = 25``, ``# theta = 30``,
@@ -385,19 +395,26 @@ def read_measured(path: StrPath, label: str | None = None) -> MeasuredProfile:
     or from ``# key = value`` lines (``# M = 25``) in a file written by hand (other ``#``
     lines are comments).
 
+    A result of ``ekt steady``/``ekt bvp`` (.npz, .nc, or a .csv with its sidecar) is read
+    as data too: its z, nu, u, T, p, s, with its M, theta and W.  Columns of other names
+    are left out (``ignored``; :meth:`MeasuredProfile.note` says which were used).
+
     Raises
     ------
     ResultFileError
-        Missing file, unknown or repeated columns, no z, or a row that is not numbers.
+        Missing file, repeated columns, no z, no field, or a row that is not numbers.
     """
     path = Path(path)
+    if path.suffix.lower() in (".npz", ".nc"):
+        return _measured_from_result(read_result(path), path, label)
     header, rows, meta = read_table(path, "data file")
+    if meta.get("kind") == "result" or tuple(header) == PROFILE_FIELDS:
+        return _measured_from_result(read_result(path), path, label)
+    if meta.get("kind") in ("sweep", "branch"):
+        raise ResultFileError(f"data file {path} is a {meta['kind']} table, not profiles: give a"
+                              " result of ekt steady or measured profiles (z and any of"
+                              f" {', '.join(DATA_FIELDS)})")
     unknown = [c for c in header if c not in DATA_COLUMNS]
-    if unknown:
-        raise ResultFileError(
-            f"data file {path}: unknown column{'s' * (len(unknown) > 1)} "
-            f"{', '.join(repr(c) for c in unknown)}; columns are any of "
-            f"{', '.join(DATA_COLUMNS)} (z required)")
     if len(set(header)) != len(header):
         raise ResultFileError(f"data file {path}: a column is named twice in {','.join(header)!r}")
     if "z" not in header:
@@ -415,14 +432,32 @@ def read_measured(path: StrPath, label: str | None = None) -> MeasuredProfile:
                                   " not numbers") from None
     if not table:
         raise ResultFileError(f"data file {path} has no data rows")
-    if len(header) < 2:
-        raise ResultFileError(f"data file {path}: only z; add a column of nu, u, T, p or s")
-    columns = {key: np.asarray(table, dtype=float)[:, i] for i, key in enumerate(header)}
+    if len(header) - len(unknown) < 2:
+        raise ResultFileError(f"data file {path}: no column of {', '.join(DATA_FIELDS)} beside z"
+                              f" (its columns: {', '.join(header)})")
+    columns = {key: np.asarray(table, dtype=float)[:, i] for i, key in enumerate(header)
+               if key not in unknown}
     if not np.all(np.isfinite(columns["z"])):
         raise ResultFileError(f"data file {path}: every row needs a finite z")
     for key in ("format", "kind", "columns", "units"):
         meta.pop(key, None)
-    return MeasuredProfile(columns, label or str(meta.get("label") or path.stem), str(path), meta)
+    given = [names[0] for key, names in CONTROL_META.items() if any(n in meta for n in names)]
+    source = "measured profiles" + (f" ({', '.join(given)} from its metadata)" if given else "")
+    return MeasuredProfile(columns, label or str(meta.get("label") or path.stem), str(path), meta,
+                           ignored=unknown, source=source)
+
+
+def _measured_from_result(result: Profile, path: Path, label: str | None) -> MeasuredProfile:
+    """A result of ``ekt steady`` (or ``ekt bvp``) as data: its profiles of DATA_FIELDS
+    (Q and m are left out), its M, theta, W as the run's control parameters."""
+    columns = {k: np.asarray(getattr(result, k), dtype=float) for k in ("z",) + DATA_FIELDS}
+    if result.regime == "rest":       # s is NaN and T = 0 in a static pile: not data
+        columns.pop("s")
+    meta = dict(M=result.M, theta=result.theta_deg, W=result.W)
+    return MeasuredProfile(columns, label or result.label or path.stem, str(path), meta,
+                           ignored=[k for k in PROFILE_FIELDS if k not in columns],
+                           source=f"a result of ekt {result.solver or 'steady'} (M = {result.M:g},"
+                                  f" theta = {result.theta_deg:g}, W = {result.W:g})")
 
 
 def write_measured(path: StrPath, data: MeasuredProfile) -> Path:

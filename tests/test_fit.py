@@ -170,3 +170,39 @@ def test_data_outside_the_column_or_without_its_run_is_refused(tmp_path, data):
     bare = MeasuredProfile(dict(data[0].columns), "bare", path="bare.csv", meta={"M": 25})
     with pytest.raises(FitError, match="no theta, W in its header"):
         fit(paper_case(25, 30, 30), [bare], ["wall_friction_constant"], ["u"])
+
+
+def test_sample_then_fit_recovers_the_parameter_it_was_made_with(tmp_path, ekt):
+    """``ekt fit CASE --sample -o data.csv`` (the case at C = 0.2), then ``ekt fit --data
+    data.csv`` from the paper's C = 0.14: within two standard errors of 0.2."""
+    case = tmp_path / "c02.toml"
+    case.write_text("[case]\nmass_holdup = 25.0\ninclination_deg = 30.0\nwall_spacing = 30.0\n"
+                    "[material]\nwall_friction_constant = 0.2\n")
+    proc = ekt("fit", case, "--sample", "-o", tmp_path / "data.csv", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    assert "20 heights of u, nu, T" in proc.stdout and "seed 1" in proc.stdout
+    proc = ekt("fit", "--data", tmp_path / "data.csv", "--params", "wall_friction_constant",
+               "-o", tmp_path / "fit.json")
+    assert proc.returncode == 0, proc.stderr
+    assert "M, theta, W from its metadata" in proc.stderr
+    out = json.loads((tmp_path / "fit.json").read_text())
+    assert out["start"] == [0.14]
+    assert abs(out["values"][0] - 0.2) < 2 * out["errors"][0], out
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".npz"])
+def test_a_result_of_ekt_steady_is_fit_data(tmp_path, ekt, suffix):
+    """What ``ekt steady -o`` writes is accepted by ``ekt fit --data``: its z, nu, u, T, p, s
+    with its M, theta, W; Q and m are left out and the note says so."""
+    result = tmp_path / f"run1{suffix}"
+    proc = ekt("steady", "--M", 25, "--theta", 30, "--W", 30, "--cells", 50, "-o", result,
+               "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    proc = ekt("fit", "--data", result, "--params", "wall_friction_constant", "--cells", 50,
+               "-o", tmp_path / "fit.json")
+    assert proc.returncode == 0, proc.stderr
+    note = (f"data file {result}: a result of ekt steady (M = 25, theta = 30, W = 30), columns"
+            " z, nu, u, T, p, s; ignored Q, m")
+    assert note in proc.stderr.splitlines()
+    out = json.loads((tmp_path / "fit.json").read_text())
+    assert abs(out["values"][0] - 0.14) < 1e-3

@@ -158,18 +158,26 @@ def test_measured_data_are_overlaid_as_symbols(tmp_path):
 
 
 @pytest.mark.parametrize("text, message", [
-    ("z,nu,velocity\n1,0.5,2\n", "unknown column 'velocity'"),
     ("nu,u\n0.5,2\n", "no z column"),
     ("z,nu\n1,abc\n", "line 2: '1,abc' is not numbers"),
     ("z,nu\n1,0.5,3\n", "line 2: 3 values for 2 columns"),
     ("# only a comment\n", "no header"),
-    ("z\n1\n", "only z"),
+    ("z\n1\n", "no column of nu, u, T, p, s beside z"),
+    ("z,velocity\n1,2\n", "no column of nu, u, T, p, s beside z .its columns: z, velocity"),
 ])
 def test_bad_data_files_are_refused(tmp_path, text, message):
     path = tmp_path / "bad.csv"
     path.write_text(text)
     with pytest.raises(ResultFileError, match=message):
         read_measured(path)
+
+
+def test_extra_columns_of_a_data_file_are_left_out_and_named(tmp_path):
+    path = tmp_path / "d.csv"
+    path.write_text("z,nu,velocity\n1,0.5,2\n")
+    data = read_measured(path)
+    assert list(data.columns) == ["z", "nu"] and data.ignored == ["velocity"]
+    assert data.note() == f"data file {path}: measured profiles, columns z, nu; ignored velocity"
 
 
 def one_line_error(capsys, argv):
@@ -199,7 +207,7 @@ def test_ekt_plot_options(tmp_path, capsys):
     assert "invalid choice" in err
     dem.write_text("z,speed\n1,2\n")
     err = one_line_error(capsys, ["plot", a, "--data", dem, "-o", out])
-    assert "unknown column 'speed'" in err
+    assert "no column of nu, u, T, p, s beside z (its columns: z, speed)" in err
     dem.write_text("nu\n0.5\n")
     assert "no z column" in one_line_error(capsys, ["plot", a, "--data", dem, "-o", out])
     err = one_line_error(capsys, ["plot", a, "-o", tmp_path / "none" / "fig.png"])
