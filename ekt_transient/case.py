@@ -25,6 +25,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
 from ._typing import StrPath
+from .filekinds import describe_file, not_a
 
 
 class CaseError(ValueError):
@@ -379,11 +380,18 @@ def load_case(path: StrPath, overrides: dict | None = None) -> Case:
         text = path.read_bytes().decode("utf-8")
     except FileNotFoundError:
         raise CaseError(f"case file {path} does not exist") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CaseError(f"case file {path} cannot be read: {exc}") from None
+    except IsADirectoryError:
+        raise CaseError(f"case file {path} is a folder") from None
+    except OSError as exc:
+        raise CaseError(f"case file {path} cannot be read: {exc.strerror}") from None
+    except UnicodeDecodeError:   # a binary file: say which, and what takes it
+        raise CaseError(not_a(path, "a case file")) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
+        kind = describe_file(path)[0]
+        if kind not in ("a case file", "a text file"):
+            raise CaseError(not_a(path, "a case file")) from None
         raise CaseError(f"case file {path} is not valid TOML: {exc}") from None
     for dotted, value in (overrides or {}).items():
         section, key = dotted.split(".")

@@ -133,7 +133,9 @@ class Column:
             p = p_top + cos_theta * (M - faces)
             xi = (1.0 - grading) * faces / M + grading * np.log(p_base / p) / math.log(p_base / p_top)
             dxi = (1.0 - grading) / M + grading * cos_theta / (p * math.log(p_base / p_top))
-            faces = faces - (xi - target) / dxi
+            # kept inside [0, M]: in a deep column (M ~ 1e5) the top cells hold less mass
+            # than the table's spacing, and a step past M took ln of a negative pressure
+            faces = np.clip(faces - (xi - target) / dxi, 0.0, M)
         faces[0], faces[-1] = 0.0, M
         return cls(faces=faces)
 

@@ -32,7 +32,7 @@ from .case import Case, CaseError, case_from_dict, dump_toml
 from .column import PHYSICAL
 from .dynamics import REST_KINETIC, PhysicalTimeProblem
 from .history import DIAGNOSTICS, SNAPSHOT_FIELDS, History, output_times
-from .io import Profile, ResultFileError, atomic_write_bytes, load_npz, npz_bytes, shielded
+from .io import Profile, ResultFileError, atomic_write_bytes, load_npz, not_a, npz_bytes, shielded
 from .routes import rest_result
 from .stepper import ConvergenceError
 from .timestepper import BDF2, BDF2State, TimeOptions
@@ -311,7 +311,7 @@ class Run:
         at the run's interval (or ``checkpoint_every``)."""
         data = load_npz(path, "checkpoint")
         if str(data.get("kind", "")) != "ekt_transient checkpoint":
-            raise ResultFileError(f"{path} is not an ekt_transient checkpoint")
+            raise ResultFileError(not_a(path, "an ekt_transient checkpoint"))
         try:
             case = case_from_dict(tomllib.loads(str(data["case_toml"])), name=str(data["case_name"]))
         except (tomllib.TOMLDecodeError, CaseError) as exc:

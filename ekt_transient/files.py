@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .filekinds import describe_file, not_a  # noqa: F401  (re-exported)
+
 
 class ResultFileError(ValueError):
     """A result file that is missing, unreadable or breaks the contract."""
@@ -106,15 +108,29 @@ def write_netcdf(path, dimensions: dict, variables: dict, attributes: dict) -> N
 
 
 def load_npz(path, what: str) -> dict:
-    """All arrays of an .npz, or ResultFileError naming ``what`` if missing or unreadable."""
+    """All arrays of an .npz, or ResultFileError naming ``what`` if missing or unreadable
+    (saying what the file is instead, :func:`describe_file`)."""
     path = Path(path)
     if not path.exists():
         raise ResultFileError(f"{what} {path} does not exist")
     try:
+        with open(path, "rb") as fh:
+            zipped = fh.read(4) == b"PK\x03\x04"
+    except OSError as exc:
+        raise ResultFileError(f"{what} {path} cannot be read: {exc.strerror}") from None
+    if not zipped:
+        raise ResultFileError(not_a(path, f"an .npz {what}"))
+    try:
         with np.load(path, allow_pickle=False) as data:
             return {k: data[k] for k in data.files}
-    except Exception as exc:  # zipfile, pickle, value errors: all mean "not our file"
-        raise ResultFileError(f"{what} {path} cannot be read: {exc}") from None
+    except ValueError as exc:
+        if "pickle" in str(exc):
+            raise ResultFileError(f"{what} {path} holds pickled Python objects, which"
+                                  " ekt_transient does not read (it writes none)") from None
+        raise ResultFileError(f"{what} {path} is a damaged .npz file: {exc}") from None
+    except Exception as exc:  # zipfile and OS errors: a truncated or damaged file
+        raise ResultFileError(f"{what} {path} is a damaged .npz file ({type(exc).__name__}:"
+                              f" {exc})") from None
 
 
 # ------------------------------------------------------------------ CSV tables

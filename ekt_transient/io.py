@@ -39,6 +39,7 @@ from .files import (  # noqa: F401  (re-exported: the package's writers import t
     check_output_folder,
     load_npz,
     netcdf_attribute,
+    not_a,
     npz_bytes,
     read_sidecar,
     read_table,
@@ -590,6 +591,8 @@ def read_result(path: StrPath) -> Profile:
     """
     path = Path(path)
     suffix = path.suffix.lower()
+    if suffix not in (".npz", ".csv", ".nc") and path.is_file():
+        raise ResultFileError(not_a(path, "a result file"))
     if suffix in (".csv", ".nc"):
         if not path.exists():
             raise ResultFileError(f"result file {path} does not exist")

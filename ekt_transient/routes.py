@@ -31,7 +31,7 @@ import numpy as np
 from . import kernels
 from ._typing import Progress
 from .case import Case
-from .column import Column, pack, unpack
+from .column import STEADY, Column, pack, unpack
 from .io import Profile
 from .problem import ColumnProblem
 from .steady import SteadyProblem, coarse_levels, prolong, prolong_profile
@@ -42,6 +42,7 @@ __all__ = ["SteadySolve", "relax", "relax_from", "trial_options", "deposition_br
            "rest_result", "default_options", "RoutesExhausted", "BranchEnd"]
 
 SHALLOW_HOLDUP = 30.0    # deep beds start from this hold-up's state, its bed extended
+LN_T_FLOOR = -600.0      # ln T below which the kernels' T (and its powers) leave doubles
 BASE_LAYER_MASS = 4.0    # the part of a bed next to the base that the base bends
 FIT_MASS = 4.0           # ... and the part above it the extrapolation is fitted over
 STALL_STEPS = 300        # pseudo-steps without halving the residual: stalled (see relax)
@@ -259,7 +260,9 @@ def _extended_bed(shallow: Profile, problem: SteadyProblem):
     lnu = np.where(depth <= edge, np.interp(depth, d_k, u_k),
                    np.interp(edge, d_k, u_k) + slope_u * (depth - edge))
     p = shallow.p_h + problem.prm[kernels.COS] * depth
-    return pack(p, np.exp(lnT), np.exp(lnu), float(shallow.T[-1]))
+    # ln T as it is: exp of a deep bed's ln T underflows to 0 (the state holds ln T)
+    return STEADY.pack(problem.N, ln_p=np.log(p), ln_T=lnT, u=np.exp(lnu),
+                       ln_T_h=math.log(float(shallow.T[-1])))
 
 
 # ------------------------------------------------------------------ the solve
@@ -460,8 +463,19 @@ class SteadySolve:
                                 route=f"as for M = {SHALLOW_HOLDUP:g}: {shallow.route}")
         # on the finest level directly: the extension is close everywhere but at the base
         problem = self.problem(self.cells)
+        x0 = _extended_bed(shallow, problem)
+        ln_T_base = float(np.min(STEADY.view(x0, "ln_T")))
+        if ln_T_base < LN_T_FLOOR:
+            # T falls off exponentially with depth in the bed: past the floor the kernels
+            # see T = 0, and no route can represent the state
+            raise RoutesExhausted(
+                f"a bed this deep (M = {self.case.M:g}) is beyond double precision: its"
+                f" temperature falls off exponentially with depth, to T ~ e^{ln_T_base:.0f} at"
+                f" the base (below e^{LN_T_FLOOR:.0f}); the flow above the bed does not depend"
+                f" on M (docs/model.md): solve a shallower column (M = {SHALLOW_HOLDUP:g}"
+                " to a few hundred)")
         try:
-            x = self.relax(problem, _extended_bed(shallow, problem),
+            x = self.relax(problem, x0,
                            replace(self.options, dtau0=self.options.dtau_refined))
         except ConvergenceError:
             self._deep_failed = True

@@ -61,21 +61,27 @@ class SweepError(ValueError):
 
 
 def parse_values(text: str, name: str) -> list[float]:
-    """A LIST of the command line: ``a,b,c`` or ``start:stop:step`` (stop included)."""
+    """A LIST of the command line: ``a,b,c`` or ``start:stop:step`` (stop included; a
+    descending range has a negative step, ``30:20:-1``); the values sorted."""
     text = str(text).strip()
     try:
         if ":" in text:
             parts = [float(v) for v in text.split(":")]
-            if len(parts) != 3:
+            if len(parts) != 3 or not all(math.isfinite(v) for v in parts):
                 raise ValueError
             start, stop, step = parts
-            if not step > 0 or stop < start:
-                raise SweepError(f"{name} = {text}: start:stop:step needs step > 0 and"
-                                 " stop >= start")
+            if step == 0.0:
+                raise SweepError(f"{name} = {text}: the step of start:stop:step is 0")
+            if (stop - start) * step < 0.0:
+                a, b, c = (f"{v:g}" for v in (start, stop, -step))
+                way = "descending" if stop < start else "ascending"
+                raise SweepError(f"{name} = {text}: {way}: use {a}:{b}:{c}")
             count = int(math.floor((stop - start) / step + 1e-9)) + 1
             values = [start + k * step for k in range(count)]
         else:
             values = [float(v) for v in text.split(",") if v.strip()]
+    except SweepError:
+        raise
     except ValueError:
         raise SweepError(f"{name} = {text!r} must be comma-separated numbers or"
                          " start:stop:step") from None

@@ -230,7 +230,7 @@ def test_restart_refuses_bad_checkpoints(tmp_path, ekt):
     bad = tmp_path / "bad.npz"
     np.savez(bad, x=np.zeros(3))
     proc = ekt("run", "--restart", bad, "-o", tmp_path / "o.npz")
-    assert proc.returncode == 2 and "not an ekt_transient checkpoint" in proc.stderr
+    assert proc.returncode == 2 and "is not an ekt_transient checkpoint" in proc.stderr
     proc = ekt("run", "--restart", tmp_path / "none.npz", "-o", tmp_path / "o.npz")
     assert proc.returncode == 2 and "does not exist" in proc.stderr
     proc = ekt("run", CASE30, "--restart", bad, "-o", tmp_path / "o.npz")

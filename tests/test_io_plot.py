@@ -54,7 +54,7 @@ def test_bad_result_files_are_refused(tmp_path):
         read_result(tmp_path / "none.npz")
     junk = tmp_path / "junk.npz"
     junk.write_bytes(b"not a zip")
-    with pytest.raises(ResultFileError, match="cannot be read"):
+    with pytest.raises(ResultFileError, match=r"junk.npz is not an .npz result file \(a text file\)"):
         read_result(junk)
     partial = tmp_path / "partial.npz"
     np.savez(partial, z=np.zeros(3))

@@ -116,7 +116,7 @@ def test_unreadable_and_missing_files(tmp_path, ekt):
     binary = tmp_path / "bin.toml"
     binary.write_bytes(b"\xff\xfe\x00garbage")
     proc = ekt("check", binary)
-    assert proc.returncode == 2 and "cannot be read" in proc.stderr
+    assert proc.returncode == 2 and "bin.toml is not a case file (a binary file)" in proc.stderr
     folder = tmp_path / "dir.toml"
     folder.mkdir()
     proc = ekt("check", folder)
