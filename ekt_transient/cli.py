@@ -70,6 +70,9 @@ def cmd_plot(args) -> int:
     results = [read_result(path) for path in args.results]
     data = [read_measured(path, label)
             for path, label in zip(args.data or [], args.data_label or [None] * len(args.data or []))]
+    for d in data:
+        if d.ignored and not args.quiet:
+            print(d.note(), file=sys.stderr)
     headless()
     from .plotting import profile_figure, save_figure
 
@@ -458,7 +461,8 @@ def cmd_steady(args) -> int:
     except ConvergenceError as exc:
         progress.close()
         return report_failure(exc)
-    progress.close()
+    progress.close(done=f"{result.stats['steps']} pseudo-steps, max residual"
+                        f" {result.stats['residual']:.2e}")
     write_result(path, result)
     print(f"wrote {path}: {result.summary()}; {result.stats['steps']} pseudo-steps, "
           f"route {result.route}, residual {result.stats['residual']:.1e}, "
@@ -587,6 +591,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_case_arguments(check)
     check.add_argument("--compile", action="store_true", help="compile the numerical kernels"
                        " now (once per machine, ~20-30 s) and print where Numba caches them")
+    check.add_argument("--quiet", action="store_true", help="no notes on stderr (every command"
+                      " takes --quiet; this one shows no progress)")
     check.set_defaults(func=cmd_check)
     plot = sub.add_parser("plot", help="draw steady profiles (paper figs 2-5 layout): p, s, T,"
                           " u, nu and nu in the bed against z")
@@ -603,6 +609,8 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("--data-label", action="append", metavar="TEXT", help="legend entry,"
                       " once per --data file (default: its '# label =' line or file name)")
     plot.add_argument("--title", metavar="TEXT", help="figure title (default: the case(s))")
+    plot.add_argument("--quiet", action="store_true", help="no notes on stderr (every command"
+                      " takes --quiet; this one shows no progress)")
     plot.set_defaults(func=cmd_plot)
     run = sub.add_parser("run", help="physical-time run of the full unsteady balances")
     add_case_arguments(run)
@@ -650,6 +658,8 @@ def build_parser() -> argparse.ArgumentParser:
     anim.add_argument("--fps", default="12", metavar="FPS", help="frames per second (default 12)")
     anim.add_argument("--title", metavar="TEXT", help="replaces the case name in each frame's"
                       " title (M, theta, W, t and delta are always shown)")
+    anim.add_argument("--quiet", action="store_true", help="no notes on stderr (every command"
+                      " takes --quiet; this one shows no progress)")
     anim.set_defaults(func=cmd_animate)
     st = sub.add_parser("spacetime", help="nu(z, t) (flow and bed in two colour scales) with"
                         " delta(t), h(t), flux(t), theta(t)")
@@ -657,6 +667,8 @@ def build_parser() -> argparse.ArgumentParser:
                     " NetCDF .nc (ekt run --netcdf)")
     st.add_argument("-o", "--output", required=True, help="figure (.png/.pdf/.svg)")
     st.add_argument("--title", metavar="TEXT", help="figure title (default: the case)")
+    st.add_argument("--quiet", action="store_true", help="no notes on stderr (every command"
+                      " takes --quiet; this one shows no progress)")
     st.set_defaults(func=cmd_spacetime)
     bvp = sub.add_parser("bvp", help="the paper's two-region steady BVP (solve_bvp), seeded by"
                          " the pseudo-time steady state")
@@ -755,6 +767,8 @@ def build_parser() -> argparse.ArgumentParser:
     ps.add_argument("-o", "--output", required=True, help="figure (.png/.pdf/.svg)")
     ps.add_argument("--kind", default="all", choices=("all", "map", "flux", "scaling"),
                     help="which panels (default all)")
+    ps.add_argument("--quiet", action="store_true", help="no notes on stderr (every command"
+                      " takes --quiet; this one shows no progress)")
     ps.set_defaults(func=cmd_plot_sweep)
     return parser
 

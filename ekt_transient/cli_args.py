@@ -150,10 +150,11 @@ def interrupts():
 
 
 def compile_notice(*jobs, quiet=False) -> None:
-    """One line on stderr before a run that compiles the kernels (a cold Numba cache)."""
+    """One line on stderr before a run that compiles the kernels (a cold Numba cache), and
+    every command's kernels compiled then: one notice per cache, whichever command is first."""
     from .warmup import notice_if_cold
 
-    notice_if_cold(*jobs, quiet=quiet)
+    notice_if_cold(*jobs, quiet=quiet, compile_all=True)
 
 
 def headless() -> None:

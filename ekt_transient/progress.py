@@ -101,12 +101,14 @@ class Progress:
         else:
             self._line(text)
 
-    def close(self, interrupted: bool = False):
-        """End the bar, or print the last line (``done: ...``; not when ``interrupted``:
-        the command's one line says where it stopped)."""
+    def close(self, interrupted: bool = False, done: str | None = None):
+        """End the bar, or print the last line: ``done: `` and ``done`` (the command's
+        own count, which also counts the steps of relaxations that report no progress,
+        such as the deposition trials) or else the last update; no line when
+        ``interrupted`` (the command's one line says where it stopped)."""
         if self.quiet:
             return
         if self.bar is not None:
             self.bar.close()
         elif self.last_text and not interrupted:
-            self._line(f"done: {self.last_text}", force=True)
+            self._line(f"done: {done or self.last_text}", force=True)

@@ -63,16 +63,23 @@ def cache_dir() -> str:
     return str(entry_points("steady")[0]._cache._cache_path)
 
 
-def notice_if_cold(*jobs: str, quiet: bool = False, stream=None) -> bool:
-    """Say on stderr, once, that ``jobs`` are about to compile kernels, if they are.
-    Returns whether it said so."""
-    if quiet or not is_cold(*jobs):
+def notice_if_cold(*jobs: str, quiet: bool = False, stream=None,
+                   compile_all: bool = False) -> bool:
+    """Say on stderr that ``jobs`` are about to compile kernels, if they are; with
+    ``compile_all``, compile every job's kernels then (:func:`compile_kernels`), so that
+    the notice's "once" holds: each job has its own entry points, and compiling only the
+    ones a job needs left ``ekt run`` and ``ekt bvp`` to compile (and say so) again after
+    ``ekt steady``.  Returns whether it said so."""
+    if not is_cold(*jobs):
         return False
-    print("ekt: compiling the numerical kernels for this machine, once (about 20-30 s on 2"
-          f" cores); they are cached in {cache_dir()} and later runs start in under a"
-          " second ('ekt check --compile' compiles them ahead)", file=stream or sys.stderr,
-          flush=True)
-    return True
+    if not quiet:
+        print("ekt: compiling the numerical kernels of every command for this machine, once"
+              f" (about 20-30 s on 2 cores); they are cached in {cache_dir()} and later runs"
+              " start in under a second ('ekt check --compile' compiles them ahead)",
+              file=stream or sys.stderr, flush=True)
+    if compile_all:
+        compile_kernels()
+    return not quiet
 
 
 def compile_kernels() -> float:

@@ -49,11 +49,29 @@ def test_a_cold_cache_is_announced_once(tmp_path):
     assert NOTICE not in quiet.stderr
     warm = run(steady, cache, tmp_path)                             # nothing to compile
     assert warm.returncode == 0 and NOTICE not in warm.stderr, warm.stderr
+    # the first command compiled every command's kernels: ekt run and ekt bvp compile
+    # nothing more and say nothing (the notice's "once")
+    for args in (["run", CASE, "--t-end", "1", "--cells", "20", "-o", "h.npz"],
+                 ["bvp", CASE, "--guess", "s.npz", "-o", "b.npz"]):
+        done = run(["-m", "ekt_transient", *args], cache, tmp_path)
+        assert done.returncode == 0, done.stderr
+        assert NOTICE not in done.stderr, done.stderr
+    check = ("from ekt_transient import warmup; "
+             "print([job for job in warmup.JOBS if warmup.is_cold(job)])")
+    assert run(["-c", check], cache, tmp_path).stdout.strip() == "[]"
+
+
+@pytest.mark.slow
+def test_a_cold_cache_is_announced_once_whichever_command_is_first(tmp_path):
+    cache = tmp_path / "cache"
     history = run(["-m", "ekt_transient", "run", CASE, "--t-end", "1", "--cells", "20",
-                   "-o", "h.npz"], cache, tmp_path)                 # the physical kernels are new
+                   "-o", "h.npz"], cache, tmp_path)
     assert history.returncode == 0, history.stderr
     assert sum(NOTICE in ln for ln in history.stderr.splitlines()) == 1, history.stderr
     assert "wrote h.npz" in history.stdout and NOTICE not in history.stdout
+    steady = run(["-m", "ekt_transient", "steady", CASE, "--cells", "50", "-o", "s.npz"],
+                 cache, tmp_path)
+    assert steady.returncode == 0 and NOTICE not in steady.stderr, steady.stderr
 
 
 @pytest.mark.slow
