@@ -23,7 +23,15 @@ from .case import Case, CaseError
 from .column import STEADY, pack
 from .continuation import ArclengthSystem, trace_branch
 from .dynamics import PhysicalTimeProblem
-from .io import UNITS, ResultFileError, check_output_folder, read_table, write_csv, write_netcdf
+from .io import (
+    REGIME_CODES,
+    UNITS,
+    ResultFileError,
+    check_output_folder,
+    read_table,
+    write_csv,
+    write_netcdf,
+)
 from .routes import SteadySolve, default_options, relax, trial_options
 from .steady import SteadyProblem
 from .stepper import ConvergenceError, PseudoTimeStats
@@ -93,10 +101,9 @@ class BranchResult:
         elif str(path).lower().endswith(".nc"):
             numeric = [k for k in COLUMNS if k not in TEXT_COLUMNS]
             variables = {k: (("point",), self.column(k).astype(float), UNITS[k]) for k in numeric}
-            codes = {"no bed": 0.0, "bed": 1.0, "rest": 2.0}
-            variables["regime"] = (("point",), np.array([codes.get(r, np.nan)
+            variables["regime"] = (("point",), np.array([REGIME_CODES.get(r, np.nan)
                                                           for r in self.column("regime")]),
-                                   "0 no bed, 1 bed, 2 rest")
+                                   ", ".join(f"{c:g} {r}" for r, c in REGIME_CODES.items()))
             write_netcdf(path, {"point": len(self.points)}, variables,
                          {"title": "ekt_transient branch", "parameter": self.parameter,
                           "case": self.case_name, "stopped": self.stopped,

@@ -461,10 +461,12 @@ def cmd_steady(args) -> int:
     except ConvergenceError as exc:
         progress.close()
         return report_failure(exc)
-    progress.close(done=f"{result.stats['steps']} pseudo-steps, max residual"
+    # an expanding column's answer came from physical time: its steps are time steps
+    steps = "time steps" if result.regime == "expanding" else "pseudo-steps"
+    progress.close(done=f"{result.stats['steps']} {steps}, max residual"
                         f" {result.stats['residual']:.2e}")
     write_result(path, result)
-    print(f"wrote {path}: {result.summary()}; {result.stats['steps']} pseudo-steps, "
+    print(f"wrote {path}: {result.summary()}; {result.stats['steps']} {steps}, "
           f"route {result.route}, residual {result.stats['residual']:.1e}, "
           f"{result.stats['wall_time']:.2f} s")
     return EXIT_OK

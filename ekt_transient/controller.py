@@ -32,7 +32,7 @@ from .case import Case, CaseError, case_from_dict, dump_toml
 from .column import PHYSICAL
 from .dynamics import REST_KINETIC, PhysicalTimeProblem
 from .history import DIAGNOSTICS, SNAPSHOT_FIELDS, History, output_times
-from .io import Profile, ResultFileError, atomic_write_bytes, load_npz, not_a, npz_bytes, shielded
+from .io import EXPANDING_DENSITY, Profile, ResultFileError, atomic_write_bytes, load_npz, not_a, npz_bytes, shielded
 from .routes import rest_result
 from .stepper import ConvergenceError
 from .timestepper import BDF2, BDF2State, TimeOptions
@@ -88,6 +88,30 @@ class RestCriterion:
         return until
 
 
+@dataclass(frozen=True)
+class ExpansionCriterion:
+    """When physical time calls the column expanding without bound: no steady state
+    (docs/steady.md, "Steep slopes").
+
+    At each snapshot: the mean volume fraction M/h below ``density`` (the column a gas a
+    thousand times its packed height) and its top rising ever faster over the last three
+    snapshots (dh/dt > 0 and growing).  On steep slopes the sheared column feeds its
+    dilute top more fluctuation energy than it dissipates there, and the top rises as t^2
+    while the mean velocity levels off: a steady state of finite height is never
+    reached, and the integrator's steps end up collapsing at the top cell."""
+    density: float = EXPANDING_DENSITY
+
+    def expanding(self, history: History) -> bool:
+        if len(history.t) < 3:
+            return False
+        t, h = history.t[-3:], history.diagnostics["h"][-3:]
+        if not all(b > a for a, b in zip(t[:-1], t[1:])):
+            return False
+        rise = [(h[1] - h[0]) / (t[1] - t[0]), (h[2] - h[1]) / (t[2] - t[1])]
+        M = history.problem.M if history.problem is not None else math.nan
+        return M / h[2] < self.density and rise[1] > rise[0] > 0.0
+
+
 class RunInterrupted(KeyboardInterrupt):
     """A run stopped by SIGINT/SIGTERM (a KeyboardInterrupt still): ``history`` holds it up
     to the last accepted step (its ``failure`` says so), ``checkpoint`` and
@@ -119,6 +143,7 @@ class RunSettings:
     rest: RestCriterion | None = RestCriterion()
     #: the snapshot interval an extension goes on at (None: read off the output times)
     spacing: float | None = None
+    expansion: ExpansionCriterion | None = ExpansionCriterion()
 
 
 class Run:
@@ -207,7 +232,13 @@ class Run:
                     self.history.theta_stop = self.case.control.inclination_at(stepper.t)
                     self.history.record(stepper.t, stepper.y)
                     break
+                recorded = len(self.history.t)
                 stop = self.observe(stepper.state)
+                expansion = self.settings.expansion
+                if (expansion is not None and len(self.history.t) > recorded
+                        and expansion.expanding(self.history)):
+                    self.history.t_expanding = stepper.t    # no steady state to go on to
+                    break
         except ConvergenceError as exc:
             raise self.failed(exc) from None
         except KeyboardInterrupt:
@@ -554,4 +585,23 @@ def run_history(case: Case | None = None, t_end: float | None = None,
         history.final = run.rest_result()
     else:
         history.final = run.problem.to_result(y, t, stats, label=run.case.name)
+        if math.isfinite(history.t_expanding):
+            mark_expanding(history.final, history)
     return history
+
+
+def mark_expanding(result: Profile, history: History) -> None:
+    """The final state of a run found expanding (:class:`ExpansionCriterion`): regime
+    "expanding", with the evidence in its statistics (the top's height a quarter of the
+    run earlier, the time, the mean velocity) for its summary line."""
+    t = np.asarray(history.t, dtype=float)
+    h = np.asarray(history.diagnostics["h"], dtype=float)
+    k = int(np.searchsorted(t, 0.75 * t[-1]))
+    problem = history.problem
+    assert problem is not None, "a run's history has its problem"
+    u = np.asarray(history.profiles["u"][-1], dtype=float)
+    result.regime = "expanding"
+    result.converged = False
+    result.stats.update(t_expanding=float(history.t_expanding), expanding_t0=float(t[k]),
+                        expanding_h0=float(h[k]),
+                        mean_velocity=float(np.sum(problem.dm * u) / problem.M))

@@ -25,7 +25,7 @@ from ._typing import StrPath
 from ._version import __version__
 from .case import dump_toml
 from .dynamics import REST_KINETIC, PhysicalTimeProblem
-from .io import UNITS, Profile, ResultFileError, atomic_write_bytes, load_npz, npz_bytes, write_netcdf
+from .io import REGIME_CODES, UNITS, Profile, ResultFileError, atomic_write_bytes, load_npz, npz_bytes, write_netcdf
 from .problem import interface_height
 
 if TYPE_CHECKING:
@@ -35,8 +35,7 @@ SNAPSHOT_FIELDS = ("z", "nu", "u", "T", "p", "s")
 DIAGNOSTICS = ("delta", "h", "flux", "mass", "kinetic", "fluctuation", "production",
                "dissipation", "wall_work", "top_energy_flux", "top_work", "base_energy_flux",
                "theta_deg", "steady_residual", "regime")
-#: the regime of a snapshot (diagnostic "regime"), as branch files code it
-REGIME_CODES = {"no bed": 0.0, "bed": 1.0, "rest": 2.0}
+
 
 
 def snapshot(problem: PhysicalTimeProblem, y: np.ndarray) -> tuple[dict, dict]:
@@ -96,6 +95,7 @@ class History:
         self.final: Profile | None = None
         self.t_stop = math.nan   # when the column came to rest (controller.RestCriterion)
         self.theta_stop = math.nan   # the slope then
+        self.t_expanding = math.nan  # when the column was found expanding without bound
         self.failure = ""        # why the run failed, for a history written up to there
 
     @classmethod
@@ -151,6 +151,7 @@ class History:
                 "label": np.asarray(self.problem.case.name),
                 "version": np.asarray(__version__),
                 "t_stop": np.asarray(self.t_stop), "theta_stop": np.asarray(self.theta_stop),
+                "t_expanding": np.asarray(self.t_expanding),
                 "failure": np.asarray(self.failure)}
 
     def observe(self, t: float, y: np.ndarray, *rest: object) -> float | None:
@@ -226,7 +227,7 @@ def _read_history_netcdf(path) -> dict:
     for key, name in (("M", "mass_holdup"), ("W", "wall_spacing"), ("cells", "cells"),
                       ("case_toml", "case_toml"), ("label", "label"), ("version", "version"),
                       ("t_stop", "t_stop"), ("theta_stop", "theta_stop"),
-                      ("failure", "failure")):
+                      ("t_expanding", "t_expanding"), ("failure", "failure")):
         if name in attrs:
             data[key] = np.asarray(attribute(name))
     return data
@@ -296,7 +297,7 @@ def _history_attributes(arrays: dict) -> dict:
     for key in ("case_toml", "label", "version", "failure"):
         if key in arrays and str(arrays[key]):
             attrs[key] = str(arrays[key])
-    for key in ("t_stop", "theta_stop"):
+    for key in ("t_stop", "theta_stop", "t_expanding"):
         if key in arrays:
             attrs[key] = float(arrays[key])
     if "case_toml" in arrays:

@@ -58,7 +58,13 @@ DERIVED_FIELDS = ("flux", "u_top", "s0", "p0", "nu_h", "T_base", "dense_top", "t
 HEADLINE_FIELDS = (("M", "theta_deg", "W", "delta", "h", "p_h") + DERIVED_FIELDS
                    + ("theta_stop", "regime", "route", "converged"))
 PROVENANCE_FIELDS = ("case_toml", "version", "solver", "route", "regime")
-REGIMES = ("bed", "no bed", "rest")
+#: the regimes of a state, each an answer (docs/steady.md), and their codes in files (a
+#: branch's NetCDF, a history's snapshots); the one list of them
+REGIME_CODES = {"no bed": 0.0, "bed": 1.0, "rest": 2.0, "expanding": 3.0}
+REGIMES = ("bed", "no bed", "rest", "expanding")
+#: the mean volume fraction M/h below which a column whose top rises ever faster is
+#: called expanding without bound (controller.ExpansionCriterion; docs/steady.md)
+EXPANDING_DENSITY = 1e-3
 #: units of every named number of the package's results (profiles, scalars, headline
 #: numbers, history diagnostics, sweep and branch columns): the one table they all use
 UNITS = dict(
@@ -74,7 +80,8 @@ UNITS = dict(
     production="rho_p (g d)^3/2", dissipation="rho_p (g d)^3/2",
     wall_work="rho_p (g d)^3/2", top_energy_flux="rho_p (g d)^3/2",
     top_work="rho_p (g d)^3/2", base_energy_flux="rho_p (g d)^3/2", steady_residual="1",
-    regime="bed | no bed | rest (a history's snapshots: 1, 0, 2)", t_stop="(d/g)^1/2",
+    regime="bed | no bed | rest | expanding (a history's snapshots: 1, 0, 2)", t_stop="(d/g)^1/2",
+    t_expanding="(d/g)^1/2",
     stability_note="why stable is NaN",
     # branches (branch.py)
     stable="1 (stable) / 0 (unstable)", rightmost_eigenvalue="(g/d)^1/2",
@@ -122,7 +129,8 @@ class Profile:
         Provenance: the resolved case, the solver (``steady``, ``bvp``, ``physical``), the
         route it took, the package version.
     regime : str
-        ``"bed"``, ``"no bed"`` or ``"rest"``.
+        ``"bed"``, ``"no bed"``, ``"rest"`` or ``"expanding"`` (no steady state: the
+        column's top rises without bound, docs/steady.md "Steep slopes").
 
     Every named number is an attribute: the headline numbers (``flux``, ``u_top``,
     ``s0``, ``p0``, ``nu_h``, ``T_base``, ``dense_top``) are computed from the profiles,
@@ -297,6 +305,15 @@ class Profile:
         """One line with the regime and the headline numbers (the CLI's summary)."""
         options = self.model_options
         model = f"; model: {options}" if options else ""
+        if self.regime == "expanding":
+            st = self.stats
+            return (f"expanding: no steady state for M = {self.M:g}, theta = {self.theta_deg:g}"
+                    f" deg, W = {self.W:g}: in physical time the column's top rises ever"
+                    f" faster, h = {st.get('expanding_h0', math.nan):.4g} at t ="
+                    f" {st.get('expanding_t0', math.nan):.4g} and {self.h:.4g} at t ="
+                    f" {st.get('t_expanding', math.nan):.4g} (mean volume fraction M/h ="
+                    f" {self.M / self.h:.1e} < {EXPANDING_DENSITY:g}), mean velocity"
+                    f" {st.get('mean_velocity', math.nan):.4g}{model}")
         if self.regime == "rest":
             t_stop = self.stats.get("t_stop", math.nan)
             if math.isfinite(t_stop):

@@ -42,6 +42,9 @@ __all__ = ["SteadySolve", "relax", "relax_from", "trial_options", "deposition_br
            "rest_result", "default_options", "RoutesExhausted", "BranchEnd"]
 
 SHALLOW_HOLDUP = 30.0    # deep beds start from this hold-up's state, its bed extended
+PHYSICAL_TIME = 3000.0   # the last route: physical time from the loose packing to this
+PHYSICAL_EVERY = 20.0    # ... with snapshots this far apart (the expansion test's cadence)
+PHYSICAL_CELLS = 50      # ... on at most this many cells
 LN_T_FLOOR = -600.0      # ln T below which the kernels' T (and its powers) leave doubles
 BASE_LAYER_MASS = 4.0    # the part of a bed next to the base that the base bends
 FIT_MASS = 4.0           # ... and the part above it the extrapolation is fitted over
@@ -359,7 +362,12 @@ class SteadySolve:
                 return self.at_rest(end.theta_stop, route="stepping in theta: branch"
                                     f" ends at {end.theta_stop:.2f} deg")
             except ConvergenceError as exc:
-                raise RoutesExhausted(f"{direct}; stepping in theta: {exc}",
+                # the last route: physical time from the loose packing says whether there
+                # is a steady state to reach (then relaxed from where it got) or none
+                answer, why = self.physical_time()
+                if answer is not None:
+                    return answer
+                raise RoutesExhausted(f"{direct}; stepping in theta: {exc}; {why}",
                                       exc.report or direct.report) from None
             route = f"stepping in theta from {theta_start:g} deg"
         return self.sequence(problem, x, self.levels, route)
@@ -443,6 +451,43 @@ class SteadySolve:
             x, theta_ok = x_new, trial
             step *= 1.5
         return x, start
+
+    def physical_time(self) -> tuple[Profile | None, str]:
+        """Physical time from the loose packing (on at most PHYSICAL_CELLS cells, to
+        PHYSICAL_TIME), where no steady route converged: a column found expanding
+        without bound (controller.ExpansionCriterion) is the answer, regime "expanding"
+        (no steady state); one that settles starts a relaxation on this solve's column.
+        Returns (result or None, what happened)."""
+        from .controller import RunFailed, run_history   # controller imports this module
+
+        cells = min(self.cells, PHYSICAL_CELLS)
+        try:
+            history = run_history(self.case, PHYSICAL_TIME, every=PHYSICAL_EVERY, cells=cells)
+        except RunFailed as exc:
+            h = exc.history.diagnostics["h"]
+            return None, (f"physical time (N = {cells}) from the loose packing failed at t ="
+                          f" {exc.history.t[-1]:.4g} with h = {h[-1]:.4g} ({exc})")
+        final = history.final
+        assert final is not None, "run_history sets the final state"
+        if final.regime == "expanding":
+            final.route = f"physical time, N = {cells}: expanding"
+            final.solver = "steady"
+            final.stats["route"] = final.route
+            self._clock()
+            final.stats["wall_time"] = self.stats.wall_time
+            return final, ""
+        if final.regime == "rest":
+            return None, f"physical time came to rest at t = {final.stats['t_stop']:.4g}"
+        problem = self.problem(self.cells)
+        try:
+            x = self.relax(problem, prolong_profile(final, problem),
+                           trial_options(self.options, dtau0=self.options.dtau_refined))
+        except ConvergenceError as exc:
+            return None, (f"physical time (N = {cells}) reached t = {PHYSICAL_TIME:g} with"
+                          f" steady residual {final.stats['steady_residual']:.2e}, and the"
+                          f" relaxation from there failed ({exc})")
+        route = f"physical time to t = {PHYSICAL_TIME:g} (N = {cells}), then relaxation"
+        return self.sequence(problem, x, self.levels[-1:], route), ""
 
     def deep_bed(self) -> Profile | None:
         """A deep, cold bed from the M = SHALLOW_HOLDUP state: the flowing layer does not

@@ -153,8 +153,8 @@ def solve_line(case_toml: str, line: Line, cells: int) -> list[dict]:
         records.append(record_of(result, time.perf_counter() - start, line.M, theta, line.W))
         if result.regime == "rest":
             rest = result
-        else:
-            previous = result
+        else:   # an expanding column is no state to relax the next angle from
+            previous = result if result.regime != "expanding" else None
     return records
 
 

@@ -22,10 +22,11 @@ if TYPE_CHECKING:
 
 SWEEP_DIMS = ("M", "theta_deg", "W")
 SWEEP_REQUIRED = ("regime", "h", "delta", "flux")
-#: (regime value, legend entry, colour) of the regime maps, in the order of their codes 0, 1, 2;
-#: code 3 is a failed case
+#: (regime value, legend entry, colour) of the regime maps, in the order of their codes 0, 1,
+#: 2, 3; the next code is a failed case
 SWEEP_REGIMES = (("no bed", "no bed", "#f9c98f"), ("bed", "bed", "#a6cee3"),
-                 ("rest", "at rest", "#d4d4d4"))
+                 ("rest", "at rest", "#d4d4d4"), ("expanding", "expanding (no steady state)",
+                                                  "#e7a3c9"))
 #: the material's fields as symbols, for the title of a sweep with a non-default material
 MATERIAL_SYMBOLS = dict(restitution_normal="e_n", restitution_tangential="e_t", friction="μ",
                         effective_restitution="ε", stiffness="k_n", critical_volume_fraction="ν_c",

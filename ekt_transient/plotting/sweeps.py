@@ -70,12 +70,13 @@ def _map_panel(ax, sw, k, log, legend):
 
     W = sw.W[k]
     ax.set_label(f"map:W={W:g}")
-    codes = np.full((sw.M.size, sw.theta.size), 3.0)
+    failed_code = float(len(SWEEP_REGIMES))      # the code after the regimes
+    codes = np.full((sw.M.size, sw.theta.size), failed_code)
     for c, (value, _, _) in enumerate(SWEEP_REGIMES):
         codes[sw.regime[:, :, k] == value] = c
     te, Me = _edges(sw.theta, False), _edges(sw.M, log)
     cmap = ListedColormap([c for *_, c in SWEEP_REGIMES] + [SWEEP_FAILED_COLOUR])
-    ax.pcolormesh(te, Me, codes, cmap=cmap, vmin=-0.5, vmax=3.5, edgecolors="white",
+    ax.pcolormesh(te, Me, codes, cmap=cmap, vmin=-0.5, vmax=failed_code + 0.5, edgecolors="white",
                   linewidth=0.4, gid="regimes", zorder=1)
     handles = [Patch(facecolor=colour, edgecolor="0.6", lw=0.5, label=text)
                for value, text, colour in SWEEP_REGIMES if (sw.regime == value).any()]

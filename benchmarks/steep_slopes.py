@@ -1,0 +1,92 @@
+"""Steep slopes (issue 29): what each mode answers at theta = 40 ... 89 deg.
+
+For (M, W) = (25, 30) and (37, 20) and each theta: ``ekt steady`` (N = --cells), ``ekt run``
+from the loose packing to t = 3000 (N = 50, a snapshot every 20: the cadence of the
+expansion test, controller.ExpansionCriterion) and ``ekt sweep`` (the line of these angles,
+solved from the steepest down as a sweep does).  Each cell is the mode's answer: the
+regime with h and the flux, "expanding" (no steady state: the column's top rises ever
+faster, with M/h below 1e-3 when it is called so), or "failed" with where.
+
+    python benchmarks/steep_slopes.py [--cells 200] [--thetas 40 50 60 70 80 89] [--smoke]
+
+The Markdown table is printed (docs/steady.md, "Steep slopes", quotes it).  A few minutes
+on one core; ``--smoke`` (one angle, N = 50), seconds long.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+
+from ekt_transient import paper_case
+from ekt_transient.case import dump_toml
+from ekt_transient.controller import RunFailed, run_history
+from ekt_transient.steady import solve_steady
+from ekt_transient.stepper import ConvergenceError
+from ekt_transient.sweep import Line, solve_line
+
+LINES = [(25.0, 30.0), (37.0, 20.0)]
+THETAS = [40.0, 50.0, 60.0, 70.0, 80.0, 89.0]
+RUN_TIME, RUN_EVERY, RUN_CELLS = 3000.0, 20.0, 50
+
+
+def answer(regime: str, h: float, flux: float, converged: bool = True, t: float = math.nan) -> str:
+    if regime == "expanding":
+        return f"expanding (h = {h:.3g}" + (f" at t = {t:.4g})" if math.isfinite(t) else ")")
+    if regime == "rest":
+        return "rest"
+    state = f"{regime}, h = {h:.4g}, flux = {flux:.4g}"
+    return state if converged else state + " (not steady at the end)"
+
+
+def steady_answer(M, theta, W, cells) -> str:
+    try:
+        r = solve_steady(paper_case(M, theta, W), cells=cells)
+    except ConvergenceError as exc:
+        return "failed: " + str(exc).split(";")[0][:80]
+    return answer(r.regime, r.h, r.flux, t=r.stats.get("t_expanding", math.nan))
+
+
+def run_answer(M, theta, W) -> str:
+    try:
+        h = run_history(paper_case(M, theta, W), RUN_TIME, every=RUN_EVERY, cells=RUN_CELLS)
+    except RunFailed as exc:
+        return (f"failed at t = {exc.history.t[-1]:.3g} (h = {exc.history.diagnostics['h'][-1]:.3g}):"
+                f" {str(exc).split(':')[0][:60]}")
+    r = h.final
+    return answer(r.regime, r.h, r.flux, r.stats["steady_residual"] < 1e-4,
+                  t=r.stats.get("t_expanding", math.nan))
+
+
+def sweep_answers(M, W, thetas, cells) -> dict:
+    records = solve_line(dump_toml(paper_case(M, thetas[0], W)),
+                         Line(M, W, tuple(sorted(thetas, reverse=True))), cells)
+    out = {}
+    for r in records:
+        if r["regime"]:
+            out[r["theta_deg"]] = answer(r["regime"], r["h"], r["flux"], t=math.nan)
+        else:
+            out[r["theta_deg"]] = "failed: " + r["error"].split(";")[0][:80]
+    return out
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--cells", type=int, default=200)
+    parser.add_argument("--thetas", type=float, nargs="+", default=THETAS)
+    parser.add_argument("--smoke", action="store_true", help="theta = 70 at N = 50, (25, 30) only")
+    args = parser.parse_args(argv)
+    lines, thetas, cells = LINES, args.thetas, args.cells
+    if args.smoke:
+        lines, thetas, cells = LINES[:1], [70.0], 50
+    print("| M | W | θ (deg) | tan θ | ekt steady | ekt run (N = 50, t ≤ 3000) | ekt sweep |")
+    print("|---|---|---|---|---|---|---|")
+    for M, W in lines:
+        swept = sweep_answers(M, W, thetas, cells)
+        for theta in thetas:
+            print(f"| {M:g} | {W:g} | {theta:g} | {math.tan(math.radians(theta)):.3g} |"
+                  f" {steady_answer(M, theta, W, cells)} | {run_answer(M, theta, W)} |"
+                  f" {swept[theta]} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
