@@ -32,7 +32,16 @@ from .case import Case, CaseError, case_from_dict, dump_toml
 from .column import PHYSICAL
 from .dynamics import REST_KINETIC, PhysicalTimeProblem
 from .history import DIAGNOSTICS, SNAPSHOT_FIELDS, History, output_times
-from .io import EXPANDING_DENSITY, Profile, ResultFileError, atomic_write_bytes, load_npz, not_a, npz_bytes, shielded
+from .io import (
+    EXPANDING_DENSITY,
+    Profile,
+    ResultFileError,
+    atomic_write_bytes,
+    load_npz,
+    not_a,
+    npz_bytes,
+    shielded,
+)
 from .routes import rest_result
 from .stepper import ConvergenceError
 from .timestepper import BDF2, BDF2State, TimeOptions

@@ -25,7 +25,16 @@ from ._typing import StrPath
 from ._version import __version__
 from .case import dump_toml
 from .dynamics import REST_KINETIC, PhysicalTimeProblem
-from .io import REGIME_CODES, UNITS, Profile, ResultFileError, atomic_write_bytes, load_npz, npz_bytes, write_netcdf
+from .io import (
+    REGIME_CODES,
+    UNITS,
+    Profile,
+    ResultFileError,
+    atomic_write_bytes,
+    load_npz,
+    npz_bytes,
+    write_netcdf,
+)
 from .problem import interface_height
 
 if TYPE_CHECKING:

@@ -458,7 +458,7 @@ class SteadySolve:
         without bound (controller.ExpansionCriterion) is the answer, regime "expanding"
         (no steady state); one that settles starts a relaxation on this solve's column.
         Returns (result or None, what happened)."""
-        from .controller import RunFailed, run_history   # controller imports this module
+        from .controller import RunFailed, run_history  # controller imports this module
 
         cells = min(self.cells, PHYSICAL_CELLS)
         try:
