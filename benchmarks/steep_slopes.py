@@ -1,21 +1,25 @@
 """Steep slopes (issue 29): what each mode answers at theta = 40 ... 89 deg.
 
-For (M, W) = (25, 30) and (37, 20) and each theta: ``ekt steady`` (N = --cells), ``ekt run``
-from the loose packing to t = 3000 (N = 50, a snapshot every 20: the cadence of the
-expansion test, controller.ExpansionCriterion) and ``ekt sweep`` (the line of these angles,
-solved from the steepest down as a sweep does).  Each cell is the mode's answer: the
+For (M, W) = (25, 30) and (37, 20) and each theta, all at N = --cells (ekt's default 200):
+``ekt steady``, ``ekt run`` from the loose packing to t = 3000 (a snapshot every 20: the
+cadence of the expansion test, controller.ExpansionCriterion) and ``ekt sweep`` (the line
+of these angles, solved from the steepest down as a sweep does).  Each cell is the mode's answer: the
 regime with h and the flux, "expanding" (no steady state: the column's top rises ever
 faster, with M/h below 1e-3 when it is called so), or "failed" with where.
 
     python benchmarks/steep_slopes.py [--cells 200] [--thetas 40 50 60 70 80 89] [--smoke]
 
-The Markdown table is printed (docs/steady.md, "Steep slopes", quotes it).  A few minutes
+The Markdown table is printed (docs/steady.md, "Steep slopes", quotes it), and then the
+evidence behind "expanding": the run at (25, 70 deg, 30), N = 50, without the expansion
+test, to t = 6000 or its failure.  A few minutes
 on one core; ``--smoke`` (one angle, N = 50), seconds long.
 """
 from __future__ import annotations
 
 import argparse
 import math
+
+import numpy as np
 
 from ekt_transient import paper_case
 from ekt_transient.case import dump_toml
@@ -26,7 +30,7 @@ from ekt_transient.sweep import Line, solve_line
 
 LINES = [(25.0, 30.0), (37.0, 20.0)]
 THETAS = [40.0, 50.0, 60.0, 70.0, 80.0, 89.0]
-RUN_TIME, RUN_EVERY, RUN_CELLS = 3000.0, 20.0, 50
+RUN_TIME, RUN_EVERY = 3000.0, 20.0
 
 
 def answer(regime: str, h: float, flux: float, converged: bool = True, t: float = math.nan) -> str:
@@ -38,17 +42,24 @@ def answer(regime: str, h: float, flux: float, converged: bool = True, t: float 
     return state if converged else state + " (not steady at the end)"
 
 
+def failure(text: str) -> str:
+    """A failure's first reason and, if there, what physical time said (the last route)."""
+    parts = [p.strip() for p in text.split(";")]
+    last = [p for p in parts if p.startswith("physical time")]
+    return "failed: " + parts[0][:70] + (f"; {last[0][:160]}" if last else "")
+
+
 def steady_answer(M, theta, W, cells) -> str:
     try:
         r = solve_steady(paper_case(M, theta, W), cells=cells)
     except ConvergenceError as exc:
-        return "failed: " + str(exc).split(";")[0][:80]
+        return failure(str(exc))
     return answer(r.regime, r.h, r.flux, t=r.stats.get("t_expanding", math.nan))
 
 
-def run_answer(M, theta, W) -> str:
+def run_answer(M, theta, W, cells) -> str:
     try:
-        h = run_history(paper_case(M, theta, W), RUN_TIME, every=RUN_EVERY, cells=RUN_CELLS)
+        h = run_history(paper_case(M, theta, W), RUN_TIME, every=RUN_EVERY, cells=cells)
     except RunFailed as exc:
         return (f"failed at t = {exc.history.t[-1]:.3g} (h = {exc.history.diagnostics['h'][-1]:.3g}):"
                 f" {str(exc).split(':')[0][:60]}")
@@ -65,8 +76,32 @@ def sweep_answers(M, W, thetas, cells) -> dict:
         if r["regime"]:
             out[r["theta_deg"]] = answer(r["regime"], r["h"], r["flux"], t=math.nan)
         else:
-            out[r["theta_deg"]] = "failed: " + r["error"].split(";")[0][:80]
+            out[r["theta_deg"]] = failure(r["error"])
     return out
+
+
+def evidence(M=25.0, theta=70.0, W=30.0, t_end=6000.0, cells=50) -> None:
+    """The run without the expansion test, to its end or its failure: the mean velocity,
+    the kinetic energy per hold-up and the height at every 300 time units."""
+    from ekt_transient.controller import Run, RunSettings
+    from ekt_transient.history import output_times
+
+    run = Run(paper_case(M, theta, W), RunSettings(t_end, output_times(t_end, every=300.0),
+                                                   expansion=None), cells=cells)
+    try:
+        run.run()
+        end = f"reached t = {t_end:g}"
+    except RunFailed as exc:
+        end = f"failed: {str(exc).split(':')[0]}"
+    h = run.history
+    print(f"\n({M:g}, {theta:g} deg, {W:g}), N = {cells}, physical time without the expansion"
+          f" test ({end}):\n")
+    print("| t | mean velocity ∫u dm / M | K / M | h |")
+    print("|---|---|---|---|")
+    for k, t in enumerate(h.t):
+        u = np.asarray(h.profiles["u"][k])
+        print(f"| {t:.0f} | {np.sum(run.problem.dm * u) / M:.4g} |"
+              f" {h.diagnostics['kinetic'][k] / M:.3g} | {h.diagnostics['h'][k]:.3g} |")
 
 
 def main(argv=None) -> None:
@@ -78,14 +113,16 @@ def main(argv=None) -> None:
     lines, thetas, cells = LINES, args.thetas, args.cells
     if args.smoke:
         lines, thetas, cells = LINES[:1], [70.0], 50
-    print("| M | W | θ (deg) | tan θ | ekt steady | ekt run (N = 50, t ≤ 3000) | ekt sweep |")
+    print(f"| M | W | θ (deg) | tan θ | ekt steady | ekt run (t ≤ {RUN_TIME:g}) | ekt sweep |")
     print("|---|---|---|---|---|---|---|")
     for M, W in lines:
         swept = sweep_answers(M, W, thetas, cells)
         for theta in thetas:
             print(f"| {M:g} | {W:g} | {theta:g} | {math.tan(math.radians(theta)):.3g} |"
-                  f" {steady_answer(M, theta, W, cells)} | {run_answer(M, theta, W)} |"
+                  f" {steady_answer(M, theta, W, cells)} | {run_answer(M, theta, W, cells)} |"
                   f" {swept[theta]} |", flush=True)
+    if not args.smoke:
+        evidence()
 
 
 if __name__ == "__main__":

@@ -113,7 +113,7 @@ def failed_record(exc, wall_time, M, theta, W) -> dict:
     rec: dict[str, Any] = {k: math.nan for k in FLOATS}
     rec.update(M=M, theta_deg=theta, W=W, wall_time=wall_time, dense_top=False,
                outside_top_range=False, converged=False, regime="", route="",
-               error=str(exc).splitlines()[0][:500])
+               error=str(exc).splitlines()[0][:1000])
     return rec
 
 

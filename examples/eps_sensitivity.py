@@ -5,11 +5,13 @@ Where the BVP's collisional region starts
 Sensitivity of the BVP to where the collisional region is stopped (eps_i), and the
 pressure jump left by the paper's literal nu-continuity, for the three paper cases::
 
-    python examples/eps_sensitivity.py [--fast]
+    python examples/eps_sensitivity.py [--fast] [--out DIR]
 
 A few minutes (pseudo-time at N = 1600 and 400, nine BVPs per case).  ``--fast`` (the
 documentation's gallery) does the first case only, with pseudo-time at N = 800 and the
-guess at N = 200, and without the BVPs at eps_i >= 1e-5 (the slowest).  Needs the
+guess at N = 200, and without the BVPs at eps_i >= 1e-5 (the slowest).  With ``--out`` it
+draws delta against eps_i and the pressure jump of the nu-continuous interface (the
+gallery's thumbnail).  Needs the
 package installed (``pip install -e .``); the case files are
 read from ``runs/`` next to this folder.
 """
@@ -46,9 +48,11 @@ def main(argv=None):
                                  " region is stopped, for the three paper cases.")
     ap.add_argument("--fast", action="store_true", help="for the documentation: the first case,"
                     " pseudo-time N = 800, guess N = 200, eps_i < 1e-5")
-    ap.add_argument("--out", help="ignored (nothing is written); for a uniform command line")
+    ap.add_argument("--out", help="folder for the figure eps_sensitivity.png (default: none"
+                    " written)")
     args = ap.parse_args(argv)
     fine_cells, guess_cells = (800, 200) if args.fast else (1600, 400)
+    solved = {}    # case -> (pseudo-time delta, [(interface, eps_i, delta, pressure jump)])
     for name in CASES[:1] if args.fast else CASES:
         case = load_case(RUNS / f"{name}.toml")
         fine = solve_steady(case, cells=fine_cells)
@@ -58,6 +62,7 @@ def main(argv=None):
 
         print(f"\n{name}")
         print(row(f"pseudo-time N={fine_cells}", fine, hydro(fine)))
+        solved[name] = (fine.delta, [])
         runs = [("p-continuous, 1.2 x gap", dict(eps_factor=1.2)),
                 ("p-continuous, 2 x gap", dict(eps_factor=2.0)),
                 ("p-continuous, 4 x gap", dict(eps_factor=4.0))]
@@ -70,8 +75,46 @@ def main(argv=None):
             try:
                 r = solve_bvp_case(case, guess=guess, **kw)
                 print(row(tag, r, hydro(r)))
+                solved[name][1].append((kw.get("interface", "pressure"), r.stats["eps_i"],
+                                        r.delta, r.stats.get("pressure_jump", 0.0)))
             except BVPError as exc:
                 print(f"{tag:<26} not solved: {exc}")
+
+
+    if args.out:
+        figure(solved, Path(args.out) / "eps_sensitivity.png")
+
+
+def figure(solved, path):
+    """delta of each BVP against eps_i (the pseudo-time state's dashed), and the pressure
+    jump the nu-continuous interface leaves."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ekt_transient.plotting import save_figure
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig, (a, b) = plt.subplots(1, 2, figsize=(9, 3.6), layout="constrained")
+    for k, (name, (delta, rows)) in enumerate(solved.items()):
+        colour = f"C{k}"
+        for interface, marker in (("pressure", "o"), ("volume_fraction", "s")):
+            pts = sorted((e, d, j) for i, e, d, j in rows if i == interface)
+            if pts:
+                e, d, j = map(np.asarray, zip(*pts))
+                a.semilogx(e, d, marker=marker, color=colour, ls="-" if marker == "o" else ":",
+                           label=f"{name}, {'p' if interface == 'pressure' else 'nu'} continuous")
+                if interface == "volume_fraction":
+                    b.semilogx(e, np.abs(j), marker=marker, color=colour, label=name)
+        a.axhline(delta, color=colour, ls="--", lw=0.8)
+    a.set(xlabel="eps_i = nu_c - nu where the collisional region starts", ylabel="delta (d)",
+          title="bed surface (dashed: pseudo-time)")
+    b.set(xlabel="eps_i", ylabel="|pressure jump| (rho_p g d)",
+          title="jump of p, nu-continuous interface")
+    a.legend(fontsize=7)
+    save_figure(fig, path)
+    print(f"wrote {path}")
 
 
 if __name__ == "__main__":

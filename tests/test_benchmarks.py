@@ -14,6 +14,7 @@ SMOKE = {
     "low_slopes_study": [("--smoke",)],
     "stopping_study": [("--smoke",)],
     "modes_agree": [("--smoke",)],
+    "steep_slopes": [("--smoke",)],
 }
 
 
@@ -43,6 +44,9 @@ def test_benchmark_smoke_run(name, args, tmp_path):
     elif name == "stopping_study":
         assert re.search(r"^\| paper \| 37 \| 30 \| 50 \|", out, re.M), out
         assert "## Fits of tan" in out, out
+    elif name == "steep_slopes":
+        (row,) = re.findall(r"^\| 25 \| 30 \| 70 \| 2\.75 \|.*$", out, re.M)
+        assert row.count("expanding (h = ") == 3, row       # steady, run and sweep agree
     elif name == "modes_agree":
         rows = re.findall(r"^\| \(15, 25, 10\) \|", out, re.M)
         assert len(rows) == 2, out                          # one per top condition

@@ -144,6 +144,7 @@ def test_eps_sensitivity(tmp_path):
     higher the later the collisional region is stopped; the paper's literal nu-continuity
     leaves a pressure jump."""
     out = run_example("eps_sensitivity", tmp_path)
+    assert (tmp_path / "eps_sensitivity.png").stat().st_size > 10_000   # the gallery's thumbnail
     rows = {}
     for line in out.splitlines():
         m = re.match(rf"(.+?)\s+eps_i\s+(\S+)\s+delta\s+({FLOAT}).*flux\s+({FLOAT})"
