@@ -626,8 +626,9 @@ def build_parser() -> argparse.ArgumentParser:
                        " theta(t) piecewise linear through these points, constant after"
                        " (e.g. --schedule 0:30,100:30,1300:18); replaces --theta")
     cadence = run.add_mutually_exclusive_group()
-    cadence.add_argument("--snapshots", metavar="K", help="number of snapshots (default 50;"
-                         " every corner of a slope schedule is one too)")
+    cadence.add_argument("--snapshots", metavar="K", help="number of snapshots (default 50,"
+                         " 200 with --protocol dem; every corner of a slope schedule is one"
+                         " too)")
     cadence.add_argument("--every", metavar="DT", help="snapshot interval")
     run.add_argument("--log-snapshots", action="store_true", help="space the snapshots evenly"
                      " in ln t (from t_end/10^4), where a run that settles changes fastest")

@@ -53,6 +53,9 @@ KILL_AFTER_CHECKPOINTS = "EKT_KILL_AFTER_CHECKPOINTS"
 DEM_STEEP_DEG = 70.0
 DEM_STEEP_TIME = 10.0   # at 70 deg the loose packing is bed-free and fully sheared by then
 DEM_RAMP_TIME = 10.0
+# the DEM protocol's default snapshot count: its bed forms within the first few hundred
+# time units of a run of thousands, and 50 even snapshots drew h(t) and delta(t) jagged
+DEM_SNAPSHOTS = 200
 START_DTAU0 = 1e3   # first pseudo-step when a start is carried over to another grid
 
 
@@ -515,7 +518,8 @@ def run_history(case: Case | None = None, t_end: float | None = None,
         End time, units (d/g)^1/2.  With ``restart``: optional, a time after the
         checkpointed run's end extends it (:func:`extended_times`).
     snapshots : int, optional
-        Number of snapshots from t = 0 to t_end (default 50), unless ``every`` is given;
+        Number of snapshots from t = 0 to t_end (default 50; DEM_SNAPSHOTS = 200 with
+        ``protocol="dem"``), unless ``every`` is given;
         every corner of the case's slope schedule is a snapshot too.
     every : float, optional
         Snapshot interval instead of a count.
@@ -574,6 +578,8 @@ def run_history(case: Case | None = None, t_end: float | None = None,
             raise ValueError("checkpoint_every needs a checkpoint file (checkpoint=...)")
         if protocol == "dem":
             case = dem_protocol(case, steep_deg=steep_deg)
+            if snapshots is None and every is None and not log_snapshots:
+                snapshots = DEM_SNAPSHOTS
         elif protocol is not None:
             raise ValueError(f"protocol = {protocol!r}; allowed: 'dem' or None")
         if start is not None:

@@ -287,7 +287,8 @@ def output_times(t_end: float, snapshots: int | None = None, every: float | None
     where a run that settles changes fastest; with the ``corners`` of a slope schedule
     inside (0, t_end) added, so that every change of the schedule is a snapshot."""
     if every is not None:
-        times = list(np.arange(0.0, t_end, every)) + [t_end]
+        # (arange's last point can fall a rounding error short of t_end: not a snapshot)
+        times = [t for t in np.arange(0.0, t_end, every) if t < t_end * (1 - 1e-9)] + [t_end]
     elif log:
         k = snapshots or 50
         times = [0.0] + list(np.geomspace(t_end * 1e-4, t_end, k - 1))

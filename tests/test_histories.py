@@ -12,7 +12,7 @@ from limits import LIMITS, differences
 
 from ekt_transient import paper_case
 from ekt_transient.case import load_case
-from ekt_transient.controller import Run, RunSettings, dem_protocol
+from ekt_transient.controller import DEM_SNAPSHOTS, Run, RunSettings, dem_protocol
 from ekt_transient.history import DIAGNOSTICS, output_times, read_history
 from ekt_transient.steady import solve_steady
 
@@ -195,7 +195,8 @@ def test_restart_after_sigkill_reproduces_the_uninterrupted_run(tmp_path):
 def test_a_restart_of_a_restart_keeps_every_checkpoint(tmp_path):
     """1500 -> 3000, then 2000 from the first checkpoint (here 15 -> 30 -> 20): each restart
     writes its own checkpoint beside the one it came from and keeps the run's cadence
-    (the snapshot spacing t_end / 49, not the DEM protocol's first interval, a corner;
+    (the snapshot spacing t_end / 199 of the DEM protocol's 200 snapshots, not its first
+    interval, a corner;
     the checkpoint interval), so the second restart from the first checkpoint works and is
     the first run extended to 20."""
     case = ["--M", "25", "--theta", "30", "--W", "30", "--cells", "20", "--protocol", "dem"]
@@ -215,7 +216,7 @@ def test_a_restart_of_a_restart_keeps_every_checkpoint(tmp_path):
         with np.load(tmp_path / name) as data:
             assert float(data["t"]) == float(data["t_end"]) == t, name
             assert float(data["checkpoint_every"]) == 4.0, name
-    spacing = 15.0 / 49
+    spacing = 15.0 / (DEM_SNAPSHOTS - 1)
     for name in ("ext.npz", "t20.npz"):
         t = read_history(tmp_path / name)["t"]
         beyond = np.diff(t[t >= 15.0])[:-1]           # the last interval ends at t_end
