@@ -170,3 +170,19 @@ def test_states_outside_the_range_of_the_top_condition_say_so():
         r = solve_steady(case, cells=N)
         assert r.regime == "bed" and not r.outside_top_range, r.summary()
         assert r.top_load < TOP_BOUNDS["top_load"] and r.top_supply < 1.0
+
+
+@pytest.mark.slow
+def test_the_fixed_load_branch_ends_past_the_stop_where_docs_stopping_says():
+    """docs/stopping.md, "Past the stop", quotes this run: at (M, W) = (25, 30) and N = 100
+    the fixed-load branch traced down from 30 deg reaches 23.03 deg and ends, back up, at
+    23.97 deg with h - delta = 3.8 (the command ``ekt branch --M 25 --W 30 --theta-from 30
+    --theta-to 18 --cells 100 --model top=fixed_load --no-stability``)."""
+    from ekt_transient.branch import trace
+    branch = trace(paper_case(25.0, 30.0, 30.0).with_model(top="fixed_load"), "theta", 30.0,
+                   18.0, cells=100, stability=False)
+    theta = branch.column("theta_deg")
+    last = branch.points[-1]
+    assert round(float(theta.min()), 2) == 23.03
+    assert round(float(last["theta_deg"]), 2) == 23.97
+    assert round(float(last["h"] - last["delta"]), 1) == 3.8
