@@ -134,19 +134,47 @@ def interrupts():
     exit (``main`` is also called in-process, by the tests)."""
     received = ["SIGINT"]
 
-    def on_signal(signum, _frame):
-        received[0] = signal.Signals(signum).name
+    def raise_when_safe(frame):
+        if _in_numba_callback(frame):
+            # an exception raised in Python code that a compiled kernel calls back (Numba
+            # unpickling a cached kernel's constants on its first call) comes out as a
+            # SystemError, not as the interrupt: try again in 20 ms, once out of it
+            signal.setitimer(signal.ITIMER_REAL, 0.02)
+            return
         raise KeyboardInterrupt
 
+    def on_signal(signum, frame):
+        received[0] = signal.Signals(signum).name
+        raise_when_safe(frame)
+
+    def on_alarm(_signum, frame):
+        raise_when_safe(frame)
+
     previous = {}
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig, handler in ((signal.SIGINT, on_signal), (signal.SIGTERM, on_signal),
+                         (signal.SIGALRM, on_alarm)):
         with contextlib.suppress(ValueError):   # not the main thread: leave the handlers
-            previous[sig] = signal.signal(sig, on_signal)
+            previous[sig] = signal.signal(sig, handler)
     try:
         yield lambda: received[0]
     finally:
+        with contextlib.suppress(ValueError):
+            signal.setitimer(signal.ITIMER_REAL, 0.0)    # no retry left pending
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+
+
+#: modules whose Python code a compiled kernel calls back into (the call's exceptions are
+#: not propagated as themselves)
+_NUMBA_CALLBACKS = ("numba.core.serialize",)
+
+
+def _in_numba_callback(frame) -> bool:
+    while frame is not None:
+        if str(frame.f_globals.get("__name__", "")).startswith(_NUMBA_CALLBACKS):
+            return True
+        frame = frame.f_back
+    return False
 
 
 def compile_notice(*jobs, quiet=False) -> None:

@@ -148,6 +148,8 @@ def solve_line(case_toml: str, line: Line, cells: int) -> list[dict]:
                 if result is None:
                     result = SteadySolve(case, cells).solve()
         except Exception as exc:   # noqa: BLE001 -- a case that fails is a row, not a crash
+            if isinstance(exc.__cause__, KeyboardInterrupt):
+                raise KeyboardInterrupt from None   # an interrupt inside a kernel's call
             records.append(failed_record(exc, time.perf_counter() - start, line.M, theta, line.W))
             continue
         records.append(record_of(result, time.perf_counter() - start, line.M, theta, line.W))

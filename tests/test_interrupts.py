@@ -134,3 +134,21 @@ def test_an_interrupted_run_keeps_its_history_and_names_its_checkpoint(tmp_path,
     history = np.load(tmp_path / "int.npz")
     assert str(history["failure"]).startswith("interrupted at t = ")
     assert 0.0 < float(history["t"][-1]) < 1e5
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_an_interrupt_at_any_moment_of_a_run_is_one_line(tmp_path, seed):
+    """SIGINT at a seeded moment of ``ekt run`` from its start: while it imports, loads the
+    cached kernels (Numba's unpickling of a kernel's constants on its first call turned an
+    interrupt there into a SystemError and a traceback) or steps."""
+    args = ["run", str(ROOT / "runs" / "paper_M25_theta30_W30.toml"), "--t-end", "1e5",
+            "--checkpoint-every", "1", "-o", "int.npz", "--quiet"]
+    proc, lines = _start(args, tmp_path)
+    time.sleep(random.Random(100 + seed).uniform(1.0, 6.0))
+    proc.send_signal(signal.SIGINT)
+    code = proc.wait(timeout=15)
+    proc.reader.join(timeout=5)
+    err = "".join(lines)
+    assert code == 130, err
+    assert "Traceback" not in err and "SystemError" not in err, err
+    assert len(lines) == 1 and lines[0].startswith("error: interrupted (SIGINT)"), err
