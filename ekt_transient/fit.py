@@ -410,7 +410,12 @@ def fit(case: Case, data: list[MeasuredProfile], params: list[str], fields_: lis
     if sigma_mode == "scaled":
         cov = cov * chi2 / dof
     errors = np.sqrt(np.diag(cov))
-    correlation = cov / np.outer(errors, errors)
+    # the correlations of the covariance (J^T J)^-1 itself: the scaling by chi2 cancels,
+    # and data the model fits exactly (chi2 = 0, zero scaled errors: a result of ekt steady
+    # fitted at its own parameters) leave them defined
+    unscaled = (VT.T / sv ** 2) @ VT
+    spread = np.sqrt(np.diag(unscaled))
+    correlation = unscaled / np.outer(spread, spread)
     per_file = {}
     for k, run in enumerate(runs):
         assert run.profile is not None          # every run was solved by the fit

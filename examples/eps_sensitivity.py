@@ -113,6 +113,10 @@ def figure(solved, path):
     b.set(xlabel="eps_i", ylabel="|pressure jump| (rho_p g d)",
           title="jump of p, nu-continuous interface")
     a.legend(fontsize=7)
+    from matplotlib.ticker import NullFormatter
+
+    for ax in (a, b):
+        ax.xaxis.set_minor_formatter(NullFormatter())   # decades only: the labels overlap
     save_figure(fig, path)
     print(f"wrote {path}")
 

@@ -204,5 +204,6 @@ def test_a_result_of_ekt_steady_is_fit_data(tmp_path, ekt, suffix):
     note = (f"data file {result}: a result of ekt steady (M = 25, theta = 30, W = 30), columns"
             " z, nu, u, T, p, s; ignored Q, m")
     assert note in proc.stderr.splitlines()
+    assert "Warning" not in proc.stderr          # chi2 = 0 leaves the correlations defined
     out = json.loads((tmp_path / "fit.json").read_text())
     assert abs(out["values"][0] - 0.14) < 1e-3
