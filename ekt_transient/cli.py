@@ -7,6 +7,7 @@ converge exits with status 1 and says where and why.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 
@@ -793,6 +794,13 @@ def main(argv=None) -> int:
             # run's history, a sweep's parts) wrote it on the way out and says so here
             detail = f": {exc}" if str(exc) else ""
             print(f"error: interrupted ({received()}){detail}", file=sys.stderr)
+            if argv is None:
+                # the command line: exit now.  An interrupt that passed through eval'd
+                # code (an import, e.g. numpy.f2py's) marks it unhandled for CPython, which
+                # then ends the process by SIGINT (status -2) at exit, after this line
+                sys.stdout.flush()
+                sys.stderr.flush()
+                os._exit(EXIT_INTERRUPTED)
             return EXIT_INTERRUPTED
 
 
