@@ -9,8 +9,9 @@ faster, with M/h below 1e-3 when it is called so), or "failed" with where.
 
     python benchmarks/steep_slopes.py [--cells 200] [--thetas 40 50 60 70 80 89] [--smoke]
 
-The Markdown table is printed (docs/steady.md, "Steep slopes", quotes it), and then the
-evidence behind "expanding": the run at (25, 70 deg, 30), N = 50, without the expansion
+The Markdown table is printed (docs/steady.md, "Steep slopes", quotes it), then the
+expanding rows of (25, 30) with the fixed-load top, and then the evidence behind
+"expanding": the run at (25, 70 deg, 30), N = 50, without the expansion
 test, to t = 6000 or its failure.  A few minutes
 on one core; ``--smoke`` (one angle, N = 50), seconds long.
 """
@@ -49,17 +50,18 @@ def failure(text: str) -> str:
     return "failed: " + parts[0][:70] + (f"; {last[0][:160]}" if last else "")
 
 
-def steady_answer(M, theta, W, cells) -> str:
+def steady_answer(M, theta, W, cells, model=None) -> str:
     try:
-        r = solve_steady(paper_case(M, theta, W), cells=cells)
+        r = solve_steady(paper_case(M, theta, W).with_model(**(model or {})), cells=cells)
     except ConvergenceError as exc:
         return failure(str(exc))
     return answer(r.regime, r.h, r.flux, t=r.stats.get("t_expanding", math.nan))
 
 
-def run_answer(M, theta, W, cells) -> str:
+def run_answer(M, theta, W, cells, model=None) -> str:
     try:
-        h = run_history(paper_case(M, theta, W), RUN_TIME, every=RUN_EVERY, cells=cells)
+        h = run_history(paper_case(M, theta, W).with_model(**(model or {})), RUN_TIME,
+                        every=RUN_EVERY, cells=cells)
     except RunFailed as exc:
         return (f"failed at t = {exc.history.t[-1]:.3g} (h = {exc.history.diagnostics['h'][-1]:.3g}):"
                 f" {str(exc).split(':')[0][:60]}")
@@ -122,7 +124,20 @@ def main(argv=None) -> None:
                   f" {steady_answer(M, theta, W, cells)} | {run_answer(M, theta, W, cells)} |"
                   f" {swept[theta]} |", flush=True)
     if not args.smoke:
+        other_top(cells)
         evidence()
+
+
+def other_top(cells, M=25.0, W=30.0, thetas=(70.0, 80.0)) -> None:
+    """The expanding rows with the fixed-load top (docs/model.md 10.3) instead of the
+    paper's: the answer does not hang on the top condition."""
+    print(f"\nWith [model] top = \"fixed_load\", (M, W) = ({M:g}, {W:g}):\n")
+    print(f"| θ (deg) | ekt steady | ekt run (t ≤ {RUN_TIME:g}) |")
+    print("|---|---|---|")
+    for theta in thetas:
+        model = dict(top="fixed_load")
+        print(f"| {theta:g} | {steady_answer(M, theta, W, cells, model)} |"
+              f" {run_answer(M, theta, W, cells, model)} |", flush=True)
 
 
 if __name__ == "__main__":
