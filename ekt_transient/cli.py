@@ -34,7 +34,7 @@ from .cli_args import (
     report_failure,
     warn_small_angle,
 )
-from .io import ResultFileError
+from .io import ResultFileError, interrupt_handled
 
 
 def cmd_check(args) -> int:
@@ -387,6 +387,7 @@ def cmd_sweep(args) -> int:
                             overwrite=args.overwrite)
         write_sweep(path, records, case, cells)
     except KeyboardInterrupt:
+        interrupt_handled()
         bar.close(interrupted=True)
         raise KeyboardInterrupt(f"{done[0]} of {total} cases done, kept in {path}.parts/;"
                                 " the same command goes on from them") from None
@@ -790,6 +791,7 @@ def main(argv=None) -> int:
             print(f"error: {exc}", file=sys.stderr)
             return EXIT_USAGE
         except KeyboardInterrupt as exc:
+            interrupt_handled()
             # the one line of an interrupted command; a command that keeps something (a
             # run's history, a sweep's parts) wrote it on the way out and says so here
             detail = f": {exc}" if str(exc) else ""

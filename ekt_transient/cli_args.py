@@ -132,6 +132,8 @@ def interrupts():
     thread, so that every command ends the same way: what it keeps written, one line, exit
     130); yields a callable naming the signal received.  The previous handlers come back on
     exit (``main`` is also called in-process, by the tests)."""
+    from .files import INTERRUPT, RETRY_SECONDS
+
     received = ["SIGINT"]
 
     def raise_when_safe(frame):
@@ -141,14 +143,19 @@ def interrupts():
             # SystemError, not as the interrupt: try again in 20 ms, once out of it
             signal.setitimer(signal.ITIMER_REAL, 0.02)
             return
+        # and again later unless the package catches it first (files.interrupt_handled):
+        # one raised inside a finalizer is dropped by Python
+        signal.setitimer(signal.ITIMER_REAL, RETRY_SECONDS)
         raise KeyboardInterrupt
 
     def on_signal(signum, frame):
         received[0] = signal.Signals(signum).name
+        INTERRUPT["pending"] = True
         raise_when_safe(frame)
 
     def on_alarm(_signum, frame):
-        raise_when_safe(frame)
+        if INTERRUPT["pending"]:
+            raise_when_safe(frame)
 
     previous = {}
     for sig, handler in ((signal.SIGINT, on_signal), (signal.SIGTERM, on_signal),
@@ -158,6 +165,7 @@ def interrupts():
     try:
         yield lambda: received[0]
     finally:
+        INTERRUPT["pending"] = False
         with contextlib.suppress(ValueError):
             signal.setitimer(signal.ITIMER_REAL, 0.0)    # no retry left pending
         for sig, handler in previous.items():

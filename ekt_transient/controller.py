@@ -37,6 +37,7 @@ from .io import (
     Profile,
     ResultFileError,
     atomic_write_bytes,
+    interrupt_handled,
     load_npz,
     not_a,
     npz_bytes,
@@ -254,6 +255,7 @@ class Run:
         except ConvergenceError as exc:
             raise self.failed(exc) from None
         except KeyboardInterrupt:
+            interrupt_handled()
             with shielded():
                 interrupted = self.interrupted()
             raise interrupted from None

@@ -46,6 +46,22 @@ def atomic_output(path):
         raise
 
 
+#: an interrupt received and not yet caught by the package's code: the command line's
+#: handler (``cli_args.interrupts``) raises KeyboardInterrupt, and raises it again a moment
+#: later while this holds, since Python drops an exception raised inside a finalizer
+#: ("Exception ignored in ...") and the command would run on
+INTERRUPT = {"pending": False}
+RETRY_SECONDS = 0.25
+
+
+def interrupt_handled() -> None:
+    """Where an interrupt is caught and acted on (a run writing its history, the command
+    line's last line): no retry is due."""
+    INTERRUPT["pending"] = False
+    with contextlib.suppress(ValueError):    # not the main thread: no timer of ours
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+
+
 @contextlib.contextmanager
 def shielded():
     """SIGINT and SIGTERM held back while what an interrupted command keeps is made and

@@ -37,6 +37,7 @@ from .files import (  # noqa: F401  (re-exported: the package's writers import t
     atomic_output,
     atomic_write_bytes,
     check_output_folder,
+    interrupt_handled,
     load_npz,
     netcdf_attribute,
     not_a,

@@ -38,6 +38,7 @@ from .io import (
     ResultFileError,
     atomic_write_bytes,
     check_output_folder,
+    interrupt_handled,
     read_table,
     write_csv,
 )
@@ -315,9 +316,11 @@ def run_sweep(case: Case, Ms: Collection[float], thetas: Collection[float], Ws: 
                                                      [(case_toml, ln, cells) for ln in todo]):
                 finished(line, records)
             pool.close()
-        except BaseException:
+        except BaseException as exc:
             # an interrupt (or a worker's error): end the workers now, not after their
             # lines; the parts written so far stay, so the same command resumes
+            if isinstance(exc, KeyboardInterrupt):
+                interrupt_handled()      # it goes on up as it is
             pool.terminate()
             raise
         finally:

@@ -54,6 +54,21 @@ def _alive(pid: int) -> bool:
     return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
+_STARTED: list = []
+
+
+@pytest.fixture(autouse=True)
+def _no_process_left():
+    """Whatever a test asserts, the processes it started do not outlive it (a failed test
+    killed its command's group)."""
+    yield
+    while _STARTED:
+        proc = _STARTED.pop()
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
 def _start(args, cwd):
     """``ekt ARGS`` in a session of its own (its pid is its process group), stderr read
     line by line by a thread: (process, lines)."""
@@ -64,6 +79,7 @@ def _start(args, cwd):
     reader = threading.Thread(target=lambda: lines.extend(proc.stderr), daemon=True)
     reader.start()
     proc.reader = reader
+    _STARTED.append(proc)
     return proc, lines
 
 
@@ -144,7 +160,7 @@ def test_an_interrupt_at_any_moment_of_a_run_is_one_line(tmp_path, seed):
     args = ["run", str(ROOT / "runs" / "paper_M25_theta30_W30.toml"), "--t-end", "1e5",
             "--checkpoint-every", "1", "-o", "int.npz", "--quiet"]
     proc, lines = _start(args, tmp_path)
-    time.sleep(random.Random(100 + seed).uniform(1.0, 6.0))
+    time.sleep(random.Random(100 + seed).uniform(0.5, 6.0))
     proc.send_signal(signal.SIGINT)
     code = proc.wait(timeout=15)
     proc.reader.join(timeout=5)
