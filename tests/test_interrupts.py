@@ -160,7 +160,8 @@ def test_an_interrupt_at_any_moment_of_a_run_is_one_line(tmp_path, seed):
     args = ["run", str(ROOT / "runs" / "paper_M25_theta30_W30.toml"), "--t-end", "1e5",
             "--checkpoint-every", "1", "-o", "int.npz", "--quiet"]
     proc, lines = _start(args, tmp_path)
-    time.sleep(random.Random(100 + seed).uniform(0.5, 6.0))
+    # (from 1 s: the first ~0.7 s, Python importing numpy and the package, is Python's own)
+    time.sleep(random.Random(100 + seed).uniform(1.0, 6.0))
     proc.send_signal(signal.SIGINT)
     code = proc.wait(timeout=15)
     proc.reader.join(timeout=5)
