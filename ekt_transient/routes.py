@@ -461,8 +461,10 @@ class SteadySolve:
         from .controller import RunFailed, run_history  # controller imports this module
 
         cells = min(self.cells, PHYSICAL_CELLS)
+        # at the slope the steady state is sought at (a schedule's final angle)
+        case = self.case.with_overrides(**{"case.inclination_deg": self.case.theta_deg})
         try:
-            history = run_history(self.case, PHYSICAL_TIME, every=PHYSICAL_EVERY, cells=cells)
+            history = run_history(case, PHYSICAL_TIME, every=PHYSICAL_EVERY, cells=cells)
         except RunFailed as exc:
             h = exc.history.diagnostics["h"]
             return None, (f"physical time (N = {cells}) from the loose packing failed at t ="
