@@ -799,7 +799,13 @@ def main(argv=None) -> int:
             if argv is None:
                 # the command line: exit now.  An interrupt that passed through eval'd
                 # code (an import, e.g. numpy.f2py's) marks it unhandled for CPython, which
-                # then ends the process by SIGINT (status -2) at exit, after this line
+                # then ends the process by SIGINT (status -2) at exit, after this line.
+                # os._exit skips multiprocessing's exit handler: end any worker here
+                import multiprocessing
+
+                for child in multiprocessing.active_children():
+                    child.terminate()
+                    child.join(timeout=5)
                 sys.stdout.flush()
                 sys.stderr.flush()
                 os._exit(EXIT_INTERRUPTED)

@@ -192,9 +192,19 @@ def start_pool(workers: int):
     ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else None)
     old = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
     try:
-        return ctx.Pool(workers, initializer=_worker_init)
-    finally:
+        pool = ctx.Pool(workers, initializer=_worker_init)
+    except BaseException:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        raise
+    try:
+        # an interrupt that came while the workers were forked is raised here: the pool
+        # is ended with it, not left to outlive the sweep
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+    except BaseException:
+        pool.terminate()
+        pool.join()
+        raise
+    return pool
 
 
 # ------------------------------------------------------------------ the store

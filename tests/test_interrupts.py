@@ -169,3 +169,25 @@ def test_an_interrupt_at_any_moment_of_a_run_is_one_line(tmp_path, seed):
     assert code == 130, err
     assert "Traceback" not in err and "SystemError" not in err, err
     assert len(lines) == 1 and lines[0].startswith("error: interrupted (SIGINT)"), err
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the pool forks on Linux")
+def test_an_interrupt_while_the_pool_starts_ends_the_pool(monkeypatch):
+    """A Ctrl-C that comes while the workers are forked (held back, then raised as the
+    signals are let through) ends the pool: no worker outlives it."""
+    import multiprocessing
+    import multiprocessing.context as mpc
+
+    from ekt_transient.sweep import start_pool
+
+    real = mpc.BaseContext.Pool
+
+    def pool_then_interrupt(self, *args, **kwargs):
+        pool = real(self, *args, **kwargs)
+        os.kill(os.getpid(), signal.SIGINT)      # pending: blocked while the workers fork
+        return pool
+
+    monkeypatch.setattr(mpc.BaseContext, "Pool", pool_then_interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        start_pool(2)
+    assert multiprocessing.active_children() == []
