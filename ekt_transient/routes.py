@@ -362,8 +362,12 @@ class SteadySolve:
                 return self.at_rest(end.theta_stop, route="stepping in theta: branch"
                                     f" ends at {end.theta_stop:.2f} deg")
             except ConvergenceError as exc:
-                # the last route: physical time from the loose packing says whether there
-                # is a steady state to reach (then relaxed from where it got) or none
+                if self.case.theta_deg + THETA_START_STEP <= THETA_START_MAX:
+                    raise RoutesExhausted(f"{direct}; stepping in theta: {exc}",
+                                          exc.report or direct.report) from None
+                # steep: no steeper start to step down from.  The last route, physical time
+                # from the loose packing, says whether there is a steady state to reach
+                # (relaxed from where it got) or none (the column expanding without bound)
                 answer, why = self.physical_time()
                 if answer is not None:
                     return answer
