@@ -112,7 +112,7 @@ class BranchResult:
             variables = {k: (("point",), self.column(k).astype(float), UNITS[k]) for k in numeric}
             variables["regime"] = (("point",), np.array([REGIME_CODES.get(r, np.nan)
                                                           for r in self.column("regime")]),
-                                   "0 no bed, 1 bed, 2 rest, 3 no state")
+                                   ", ".join(f"{c:g} {r}" for r, c in REGIME_CODES.items()))
             write_netcdf(path, {"point": len(self.points)}, variables,
                          {"title": "ekt_transient branch", "parameter": self.parameter,
                           "case": self.case_name, "stopped": self.stopped,

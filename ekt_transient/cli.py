@@ -7,6 +7,7 @@ converge exits with status 1 and says where and why.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 
@@ -14,6 +15,7 @@ from .case import CaseError, case_from_overrides, dump_toml, load_case
 from .cli_args import (
     CASE_FLAGS,
     EXIT_FAILED,
+    EXIT_INTERRUPTED,
     EXIT_OK,
     EXIT_USAGE,
     Parser,
@@ -23,6 +25,7 @@ from .cli_args import (
     checked_output,
     compile_notice,
     headless,
+    interrupts,
     model_overrides,
     output_path,
     parse_angle,
@@ -31,7 +34,7 @@ from .cli_args import (
     report_failure,
     warn_small_angle,
 )
-from .io import ResultFileError
+from .io import ResultFileError, interrupt_handled
 
 
 def cmd_check(args) -> int:
@@ -68,6 +71,9 @@ def cmd_plot(args) -> int:
     results = [read_result(path) for path in args.results]
     data = [read_measured(path, label)
             for path, label in zip(args.data or [], args.data_label or [None] * len(args.data or []))]
+    for d in data:
+        if d.ignored and not args.quiet:
+            print(d.note(), file=sys.stderr)
     headless()
     from .plotting import profile_figure, save_figure
 
@@ -78,8 +84,8 @@ def cmd_plot(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from .controller import RunFailed, StartError, check_start, run_history
-    from .io import read_result, write_result
+    from .controller import RunFailed, RunInterrupted, StartError, check_start, run_history
+    from .io import read_result, shielded, write_result
     from .progress import Progress
     from .stepper import ConvergenceError
 
@@ -89,24 +95,32 @@ def cmd_run(args) -> int:
         checked_output(args.netcdf, (".nc",), "--netcdf")
     every_ckpt = (parse_positive(args.checkpoint_every, "--checkpoint-every")
                   if args.checkpoint_every else None)
-    checkpoint = args.checkpoint or (str(path.with_suffix("")) + ".ckpt.npz" if every_ckpt else None)
-    if checkpoint:
-        checked_output(checkpoint, (".npz",), "--checkpoint")
     if args.restart:
         flags = [(f"--{f}", getattr(args, f)) for f in CASE_FLAGS] + [
             ("--protocol", args.protocol), ("--start", args.start),
-            ("--snapshots", args.snapshots), ("--every", args.every), ("--ramp", args.ramp),
+            ("--snapshots", args.snapshots), ("--ramp", args.ramp),
             ("--schedule", args.schedule), ("--log-snapshots", args.log_snapshots),
             ("--model", args.model)]
         given = [name for name, value in [("a case file", args.case)] + flags if value]
         if given:
             raise UsageError(f"--restart takes the case, the protocol and the snapshot cadence"
                              f" from the checkpoint, not {given[0]}; give -o, and --t-end to"
-                             " extend the run to a later end")
+                             " extend the run to a later end (--every and --checkpoint-every"
+                             " change its cadence)")
         t_end = parse_positive(args.t_end, "--t-end") if args.t_end else None
-        # (the checkpoint's interval goes on; --checkpoint-every only names the file)
-        job = dict(restart=args.restart, t_end=t_end, checkpoint=checkpoint)
+        every = parse_positive(args.every, "--every") if args.every else None
+        if args.checkpoint:
+            checked_output(args.checkpoint, (".npz",), "--checkpoint")
+        # the checkpoints go beside the restart file (controller.restart_checkpoint) unless
+        # --checkpoint names one; the checkpoint's cadence goes on unless told otherwise
+        job = dict(restart=args.restart, t_end=t_end, checkpoint=args.checkpoint, every=every,
+                   checkpoint_every=every_ckpt)
+        checkpoint = None
     else:
+        checkpoint = args.checkpoint or (str(path.with_suffix("")) + ".ckpt.npz" if every_ckpt else None)
+        if checkpoint:
+            checked_output(checkpoint, (".npz",), "--checkpoint")
+    if not args.restart:
         case = case_from_args(args)
         schedule = case.control.schedule
         if args.protocol == "dem" and schedule is not None:
@@ -134,12 +148,27 @@ def cmd_run(args) -> int:
             job["steep_deg"] = steep
     progress = Progress("run", quiet=args.quiet)
 
+    started = []
+
     def on_start(run):
+        started.append(run)
         compile_notice("run", quiet=args.quiet)
         progress.label = f"run {run.case.name} N={run.problem.N}"
 
     try:
         history = run_history(**job, progress=progress.physical, on_start=on_start)
+    except RunInterrupted as exc:
+        progress.close(interrupted=True)
+        with shielded():     # a second Ctrl-C does not cut the history short
+            exc.history.write(path)
+        t = exc.history.t[-1]
+        if exc.checkpoint:
+            resume = (f"; the checkpoint {exc.checkpoint} (t = {exc.checkpoint_t:.6g}) continues"
+                      f" it: ekt run --restart {exc.checkpoint} -o {path}")
+        else:
+            resume = "; no checkpoint (--checkpoint-every DT lets a run be continued)"
+        raise KeyboardInterrupt(f"at t = {t:.6g}; wrote {path}: the history so far"
+                                f" ({len(exc.history.t)} snapshots){resume}") from None
     except RunFailed as exc:
         progress.close()
         exc.history.write(path)
@@ -159,9 +188,12 @@ def cmd_run(args) -> int:
     if final is not None:
         write_result(final, last)
     st = last.stats
+    run = started[0] if started else None
+    saved = (f"; checkpoint {run.last_checkpoint[0]} (t = {run.last_checkpoint[1]:.6g})"
+             if run is not None and run.checkpoints_written and run.last_checkpoint else "")
     print(f"wrote {path}: {len(history.t)} snapshots to t = {st['t']:.4g}, {st['steps']} steps "
           f"({st['rejected_steps']} rejected); final state: {last.summary()}, "
-          f"steady residual {st['steady_residual']:.2e}; {st['wall_time']:.1f} s")
+          f"steady residual {st['steady_residual']:.2e}; {st['wall_time']:.1f} s{saved}")
     return EXIT_OK
 
 
@@ -345,11 +377,22 @@ def cmd_sweep(args) -> int:
     compile_notice("sweep", quiet=args.quiet)
     bar = Progress(f"sweep {total} cases", quiet=args.quiet)
     start = time.perf_counter()
+    done = [0]
+
+    def count(n, of):
+        done[0] = n
+        bar.count(n, of)
+
     try:
         records = run_sweep(case, lists["M"], lists["theta"], lists["W"], path, cells=cells,
-                            workers=workers, scheduler=args.scheduler, progress=bar.count,
+                            workers=workers, scheduler=args.scheduler, progress=count,
                             overwrite=args.overwrite)
         write_sweep(path, records, case, cells)
+    except KeyboardInterrupt:
+        interrupt_handled()
+        bar.close(interrupted=True)
+        raise KeyboardInterrupt(f"{done[0]} of {total} cases done, kept in {path}.parts/;"
+                                " the same command goes on from them") from None
     except SweepError as exc:
         bar.close()
         raise UsageError(str(exc)) from None
@@ -422,9 +465,12 @@ def cmd_steady(args) -> int:
     except ConvergenceError as exc:
         progress.close()
         return report_failure(exc)
-    progress.close()
+    # an expanding column's answer came from physical time: its steps are time steps
+    steps = "time steps" if result.regime == "expanding" else "pseudo-steps"
+    progress.close(done=f"{result.stats['steps']} {steps}, max residual"
+                        f" {result.stats['residual']:.2e}")
     write_result(path, result)
-    print(f"wrote {path}: {result.summary()}; {result.stats['steps']} pseudo-steps, "
+    print(f"wrote {path}: {result.summary()}; {result.stats['steps']} {steps}, "
           f"route {result.route}, residual {result.stats['residual']:.1e}, "
           f"{result.stats['wall_time']:.2f} s")
     return EXIT_OK
@@ -437,15 +483,19 @@ def fit_case(args, control: dict):
     from pathlib import Path
 
     flags = any(getattr(args, f) is not None for f in ("M", "theta", "W"))
+    # --cells and --model count with the data's run as with a case file
+    extra = model_overrides(args.model)
+    if args.cells is not None:
+        extra["numerics.cells"] = parse_number(args.cells, int, "numerics.cells")
     if not args.case and not flags:
-        return case_from_overrides(control)
+        return case_from_overrides({**control, **extra})
     if args.case and not flags:
         try:
             has_case = "case" in tomllib.loads(Path(args.case).read_text())
         except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
             has_case = True      # load_case says what is wrong with the file
         if not has_case:
-            return load_case(args.case, control)
+            return load_case(args.case, {**control, **extra})
     return case_from_args(args)
 
 
@@ -455,15 +505,22 @@ def cmd_fit(args) -> int:
     from .fit import FitError, fit
     from .io import atomic_write_bytes, read_measured
 
+    if args.sample:
+        return fit_sample(args)
     if not args.data:
-        raise UsageError("ekt fit needs at least one --data FILE.csv")
+        raise UsageError("ekt fit needs at least one --data FILE (or --sample to make one)")
+    if not args.params:
+        raise UsageError("ekt fit needs --params NAME[,NAME] (the numbers to fit)")
     params = [p.strip() for p in args.params.split(",") if p.strip()]
     fields_ = [f.strip() for f in args.fields.split(",") if f.strip()]
-    out = checked_output(args.output, (".json",))
+    out = checked_output(args.output or "fit.json", (".json",))
     figure = checked_output(args.figure, (".png", ".pdf", ".svg")) if args.figure else None
     data = [read_measured(path) for path in args.data]
-    case = fit_case(args, data[0].control())
     say = None if args.quiet else (lambda line: print(line, file=sys.stderr))
+    if say is not None:
+        for d in data:
+            say(d.note())
+    case = fit_case(args, data[0].control())
     compile_notice("steady", quiet=args.quiet)
     try:
         result = fit(case, data, params, fields_, max_evaluations=args.max_evaluations,
@@ -482,6 +539,51 @@ def cmd_fit(args) -> int:
     return EXIT_OK
 
 
+def fit_sample(args) -> int:
+    """``ekt fit CASE --sample -o data.csv``: the case's steady state sampled at
+    ``--points`` heights with relative noise ``--noise`` (seeded), written as measured
+    data with its M, theta, W: a first data file to try the fit on."""
+    import numpy as np
+
+    from .fit import sample
+    from .io import write_measured
+    from .steady import solve_steady
+    from .stepper import ConvergenceError
+
+    if args.data or args.params:
+        raise UsageError("--sample makes a data file from the case: give it -o data.csv, not"
+                         " --data or --params (fit it afterwards with --data data.csv)")
+    out = checked_output(args.output or "sample.csv", (".csv",))
+    points = int(parse_positive(args.points, "--points", int))
+    if points < 2:
+        raise UsageError(f"--points = {points} is outside [2, inf)")
+    noise = parse_number(args.noise, float, "--noise")
+    if not 0.0 <= noise < 1.0:
+        raise UsageError(f"--noise = {args.noise} is outside [0, 1) (relative)")
+    fields_ = [f.strip() for f in args.fields.split(",") if f.strip()]
+    unknown = [f for f in fields_ if f not in ("nu", "u", "T", "p", "s")]
+    if unknown or not fields_:
+        raise UsageError(f"--fields {args.fields!r}: give some of nu, u, T, p, s")
+    case = case_from_args(args)
+    compile_notice("steady", quiet=args.quiet)
+    try:
+        result = solve_steady(case)
+    except ConvergenceError as exc:
+        return report_failure(exc)
+    if result.regime == "rest":
+        raise UsageError(f"{case.name} is at rest ({result.summary()}): no profiles to sample")
+    # inside the flow: away from the base and from the top half cell
+    z = np.linspace(0.0, result.h, points + 2)[1:-1]
+    data = sample(result, z, fields_, noise=noise, rng=np.random.default_rng(args.seed),
+                  label=f"sample of {case.name}")
+    write_measured(out, data)
+    print(f"wrote {out}: {points} heights of {', '.join(fields_)} from the steady state of"
+          f" {case.name} (M = {result.M:g}, theta = {result.theta_deg:g}, W = {result.W:g}),"
+          f" relative noise {noise:g}, seed {args.seed}; fit it: ekt fit --data {out}"
+          " --params NAME")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     from ._version import __version__
 
@@ -495,6 +597,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_case_arguments(check)
     check.add_argument("--compile", action="store_true", help="compile the numerical kernels"
                        " now (once per machine, ~20-30 s) and print where Numba caches them")
+    check.add_argument("--quiet", action="store_true", help="no notes on stderr (every command"
+                      " takes --quiet; this one shows no progress)")
     check.set_defaults(func=cmd_check)
     plot = sub.add_parser("plot", help="draw steady profiles (paper figs 2-5 layout): p, s, T,"
                           " u, nu and nu in the bed against z")
@@ -511,6 +615,8 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("--data-label", action="append", metavar="TEXT", help="legend entry,"
                       " once per --data file (default: its '# label =' line or file name)")
     plot.add_argument("--title", metavar="TEXT", help="figure title (default: the case(s))")
+    plot.add_argument("--quiet", action="store_true", help="no notes on stderr (every command"
+                      " takes --quiet; this one shows no progress)")
     plot.set_defaults(func=cmd_plot)
     run = sub.add_parser("run", help="physical-time run of the full unsteady balances")
     add_case_arguments(run)
@@ -524,8 +630,9 @@ def build_parser() -> argparse.ArgumentParser:
                        " theta(t) piecewise linear through these points, constant after"
                        " (e.g. --schedule 0:30,100:30,1300:18); replaces --theta")
     cadence = run.add_mutually_exclusive_group()
-    cadence.add_argument("--snapshots", metavar="K", help="number of snapshots (default 50;"
-                         " every corner of a slope schedule is one too)")
+    cadence.add_argument("--snapshots", metavar="K", help="number of snapshots (default 50,"
+                         " 200 with --protocol dem; every corner of a slope schedule is one"
+                         " too)")
     cadence.add_argument("--every", metavar="DT", help="snapshot interval")
     run.add_argument("--log-snapshots", action="store_true", help="space the snapshots evenly"
                      " in ln t (from t_end/10^4), where a run that settles changes fastest")
@@ -540,11 +647,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--netcdf", metavar="FILE", help="also write the history as NetCDF (.nc)")
     run.add_argument("--checkpoint-every", metavar="DT", help="write a checkpoint every DT")
     run.add_argument("--checkpoint", metavar="FILE", help="checkpoint file (default"
-                     " OUTPUT.ckpt.npz); alone, only the end is checkpointed")
+                     " OUTPUT.ckpt.npz; with --restart, beside the checkpoint restarted, named"
+                     " by the run's end: CKPT.tEND.npz); alone, only the end is checkpointed")
     run.add_argument("--restart", metavar="CKPT", help="continue a checkpointed run (the case,"
-                     " the protocol and the snapshot cadence come from the checkpoint); with"
+                     " the protocol, the snapshot spacing and the checkpoint interval come"
+                     " from the checkpoint; --every and --checkpoint-every change them); with"
                      " --t-end later than its end, extend it (a run that checkpoints writes"
-                     " one at its end)")
+                     " one at its end); CKPT itself is never written over")
     run.add_argument("-o", "--output", default="history.npz", help="history (.npz;"
                      " default history.npz)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -556,6 +665,8 @@ def build_parser() -> argparse.ArgumentParser:
     anim.add_argument("--fps", default="12", metavar="FPS", help="frames per second (default 12)")
     anim.add_argument("--title", metavar="TEXT", help="replaces the case name in each frame's"
                       " title (M, theta, W, t and delta are always shown)")
+    anim.add_argument("--quiet", action="store_true", help="no notes on stderr (every command"
+                      " takes --quiet; this one shows no progress)")
     anim.set_defaults(func=cmd_animate)
     st = sub.add_parser("spacetime", help="nu(z, t) (flow and bed in two colour scales) with"
                         " delta(t), h(t), flux(t), theta(t)")
@@ -563,6 +674,8 @@ def build_parser() -> argparse.ArgumentParser:
                     " NetCDF .nc (ekt run --netcdf)")
     st.add_argument("-o", "--output", required=True, help="figure (.png/.pdf/.svg)")
     st.add_argument("--title", metavar="TEXT", help="figure title (default: the case)")
+    st.add_argument("--quiet", action="store_true", help="no notes on stderr (every command"
+                      " takes --quiet; this one shows no progress)")
     st.set_defaults(func=cmd_spacetime)
     bvp = sub.add_parser("bvp", help="the paper's two-region steady BVP (solve_bvp), seeded by"
                          " the pseudo-time steady state")
@@ -635,12 +748,23 @@ def build_parser() -> argparse.ArgumentParser:
     add_case_arguments(ft)
     ft.add_argument("--data", action="append", metavar="FILE", help="measured profiles (.csv:"
                     " z and any of u, nu, T, p, s, optional u_sd ...; '# M = ..', '# theta = ..',"
-                    " '# W = ..' header lines give the run); repeat for several runs")
-    ft.add_argument("--params", required=True, metavar="NAME[,NAME]", help="[material] or [model]"
+                    " '# W = ..' header lines or its sidecar give the run; other columns are"
+                    " ignored), or a result of ekt steady (.npz/.csv/.nc); repeat for several"
+                    " runs")
+    ft.add_argument("--params", metavar="NAME[,NAME]", help="[material] or [model]"
                     " numbers to fit, e.g. wall_friction_constant,effective_restitution")
     ft.add_argument("--fields", default="u,nu,T", metavar="F[,F]", help="fields compared"
-                    " (default u,nu,T; T in ln T)")
-    ft.add_argument("-o", "--output", default="fit.json", help="the fit (.json; default fit.json)")
+                    " (default u,nu,T; T in ln T); with --sample, the fields sampled")
+    ft.add_argument("--sample", action="store_true", help="instead of fitting, write synthetic"
+                    " data: the case's steady state at --points heights with relative noise"
+                    " --noise (seed --seed) to -o data.csv, with its M, theta, W")
+    ft.add_argument("--points", default="20", metavar="K", help="heights of --sample (default 20)")
+    ft.add_argument("--noise", default="0.02", metavar="X", help="relative noise of --sample"
+                    " (default 0.02; also its standard deviations)")
+    ft.add_argument("--seed", type=int, default=1, metavar="S", help="random seed of --sample"
+                    " (default 1)")
+    ft.add_argument("-o", "--output", help="the fit (.json; default fit.json); with --sample"
+                    " the data (.csv; default sample.csv)")
     ft.add_argument("--figure", metavar="FILE", help="data and fitted profiles (.png/.pdf/.svg)")
     ft.add_argument("--max-evaluations", type=int, default=60, metavar="K",
                     help="residual evaluations allowed (default 60)")
@@ -653,24 +777,44 @@ def build_parser() -> argparse.ArgumentParser:
     ps.add_argument("-o", "--output", required=True, help="figure (.png/.pdf/.svg)")
     ps.add_argument("--kind", default="all", choices=("all", "map", "flux", "scaling"),
                     help="which panels (default all)")
+    ps.add_argument("--quiet", action="store_true", help="no notes on stderr (every command"
+                      " takes --quiet; this one shows no progress)")
     ps.set_defaults(func=cmd_plot_sweep)
     return parser
 
 
 def main(argv=None) -> int:
     parser = build_parser()
-    try:
-        args = parser.parse_args(argv)
-        if args.command is None:
-            parser.print_help()
+    with interrupts() as received:
+        try:
+            args = parser.parse_args(argv)
+            if args.command is None:
+                parser.print_help()
+                return EXIT_USAGE
+            return args.func(args)
+        except (UsageError, CaseError, ResultFileError, ValueError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
             return EXIT_USAGE
-        return args.func(args)
-    except (UsageError, CaseError, ResultFileError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
-        return 130
+        except KeyboardInterrupt as exc:
+            interrupt_handled()
+            # the one line of an interrupted command; a command that keeps something (a
+            # run's history, a sweep's parts) wrote it on the way out and says so here
+            detail = f": {exc}" if str(exc) else ""
+            print(f"error: interrupted ({received()}){detail}", file=sys.stderr)
+            if argv is None:
+                # the command line: exit now.  An interrupt that passed through eval'd
+                # code (an import, e.g. numpy.f2py's) marks it unhandled for CPython, which
+                # then ends the process by SIGINT (status -2) at exit, after this line.
+                # os._exit skips multiprocessing's exit handler: end any worker here
+                import multiprocessing
+
+                for child in multiprocessing.active_children():
+                    child.terminate()
+                    child.join(timeout=5)
+                sys.stdout.flush()
+                sys.stderr.flush()
+                os._exit(EXIT_INTERRUPTED)
+            return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

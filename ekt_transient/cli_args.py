@@ -5,12 +5,15 @@ checks of numbers and output paths done before any work, and the exit codes.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
+import signal
 import sys
 
 from .case import CaseError, case_from_overrides, load_case
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+EXIT_INTERRUPTED = 130   # SIGINT or SIGTERM, as a shell reports Ctrl-C (128 + 2)
 
 
 class UsageError(Exception):
@@ -123,11 +126,71 @@ def case_from_args(args):
     return case
 
 
+@contextlib.contextmanager
+def interrupts():
+    """SIGTERM handled as SIGINT for the duration (both raise KeyboardInterrupt in the main
+    thread, so that every command ends the same way: what it keeps written, one line, exit
+    130); yields a callable naming the signal received.  The previous handlers come back on
+    exit (``main`` is also called in-process, by the tests)."""
+    from .files import INTERRUPT, RETRY_SECONDS
+
+    received = ["SIGINT"]
+
+    def raise_when_safe(frame):
+        if _in_numba_callback(frame):
+            # an exception raised in Python code that a compiled kernel calls back (Numba
+            # unpickling a cached kernel's constants on its first call) comes out as a
+            # SystemError, not as the interrupt: try again in 20 ms, once out of it
+            signal.setitimer(signal.ITIMER_REAL, 0.02)
+            return
+        # and again later unless the package catches it first (files.interrupt_handled):
+        # one raised inside a finalizer is dropped by Python
+        signal.setitimer(signal.ITIMER_REAL, RETRY_SECONDS)
+        raise KeyboardInterrupt
+
+    def on_signal(signum, frame):
+        received[0] = signal.Signals(signum).name
+        INTERRUPT["pending"] = True
+        raise_when_safe(frame)
+
+    def on_alarm(_signum, frame):
+        if INTERRUPT["pending"]:
+            raise_when_safe(frame)
+
+    previous = {}
+    for sig, handler in ((signal.SIGINT, on_signal), (signal.SIGTERM, on_signal),
+                         (signal.SIGALRM, on_alarm)):
+        with contextlib.suppress(ValueError):   # not the main thread: leave the handlers
+            previous[sig] = signal.signal(sig, handler)
+    try:
+        yield lambda: received[0]
+    finally:
+        INTERRUPT["pending"] = False
+        with contextlib.suppress(ValueError):
+            signal.setitimer(signal.ITIMER_REAL, 0.0)    # no retry left pending
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+#: modules whose Python code a compiled kernel calls back into (the call's exceptions are
+#: not propagated as themselves)
+_NUMBA_CALLBACKS = ("numba.core.serialize",)
+
+
+def _in_numba_callback(frame) -> bool:
+    while frame is not None:
+        if str(frame.f_globals.get("__name__", "")).startswith(_NUMBA_CALLBACKS):
+            return True
+        frame = frame.f_back
+    return False
+
+
 def compile_notice(*jobs, quiet=False) -> None:
-    """One line on stderr before a run that compiles the kernels (a cold Numba cache)."""
+    """One line on stderr before a run that compiles the kernels (a cold Numba cache), and
+    every command's kernels compiled then: one notice per cache, whichever command is first."""
     from .warmup import notice_if_cold
 
-    notice_if_cold(*jobs, quiet=quiet)
+    notice_if_cold(*jobs, quiet=quiet, compile_all=True)
 
 
 def headless() -> None:

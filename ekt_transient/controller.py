@@ -17,10 +17,12 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import signal
 import tomllib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -30,7 +32,18 @@ from .case import Case, CaseError, case_from_dict, dump_toml, upgrade_written
 from .column import PHYSICAL
 from .dynamics import REST_KINETIC, PhysicalTimeProblem
 from .history import DIAGNOSTICS, SNAPSHOT_FIELDS, History, output_times
-from .io import REGIME_CODES, Profile, ResultFileError, atomic_write_bytes, load_npz, npz_bytes
+from .io import (
+    EXPANDING_DENSITY,
+    REGIME_CODES,
+    Profile,
+    ResultFileError,
+    atomic_write_bytes,
+    interrupt_handled,
+    load_npz,
+    not_a,
+    npz_bytes,
+    shielded,
+)
 from .routes import SteadySolve, rest_result
 from .stepper import ConvergenceError
 from .timestepper import BDF2, BDF2State, TimeOptions
@@ -42,6 +55,9 @@ KILL_AFTER_CHECKPOINTS = "EKT_KILL_AFTER_CHECKPOINTS"
 DEM_STEEP_DEG = 70.0
 DEM_STEEP_TIME = 10.0   # at 70 deg the loose packing is bed-free and fully sheared by then
 DEM_RAMP_TIME = 10.0
+# the DEM protocol's default snapshot count: its bed forms within the first few hundred
+# time units of a run of thousands, and 50 even snapshots drew h(t) and delta(t) jagged
+DEM_SNAPSHOTS = 200
 START_DTAU0 = 1e3   # first pseudo-step when a start is carried over to another grid
 
 
@@ -116,6 +132,43 @@ class NoStateCriterion:
         return until
 
 
+@dataclass(frozen=True)
+class ExpansionCriterion:
+    """When physical time calls the column expanding without bound: no steady state
+    (docs/steady.md, "Steep slopes").
+
+    At each snapshot: the mean volume fraction M/h below ``density`` (the column a gas a
+    thousand times its packed height) and its top rising ever faster over the last three
+    snapshots (dh/dt > 0 and growing).  On steep slopes the sheared column feeds its
+    dilute top more fluctuation energy than it dissipates there, and the top rises as t^2
+    while the mean velocity levels off: a steady state of finite height is never
+    reached, and the integrator's steps end up collapsing at the top cell."""
+    density: float = EXPANDING_DENSITY
+
+    def expanding(self, history: History) -> bool:
+        if len(history.t) < 3:
+            return False
+        t, h = history.t[-3:], history.diagnostics["h"][-3:]
+        if not all(b > a for a, b in zip(t[:-1], t[1:])):
+            return False
+        rise = [(h[1] - h[0]) / (t[1] - t[0]), (h[2] - h[1]) / (t[2] - t[1])]
+        M = history.problem.M if history.problem is not None else math.nan
+        return M / h[2] < self.density and rise[1] > rise[0] > 0.0
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """A run stopped by SIGINT/SIGTERM (a KeyboardInterrupt still): ``history`` holds it up
+    to the last accepted step (its ``failure`` says so), ``checkpoint`` and
+    ``checkpoint_t`` the last checkpoint written (None, NaN: none), for the caller to
+    write and name."""
+
+    def __init__(self, history: History, checkpoint: str | None, checkpoint_t: float):
+        super().__init__(history.failure)
+        self.history = history
+        self.checkpoint = checkpoint
+        self.checkpoint_t = checkpoint_t
+
+
 class RunFailed(ConvergenceError):
     """Physical time failed; ``history`` holds the run up to the last accepted step (its
     ``failure`` says why), for the caller to write."""
@@ -133,6 +186,9 @@ class RunSettings:
     checkpoint_every: float | None = None
     rest: RestCriterion | None = RestCriterion()
     no_state: NoStateCriterion | None = NoStateCriterion()   # the mean-free-path top only
+    #: the snapshot interval an extension goes on at (None: read off the output times)
+    spacing: float | None = None
+    expansion: ExpansionCriterion | None = ExpansionCriterion()
 
 
 class Run:
@@ -163,6 +219,7 @@ class Run:
         self.stepper: BDF2 | None = None
         self.options = TimeOptions()
         self.checkpoints_written = 0
+        self.last_checkpoint: tuple[str, float] | None = None   # (path, t) of the last one
 
     def observe(self, state: BDF2State) -> float | None:
         """At a stopping point: record the snapshot and write the checkpoint that are due
@@ -224,9 +281,20 @@ class Run:
                     elif self.slope_changes_after(stepper.t):
                         self.carry_rest(stepper.y)
                     break
+                recorded = len(self.history.t)
                 stop = self.observe(stepper.state)
+                expansion = self.settings.expansion
+                if (expansion is not None and len(self.history.t) > recorded
+                        and expansion.expanding(self.history)):
+                    self.history.t_expanding = stepper.t    # no steady state to go on to
+                    break
         except ConvergenceError as exc:
             raise self.failed(exc) from None
+        except KeyboardInterrupt:
+            interrupt_handled()
+            with shielded():
+                interrupted = self.interrupted()
+            raise interrupted from None
         t_final = self.history.t[-1] if math.isfinite(self.history.t_stop) else stepper.t
         self.final = (stepper.y, t_final, stepper.stats)
         return self.history
@@ -250,6 +318,27 @@ class Run:
             self.problem.set_time(float(t))
             self.history.observe(float(t), y)
         self.problem.set_time(self.settings.t_end)
+
+    def _record_last(self, message: str) -> None:
+        """The history closed at the stepper's last accepted state, ``message`` its
+        ``failure``, and ``final`` set there (what an interrupted run keeps; ``failed``
+        does the same with its own message)."""
+        stepper = self.stepper
+        assert stepper is not None, "a run that stopped early has a stepper"
+        y, t = stepper.y, stepper.t
+        if not self.history.t or self.history.t[-1] < t:
+            self.history.record(t, y)
+        self.history.failure = message
+        self.final = (y, t, stepper.stats)
+        self.history.final = self.problem.to_result(y, t, stepper.stats, label=self.case.name)
+
+    def interrupted(self) -> RunInterrupted:
+        """The interrupt with the history up to the last accepted step and the last
+        checkpoint (which ``--restart`` continues)."""
+        assert self.stepper is not None, "interrupted() reports an interrupt of run()"
+        self._record_last(f"interrupted at t = {self.stepper.t:.6g}")
+        path, t = self.last_checkpoint or (None, math.nan)
+        return RunInterrupted(self.history, path, t)
 
     def failed(self, exc: ConvergenceError) -> RunFailed:
         """The failure with the history up to the last accepted step, and what the top
@@ -321,6 +410,7 @@ class Run:
             t_end=np.asarray(self.settings.t_end), output_times=np.asarray(self.settings.output_times),
             checkpoint_every=np.asarray(self.settings.checkpoint_every or math.nan),
             next_checkpoint=np.asarray(self.next_checkpoint),
+            snapshot_spacing=np.asarray(self.settings.spacing or math.nan),
             history_next=np.asarray(h._next), history_t=np.asarray(h.t), **state.to_arrays(),
         )
         for k in SNAPSHOT_FIELDS:
@@ -329,38 +419,59 @@ class Run:
             data[f"history_d_{k}"] = np.asarray(h.diagnostics[k], dtype=float)
         atomic_write_bytes(self.settings.checkpoint, npz_bytes(data))
         self.checkpoints_written += 1
+        self.last_checkpoint = (str(self.settings.checkpoint), float(state.t))
         if os.environ.get(KILL_AFTER_CHECKPOINTS) == str(self.checkpoints_written):
             os.kill(os.getpid(), signal.SIGKILL)
 
     @classmethod
     def restart(cls, path: StrPath, checkpoint: str | None = None,
-                t_end: float | None = None) -> Run:
+                t_end: float | None = None, every: float | None = None,
+                checkpoint_every: float | None = None) -> Run:
         """Continue the run checkpointed in ``path``; ``t_end`` later than the run's end
-        extends it (:func:`extended_times`)."""
+        extends it (:func:`extended_times`), its snapshots at the run's spacing (or
+        ``every``).  The checkpoints go to ``checkpoint`` (default: beside ``path``,
+        :func:`restart_checkpoint`; never ``path`` itself, which stays the state it was)
+        at the run's interval (or ``checkpoint_every``)."""
         data = load_npz(path, "checkpoint")
         if str(data.get("kind", "")) != "ekt_transient checkpoint":
-            raise ResultFileError(f"{path} is not an ekt_transient checkpoint")
+            raise ResultFileError(not_a(path, "an ekt_transient checkpoint"))
         try:
             case = case_from_dict(upgrade_written(tomllib.loads(str(data["case_toml"]))),
                                  name=str(data["case_name"]))
         except (tomllib.TOMLDecodeError, CaseError) as exc:
             raise ResultFileError(f"checkpoint {path} holds a bad case: {exc}") from None
-        every = float(data["checkpoint_every"])
+        ckpt_every = float(data["checkpoint_every"])
         times, end = data["output_times"], float(data["t_end"])
+        recorded = float(data.get("snapshot_spacing", math.nan))
+        spacing = recorded if math.isfinite(recorded) else None
+        if every is not None and not (t_end is not None and t_end > end):
+            raise RestartError("--every sets the snapshots of an extension: give it with a"
+                               f" --t-end after the checkpointed run's end, t = {end:g}")
         if t_end is not None and t_end != end:
             if not t_end > end:
                 raise RestartError(f"--t-end = {t_end:g} is not after the end of the"
                                    f" checkpointed run, t = {end:g}; give a later end to"
                                    " extend it, or none to finish it")
-            times, end = extended_times(times, end, t_end), float(t_end)
-        settings = RunSettings(end, times, checkpoint=checkpoint or str(path),
-                               checkpoint_every=every if math.isfinite(every) else None)
+            spacing = every or spacing
+            times, end = extended_times(times, end, t_end, spacing), float(t_end)
+        target = checkpoint or restart_checkpoint(path, end, float(data["t"]))
+        if Path(target).resolve() == Path(path).resolve():
+            raise RestartError(f"--checkpoint {target} is the checkpoint being restarted;"
+                               " name another file (a restart never writes over its start)")
+        if checkpoint_every is None:
+            checkpoint_every = ckpt_every if math.isfinite(ckpt_every) else None
+        settings = RunSettings(end, times, checkpoint=str(target),
+                               checkpoint_every=checkpoint_every, spacing=spacing)
         run = cls(case, settings, cells=int(data["cells"]))
         if data["y"].size != PHYSICAL.size(run.problem.N) or "ydot" not in data:
             raise ResultFileError(f"checkpoint {path} was written by an older version"
                                   " (without the top temperature unknown); run again")
-        run.next_checkpoint = float(data["next_checkpoint"])
         run.state = BDF2State.from_arrays(data)
+        run.next_checkpoint = float(data["next_checkpoint"])
+        if checkpoint_every is not None and checkpoint_every != ckpt_every:
+            # a new interval counts from the checkpoint's time
+            run.next_checkpoint = float(run.state.t) + checkpoint_every
+        run.last_checkpoint = (str(path), float(run.state.t))   # continues it until a newer one
         h = run.history
         h._next = int(data["history_next"])
         h.t = list(map(float, data["history_t"]))
@@ -374,12 +485,38 @@ class Run:
         return run
 
 
-def extended_times(times, t_end: float, later: float) -> np.ndarray:
-    """The output times of a run to ``t_end`` extended to ``later``: its own, then on at
-    its spacing (the first interval: ``--every`` or ``t_end / (snapshots - 1)``) as
-    :func:`~ekt_transient.history.output_times` lays them out to ``later``, which ends them."""
+def restart_checkpoint(path: StrPath, t_end: float, t: float) -> str:
+    """Where a restart of the checkpoint ``path`` writes its own: beside it, named by the
+    run's end (``int.ckpt.npz`` -> ``int.ckpt.t3000.npz``; a ``.tEND`` of ``path`` is
+    replaced), and by the start time too where that name is ``path`` itself (a
+    checkpoint from within a run finished by the restart)."""
+    text = str(path)
+    stem = text[:-4] if text.lower().endswith(".npz") else text
+    stem = re.sub(r"\.t[0-9][0-9.e+-]*(\.from[0-9][0-9.e+-]*)?$", "", stem)
+    target = f"{stem}.t{t_end:g}.npz"
+    if Path(target).resolve() == Path(path).resolve():
+        target = f"{stem}.t{t_end:g}.from{t:g}.npz"
+    return target
+
+
+def snapshot_spacing(times) -> float:
+    """The snapshot interval of output times whose spacing was not recorded (checkpoints
+    before ``snapshot_spacing``): the largest interval, as the corners of a slope schedule
+    only shorten them (the first one is a corner under the DEM protocol)."""
     times = np.asarray(times, dtype=float)
-    spacing = float(times[1] - times[0]) if times.size > 1 else float(t_end)
+    return float(np.max(np.diff(times))) if times.size > 1 else math.nan
+
+
+def extended_times(times, t_end: float, later: float, spacing: float | None = None) -> np.ndarray:
+    """The output times of a run to ``t_end`` extended to ``later``: its own, then on at
+    its ``spacing`` (``--every`` or ``t_end / (snapshots - 1)``; default
+    :func:`snapshot_spacing`) as :func:`~ekt_transient.history.output_times` lays them out
+    to ``later``, which ends them."""
+    times = np.asarray(times, dtype=float)
+    if spacing is None or not math.isfinite(spacing):
+        spacing = snapshot_spacing(times)
+    if not math.isfinite(spacing):
+        spacing = float(t_end)
     more = [t for t in output_times(later, every=spacing) if t > t_end * (1 + 1e-12)]
     return np.asarray(sorted(set(map(float, times)) | set(more)))
 
@@ -462,7 +599,8 @@ def run_history(case: Case | None = None, t_end: float | None = None,
         End time, units (d/g)^1/2.  With ``restart``: optional, a time after the
         checkpointed run's end extends it (:func:`extended_times`).
     snapshots : int, optional
-        Number of snapshots from t = 0 to t_end (default 50), unless ``every`` is given;
+        Number of snapshots from t = 0 to t_end (default 50; DEM_SNAPSHOTS = 200 with
+        ``protocol="dem"``), unless ``every`` is given;
         every corner of the case's slope schedule is a snapshot too.
     every : float, optional
         Snapshot interval instead of a count.
@@ -479,12 +617,16 @@ def run_history(case: Case | None = None, t_end: float | None = None,
         The steep angle of ``protocol="dem"`` (default 70).
     checkpoint : path, optional
         Checkpoint file, written atomically every ``checkpoint_every`` and at the end.
-        With ``restart``: default the restart file itself.
+        With ``restart``: default beside the restart file, named by the run's end
+        (:func:`restart_checkpoint`); never the restart file itself.
     checkpoint_every : float, optional
-        Checkpoint interval (needs ``checkpoint``); None: only the end.
+        Checkpoint interval (needs ``checkpoint``); None: only the end.  With
+        ``restart``: default the checkpoint's interval.
     restart : path, optional
         Continue the run checkpointed there (:meth:`Run.restart`): the case, the grid,
-        the protocol, the output times and the checkpoint interval are the checkpoint's.
+        the protocol, the output times and the checkpoint interval are the checkpoint's
+        (``every`` sets the snapshot interval of an extension, ``checkpoint_every`` a
+        new checkpoint interval).
     on_start : callable, optional
         Called with the :class:`Run` once it is set up, before it integrates (``ekt run``
         labels its progress there).
@@ -500,16 +642,16 @@ def run_history(case: Case | None = None, t_end: float | None = None,
     """
     if restart is not None:
         given = [name for name, value in (("case", case), ("snapshots", snapshots),
-                                          ("every", every), ("cells", cells), ("start", start),
+                                          ("cells", cells), ("start", start),
                                           ("protocol", protocol),
-                                          ("checkpoint_every", checkpoint_every),
                                           ("log_snapshots", log_snapshots or None))
                  if value is not None]
         if given:
             raise ValueError(f"run_history(restart=...) takes {given[0]} from the checkpoint;"
-                             " give only t_end (to extend the run) and checkpoint")
+                             " give only t_end (to extend the run), checkpoint, and every or"
+                             " checkpoint_every to change the cadence")
         run = Run.restart(restart, checkpoint=None if checkpoint is None else str(checkpoint),
-                          t_end=t_end)
+                          t_end=t_end, every=every, checkpoint_every=checkpoint_every)
     else:
         if case is None or t_end is None:
             raise ValueError("run_history needs a case and t_end, or restart=CHECKPOINT")
@@ -517,15 +659,18 @@ def run_history(case: Case | None = None, t_end: float | None = None,
             raise ValueError("checkpoint_every needs a checkpoint file (checkpoint=...)")
         if protocol == "dem":
             case = dem_protocol(case, steep_deg=steep_deg)
+            if snapshots is None and every is None and not log_snapshots:
+                snapshots = DEM_SNAPSHOTS
         elif protocol is not None:
             raise ValueError(f"protocol = {protocol!r}; allowed: 'dem' or None")
         if start is not None:
             check_start(case, start)
         corners = [tk for tk, _ in case.control.schedule or ()]
+        spacing = None if log_snapshots else (every or t_end / ((snapshots or 50) - 1))
         settings = RunSettings(t_end, output_times(t_end, snapshots, every, corners=corners,
                                                    log=log_snapshots),
                                checkpoint=None if checkpoint is None else str(checkpoint),
-                               checkpoint_every=checkpoint_every)
+                               checkpoint_every=checkpoint_every, spacing=spacing)
         run = Run(case, settings, cells=cells)
     if on_start is not None:
         on_start(run)
@@ -538,4 +683,23 @@ def run_history(case: Case | None = None, t_end: float | None = None,
         history.final = run.no_state_result()
     else:
         history.final = run.problem.to_result(y, t, stats, label=run.case.name)
+        if math.isfinite(history.t_expanding):
+            mark_expanding(history.final, history)
     return history
+
+
+def mark_expanding(result: Profile, history: History) -> None:
+    """The final state of a run found expanding (:class:`ExpansionCriterion`): regime
+    "expanding", with the evidence in its statistics (the top's height a quarter of the
+    run earlier, the time, the mean velocity) for its summary line."""
+    t = np.asarray(history.t, dtype=float)
+    h = np.asarray(history.diagnostics["h"], dtype=float)
+    k = int(np.searchsorted(t, 0.75 * t[-1]))
+    problem = history.problem
+    assert problem is not None, "a run's history has its problem"
+    u = np.asarray(history.profiles["u"][-1], dtype=float)
+    result.regime = "expanding"
+    result.converged = False
+    result.stats.update(t_expanding=float(history.t_expanding), expanding_t0=float(t[k]),
+                        expanding_h0=float(h[k]),
+                        mean_velocity=float(np.sum(problem.dm * u) / problem.M))

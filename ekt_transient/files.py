@@ -10,10 +10,13 @@ import io as _io
 import json
 import math
 import os
+import signal
 import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from .filekinds import describe_file, not_a  # noqa: F401  (re-exported)
 
 
 class ResultFileError(ValueError):
@@ -41,6 +44,35 @@ def atomic_output(path):
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+#: an interrupt received and not yet caught by the package's code: the command line's
+#: handler (``cli_args.interrupts``) raises KeyboardInterrupt, and raises it again a moment
+#: later while this holds, since Python drops an exception raised inside a finalizer
+#: ("Exception ignored in ...") and the command would run on
+INTERRUPT = {"pending": False}
+RETRY_SECONDS = 0.25
+
+
+def interrupt_handled() -> None:
+    """Where an interrupt is caught and acted on (a run writing its history, the command
+    line's last line): no retry is due."""
+    INTERRUPT["pending"] = False
+    with contextlib.suppress(ValueError):    # not the main thread: no timer of ours
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+
+
+@contextlib.contextmanager
+def shielded():
+    """SIGINT and SIGTERM held back while what an interrupted command keeps is made and
+    written (a run's history so far): a second Ctrl-C cannot cut it short.  They are
+    delivered on exit."""
+    sigs = {signal.SIGINT, signal.SIGTERM}
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def atomic_write_bytes(path, data: bytes) -> None:
@@ -92,15 +124,29 @@ def write_netcdf(path, dimensions: dict, variables: dict, attributes: dict) -> N
 
 
 def load_npz(path, what: str) -> dict:
-    """All arrays of an .npz, or ResultFileError naming ``what`` if missing or unreadable."""
+    """All arrays of an .npz, or ResultFileError naming ``what`` if missing or unreadable
+    (saying what the file is instead, :func:`describe_file`)."""
     path = Path(path)
     if not path.exists():
         raise ResultFileError(f"{what} {path} does not exist")
     try:
+        with open(path, "rb") as fh:
+            zipped = fh.read(4) == b"PK\x03\x04"
+    except OSError as exc:
+        raise ResultFileError(f"{what} {path} cannot be read: {exc.strerror}") from None
+    if not zipped:
+        raise ResultFileError(not_a(path, f"an .npz {what}"))
+    try:
         with np.load(path, allow_pickle=False) as data:
             return {k: data[k] for k in data.files}
-    except Exception as exc:  # zipfile, pickle, value errors: all mean "not our file"
-        raise ResultFileError(f"{what} {path} cannot be read: {exc}") from None
+    except ValueError as exc:
+        if "pickle" in str(exc):
+            raise ResultFileError(f"{what} {path} holds pickled Python objects, which"
+                                  " ekt_transient does not read (it writes none)") from None
+        raise ResultFileError(f"{what} {path} is a damaged .npz file: {exc}") from None
+    except Exception as exc:  # zipfile and OS errors: a truncated or damaged file
+        raise ResultFileError(f"{what} {path} is a damaged .npz file ({type(exc).__name__}:"
+                              f" {exc})") from None
 
 
 # ------------------------------------------------------------------ CSV tables

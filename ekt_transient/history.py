@@ -105,6 +105,7 @@ class History:
         self.theta_stop = math.nan   # the slope then
         self.t_no_state = math.nan   # when the top reached the end of its range (the
                                      # mean-free-path top: controller.NoStateCriterion)
+        self.t_expanding = math.nan  # when the column was found expanding without bound
         self.failure = ""        # why the run failed, for a history written up to there
 
     @classmethod
@@ -160,7 +161,9 @@ class History:
                 "label": np.asarray(self.problem.case.name),
                 "version": np.asarray(__version__),
                 "t_stop": np.asarray(self.t_stop), "theta_stop": np.asarray(self.theta_stop),
-                "t_no_state": np.asarray(self.t_no_state), "failure": np.asarray(self.failure)}
+                "t_no_state": np.asarray(self.t_no_state),
+                "t_expanding": np.asarray(self.t_expanding),
+                "failure": np.asarray(self.failure)}
 
     def observe(self, t: float, y: np.ndarray, *rest: object) -> float | None:
         """bdf2 observer: record when an output time is reached; return the next one."""
@@ -235,7 +238,8 @@ def _read_history_netcdf(path) -> dict:
     for key, name in (("M", "mass_holdup"), ("W", "wall_spacing"), ("cells", "cells"),
                       ("case_toml", "case_toml"), ("label", "label"), ("version", "version"),
                       ("t_stop", "t_stop"), ("theta_stop", "theta_stop"),
-                      ("t_no_state", "t_no_state"), ("failure", "failure")):
+                      ("t_no_state", "t_no_state"), ("t_expanding", "t_expanding"),
+                      ("failure", "failure")):
         if name in attrs:
             data[key] = np.asarray(attribute(name))
     return data
@@ -286,7 +290,8 @@ def output_times(t_end: float, snapshots: int | None = None, every: float | None
     where a run that settles changes fastest; with the ``corners`` of a slope schedule
     inside (0, t_end) added, so that every change of the schedule is a snapshot."""
     if every is not None:
-        times = list(np.arange(0.0, t_end, every)) + [t_end]
+        # (arange's last point can fall a rounding error short of t_end: not a snapshot)
+        times = [t for t in np.arange(0.0, t_end, every) if t < t_end * (1 - 1e-9)] + [t_end]
     elif log:
         k = snapshots or 50
         times = [0.0] + list(np.geomspace(t_end * 1e-4, t_end, k - 1))
@@ -305,7 +310,7 @@ def _history_attributes(arrays: dict) -> dict:
     for key in ("case_toml", "label", "version", "failure"):
         if key in arrays and str(arrays[key]):
             attrs[key] = str(arrays[key])
-    for key in ("t_stop", "theta_stop", "t_no_state"):
+    for key in ("t_stop", "theta_stop", "t_no_state", "t_expanding"):
         if key in arrays:
             attrs[key] = float(arrays[key])
     if "case_toml" in arrays:

@@ -37,11 +37,14 @@ from .files import (  # noqa: F401  (re-exported: the package's writers import t
     atomic_output,
     atomic_write_bytes,
     check_output_folder,
+    interrupt_handled,
     load_npz,
     netcdf_attribute,
+    not_a,
     npz_bytes,
     read_sidecar,
     read_table,
+    shielded,
     sidecar_path,
     write_csv,
     write_netcdf,
@@ -56,12 +59,16 @@ DERIVED_FIELDS = ("flux", "u_top", "s0", "p0", "nu_h", "T_base", "dense_top", "t
 HEADLINE_FIELDS = (("M", "theta_deg", "W", "delta", "h", "p_h") + DERIVED_FIELDS
                    + ("theta_stop", "regime", "route", "converged"))
 PROVENANCE_FIELDS = ("case_toml", "version", "solver", "route", "regime")
-#: every answer a mode can give: flowing over a bed, flowing without one, the column at
-#: rest, and "no state" (the mean-free-path top below its branch end: no steady state and
-#: no state of rest, docs/model.md 10.3)
-REGIMES = ("bed", "no bed", "rest", "no state")
-#: the regimes as numbers (a history's snapshots, a branch's NetCDF)
-REGIME_CODES = {"no bed": 0.0, "bed": 1.0, "rest": 2.0, "no state": 3.0}
+#: the regimes of a state, each an answer (docs/steady.md), and their codes in files (a
+#: branch's NetCDF, a history's snapshots); the one list of them.  "expanding": no steady
+#: state, the column's top rising ever faster (steep slopes); "no state": the
+#: mean-free-path top below its branch end, no steady state and no state of rest
+#: (docs/model.md 10.3)
+REGIME_CODES = {"no bed": 0.0, "bed": 1.0, "rest": 2.0, "expanding": 3.0, "no state": 4.0}
+REGIMES = ("bed", "no bed", "rest", "expanding", "no state")
+#: the mean volume fraction M/h below which a column whose top rises ever faster is
+#: called expanding without bound (controller.ExpansionCriterion; docs/steady.md)
+EXPANDING_DENSITY = 1e-3
 #: units of every named number of the package's results (profiles, scalars, headline
 #: numbers, history diagnostics, sweep and branch columns): the one table they all use
 UNITS = dict(
@@ -77,7 +84,8 @@ UNITS = dict(
     production="rho_p (g d)^3/2", dissipation="rho_p (g d)^3/2",
     wall_work="rho_p (g d)^3/2", top_energy_flux="rho_p (g d)^3/2",
     top_work="rho_p (g d)^3/2", base_energy_flux="rho_p (g d)^3/2", steady_residual="1",
-    regime="bed | no bed | rest | no state (a history's snapshots: 1, 0, 2, 3)", t_stop="(d/g)^1/2",
+    regime="bed | no bed | rest | expanding | no state (a history's snapshots: 1, 0, 2, 3, 4)",
+    t_stop="(d/g)^1/2", t_expanding="(d/g)^1/2", t_no_state="(d/g)^1/2",
     stability_note="why stable is NaN",
     # branches (branch.py)
     stable="1 (stable) / 0 (unstable)", rightmost_eigenvalue="(g/d)^1/2",
@@ -127,7 +135,8 @@ class Profile:
         Provenance: the resolved case, the solver (``steady``, ``bvp``, ``physical``), the
         route it took, the package version.
     regime : str
-        ``"bed"``, ``"no bed"`` or ``"rest"``.
+        ``"bed"``, ``"no bed"``, ``"rest"`` or ``"expanding"`` (no steady state: the
+        column's top rises without bound, docs/steady.md "Steep slopes").
 
     Every named number is an attribute: the headline numbers (``flux``, ``u_top``,
     ``s0``, ``p0``, ``nu_h``, ``T_base``, ``dense_top``) are computed from the profiles,
@@ -302,6 +311,15 @@ class Profile:
         """One line with the regime and the headline numbers (the CLI's summary)."""
         options = self.model_options
         model = f"; model: {options}" if options else ""
+        if self.regime == "expanding":
+            st = self.stats
+            return (f"expanding: no steady state for M = {self.M:g}, theta = {self.theta_deg:g}"
+                    f" deg, W = {self.W:g}: in physical time the column's top rises ever"
+                    f" faster, h = {st.get('expanding_h0', math.nan):.4g} at t ="
+                    f" {st.get('expanding_t0', math.nan):.4g} and {self.h:.4g} at t ="
+                    f" {st.get('t_expanding', math.nan):.4g} (mean volume fraction M/h ="
+                    f" {self.M / self.h:.1e} < {EXPANDING_DENSITY:g}), mean velocity"
+                    f" {st.get('mean_velocity', math.nan):.4g}{model}")
         if self.regime == "rest":
             t_stop = self.stats.get("t_stop", math.nan)
             if math.isfinite(t_stop):
@@ -411,6 +429,16 @@ class MeasuredProfile:
     label: str
     path: str = ""
     meta: dict = field(default_factory=dict)
+    #: the file's columns left out (a result's Q and m, any other name) and what the
+    #: control parameters came from: what :meth:`note` tells the user
+    ignored: list = field(default_factory=list)
+    source: str = ""
+
+    def note(self) -> str:
+        """One line: the columns used and ignored, and where M, theta, W came from."""
+        used = ", ".join(self.columns)
+        left = f"; ignored {', '.join(self.ignored)}" if self.ignored else ""
+        return f"data file {self.path}: {self.source or 'measured profiles'}, columns {used}{left}"
 
     def control(self) -> dict:
         """The control parameters the header gives (``# M = 25``, ``# theta = 30``,
@@ -437,19 +465,26 @@ def read_measured(path: StrPath, label: str | None = None) -> MeasuredProfile:
     or from ``# key = value`` lines (``# M = 25``) in a file written by hand (other ``#``
     lines are comments).
 
+    A result of ``ekt steady``/``ekt bvp`` (.npz, .nc, or a .csv with its sidecar) is read
+    as data too: its z, nu, u, T, p, s, with its M, theta and W.  Columns of other names
+    are left out (``ignored``; :meth:`MeasuredProfile.note` says which were used).
+
     Raises
     ------
     ResultFileError
-        Missing file, unknown or repeated columns, no z, or a row that is not numbers.
+        Missing file, repeated columns, no z, no field, or a row that is not numbers.
     """
     path = Path(path)
+    if path.suffix.lower() in (".npz", ".nc"):
+        return _measured_from_result(read_result(path), path, label)
     header, rows, meta = read_table(path, "data file")
+    if meta.get("kind") == "result" or tuple(header) == PROFILE_FIELDS:
+        return _measured_from_result(read_result(path), path, label)
+    if meta.get("kind") in ("sweep", "branch"):
+        raise ResultFileError(f"data file {path} is a {meta['kind']} table, not profiles: give a"
+                              " result of ekt steady or measured profiles (z and any of"
+                              f" {', '.join(DATA_FIELDS)})")
     unknown = [c for c in header if c not in DATA_COLUMNS]
-    if unknown:
-        raise ResultFileError(
-            f"data file {path}: unknown column{'s' * (len(unknown) > 1)} "
-            f"{', '.join(repr(c) for c in unknown)}; columns are any of "
-            f"{', '.join(DATA_COLUMNS)} (z required)")
     if len(set(header)) != len(header):
         raise ResultFileError(f"data file {path}: a column is named twice in {','.join(header)!r}")
     if "z" not in header:
@@ -467,14 +502,32 @@ def read_measured(path: StrPath, label: str | None = None) -> MeasuredProfile:
                                   " not numbers") from None
     if not table:
         raise ResultFileError(f"data file {path} has no data rows")
-    if len(header) < 2:
-        raise ResultFileError(f"data file {path}: only z; add a column of nu, u, T, p or s")
-    columns = {key: np.asarray(table, dtype=float)[:, i] for i, key in enumerate(header)}
+    if len(header) - len(unknown) < 2:
+        raise ResultFileError(f"data file {path}: no column of {', '.join(DATA_FIELDS)} beside z"
+                              f" (its columns: {', '.join(header)})")
+    columns = {key: np.asarray(table, dtype=float)[:, i] for i, key in enumerate(header)
+               if key not in unknown}
     if not np.all(np.isfinite(columns["z"])):
         raise ResultFileError(f"data file {path}: every row needs a finite z")
     for key in ("format", "kind", "columns", "units"):
         meta.pop(key, None)
-    return MeasuredProfile(columns, label or str(meta.get("label") or path.stem), str(path), meta)
+    given = [names[0] for key, names in CONTROL_META.items() if any(n in meta for n in names)]
+    source = "measured profiles" + (f" ({', '.join(given)} from its metadata)" if given else "")
+    return MeasuredProfile(columns, label or str(meta.get("label") or path.stem), str(path), meta,
+                           ignored=unknown, source=source)
+
+
+def _measured_from_result(result: Profile, path: Path, label: str | None) -> MeasuredProfile:
+    """A result of ``ekt steady`` (or ``ekt bvp``) as data: its profiles of DATA_FIELDS
+    (Q and m are left out), its M, theta, W as the run's control parameters."""
+    columns = {k: np.asarray(getattr(result, k), dtype=float) for k in ("z",) + DATA_FIELDS}
+    if result.regime == "rest":       # s is NaN and T = 0 in a static pile: not data
+        columns.pop("s")
+    meta = dict(M=result.M, theta=result.theta_deg, W=result.W)
+    return MeasuredProfile(columns, label or result.label or path.stem, str(path), meta,
+                           ignored=[k for k in PROFILE_FIELDS if k not in columns],
+                           source=f"a result of ekt {result.solver or 'steady'} (M = {result.M:g},"
+                                  f" theta = {result.theta_deg:g}, W = {result.W:g})")
 
 
 def write_measured(path: StrPath, data: MeasuredProfile) -> Path:
@@ -607,6 +660,8 @@ def read_result(path: StrPath) -> Profile:
     """
     path = Path(path)
     suffix = path.suffix.lower()
+    if suffix not in (".npz", ".csv", ".nc") and path.is_file():
+        raise ResultFileError(not_a(path, "a result file"))
     if suffix in (".csv", ".nc"):
         if not path.exists():
             raise ResultFileError(f"result file {path} does not exist")

@@ -37,7 +37,7 @@ import numpy as np
 from . import kernels
 from ._typing import Progress
 from .case import Case
-from .column import Column, pack, unpack
+from .column import STEADY, Column, pack, unpack
 from .io import Profile
 from .problem import ColumnProblem
 from .steady import SteadyProblem, coarse_levels, prolong, prolong_profile
@@ -49,6 +49,10 @@ __all__ = ["SteadySolve", "relax", "relax_from", "trial_options", "deposition_br
            "FastArm", "fast_arm", "ARM_NU"]
 
 SHALLOW_HOLDUP = 30.0    # deep beds start from this hold-up's state, its bed extended
+PHYSICAL_TIME = 3000.0   # the last route: physical time from the loose packing to this
+PHYSICAL_EVERY = 20.0    # ... with snapshots this far apart (the expansion test's cadence)
+PHYSICAL_CELLS = 50      # ... on at most this many cells
+LN_T_FLOOR = -600.0      # ln T below which the kernels' T (and its powers) leave doubles
 BASE_LAYER_MASS = 4.0    # the part of a bed next to the base that the base bends
 FIT_MASS = 4.0           # ... and the part above it the extrapolation is fitted over
 STALL_STEPS = 300        # pseudo-steps without halving the residual: stalled (see relax)
@@ -285,7 +289,9 @@ def _extended_bed(shallow: Profile, problem: SteadyProblem):
     lnu = np.where(depth <= edge, np.interp(depth, d_k, u_k),
                    np.interp(edge, d_k, u_k) + slope_u * (depth - edge))
     p = shallow.p_h + problem.prm[kernels.COS] * depth
-    return pack(p, np.exp(lnT), np.exp(lnu), float(shallow.T[-1]))
+    # ln T as it is: exp of a deep bed's ln T underflows to 0 (the state holds ln T)
+    return STEADY.pack(problem.N, ln_p=np.log(p), ln_T=lnT, u=np.exp(lnu),
+                       ln_T_h=math.log(float(shallow.T[-1])))
 
 
 # ------------------------------------------------------------------ the fast arm
@@ -519,7 +525,16 @@ class SteadySolve:
                 return self.at_rest(end.theta_stop, route="stepping in theta: branch"
                                     f" ends at {end.theta_stop:.2f} deg")
             except ConvergenceError as exc:
-                raise RoutesExhausted(f"{direct}; stepping in theta: {exc}",
+                if self.case.theta_deg + THETA_START_STEP <= THETA_START_MAX:
+                    raise RoutesExhausted(f"{direct}; stepping in theta: {exc}",
+                                          exc.report or direct.report) from None
+                # steep: no steeper start to step down from.  The last route, physical time
+                # from the loose packing, says whether there is a steady state to reach
+                # (relaxed from where it got) or none (the column expanding without bound)
+                answer, why = self.physical_time()
+                if answer is not None:
+                    return answer
+                raise RoutesExhausted(f"{direct}; stepping in theta: {exc}; {why}",
                                       exc.report or direct.report) from None
             route = f"stepping in theta from {theta_start:g} deg"
         return self.sequence(problem, x, self.levels, route)
@@ -622,7 +637,7 @@ class SteadySolve:
             result = self.at_rest(stop, route=f"below the fold of the flowing branch followed"
                                   f" down from {arm.start:g} deg (theta_stop ="
                                   f" {stop:.4f} deg)")
-            result.stats["arm"] = "rest"
+            result.stats["arm"] = result.regime       # rest, or no state (mean free path)
             return result
         below = np.nonzero(arm.thetas <= theta)[0]
         if not below.size and stop is None:
@@ -651,6 +666,45 @@ class SteadySolve:
                             levels=1, regime_trials=self.stats.regime_trials)
         return result
 
+    def physical_time(self) -> tuple[Profile | None, str]:
+        """Physical time from the loose packing (on at most PHYSICAL_CELLS cells, to
+        PHYSICAL_TIME), where no steady route converged: a column found expanding
+        without bound (controller.ExpansionCriterion) is the answer, regime "expanding"
+        (no steady state); one that settles starts a relaxation on this solve's column.
+        Returns (result or None, what happened)."""
+        from .controller import RunFailed, run_history  # controller imports this module
+
+        cells = min(self.cells, PHYSICAL_CELLS)
+        # at the slope the steady state is sought at (a schedule's final angle)
+        case = self.case.with_overrides(**{"case.inclination_deg": self.case.theta_deg})
+        try:
+            history = run_history(case, PHYSICAL_TIME, every=PHYSICAL_EVERY, cells=cells)
+        except RunFailed as exc:
+            h = exc.history.diagnostics["h"]
+            return None, (f"physical time (N = {cells}) from the loose packing failed at t ="
+                          f" {exc.history.t[-1]:.4g} with h = {h[-1]:.4g} ({exc})")
+        final = history.final
+        assert final is not None, "run_history sets the final state"
+        if final.regime == "expanding":
+            final.route = f"physical time, N = {cells}: expanding"
+            final.solver = "steady"
+            final.stats["route"] = final.route
+            self._clock()
+            final.stats["wall_time"] = self.stats.wall_time
+            return final, ""
+        if final.regime == "rest":
+            return None, f"physical time came to rest at t = {final.stats['t_stop']:.4g}"
+        problem = self.problem(self.cells)
+        try:
+            x = self.relax(problem, prolong_profile(final, problem),
+                           trial_options(self.options, dtau0=self.options.dtau_refined))
+        except ConvergenceError as exc:
+            return None, (f"physical time (N = {cells}) reached t = {PHYSICAL_TIME:g} with"
+                          f" steady residual {final.stats['steady_residual']:.2e}, and the"
+                          f" relaxation from there failed ({exc})")
+        route = f"physical time to t = {PHYSICAL_TIME:g} (N = {cells}), then relaxation"
+        return self.sequence(problem, x, self.levels[-1:], route), ""
+
     def deep_bed(self) -> Profile | None:
         """A deep, cold bed from the M = SHALLOW_HOLDUP state: the flowing layer does not
         depend on M (docs/model.md), so that state with its bed extended downwards starts
@@ -670,8 +724,19 @@ class SteadySolve:
                                 route=f"as for M = {SHALLOW_HOLDUP:g}: {shallow.route}")
         # on the finest level directly: the extension is close everywhere but at the base
         problem = self.problem(self.cells)
+        x0 = _extended_bed(shallow, problem)
+        ln_T_base = float(np.min(STEADY.view(x0, "ln_T")))
+        if ln_T_base < LN_T_FLOOR:
+            # T falls off exponentially with depth in the bed: past the floor the kernels
+            # see T = 0, and no route can represent the state
+            raise RoutesExhausted(
+                f"a bed this deep (M = {self.case.M:g}) is beyond double precision: its"
+                f" temperature falls off exponentially with depth, to T ~ e^{ln_T_base:.0f} at"
+                f" the base (below e^{LN_T_FLOOR:.0f}); the flow above the bed does not depend"
+                f" on M (docs/model.md): solve a shallower column (M = {SHALLOW_HOLDUP:g}"
+                " to a few hundred)")
         try:
-            x = self.relax(problem, _extended_bed(shallow, problem),
+            x = self.relax(problem, x0,
                            replace(self.options, dtau0=self.options.dtau_refined))
         except ConvergenceError:
             self._deep_failed = True

@@ -41,6 +41,7 @@ from .io import (
     ResultFileError,
     atomic_write_bytes,
     check_output_folder,
+    interrupt_handled,
     read_table,
     write_csv,
 )
@@ -64,21 +65,27 @@ class SweepError(ValueError):
 
 
 def parse_values(text: str, name: str) -> list[float]:
-    """A LIST of the command line: ``a,b,c`` or ``start:stop:step`` (stop included)."""
+    """A LIST of the command line: ``a,b,c`` or ``start:stop:step`` (stop included; a
+    descending range has a negative step, ``30:20:-1``); the values sorted."""
     text = str(text).strip()
     try:
         if ":" in text:
             parts = [float(v) for v in text.split(":")]
-            if len(parts) != 3:
+            if len(parts) != 3 or not all(math.isfinite(v) for v in parts):
                 raise ValueError
             start, stop, step = parts
-            if not step > 0 or stop < start:
-                raise SweepError(f"{name} = {text}: start:stop:step needs step > 0 and"
-                                 " stop >= start")
+            if step == 0.0:
+                raise SweepError(f"{name} = {text}: the step of start:stop:step is 0")
+            if (stop - start) * step < 0.0:
+                a, b, c = (f"{v:g}" for v in (start, stop, -step))
+                way = "descending" if stop < start else "ascending"
+                raise SweepError(f"{name} = {text}: {way}: use {a}:{b}:{c}")
             count = int(math.floor((stop - start) / step + 1e-9)) + 1
             values = [start + k * step for k in range(count)]
         else:
             values = [float(v) for v in text.split(",") if v.strip()]
+    except SweepError:
+        raise
     except ValueError:
         raise SweepError(f"{name} = {text!r} must be comma-separated numbers or"
                          " start:stop:step") from None
@@ -110,7 +117,7 @@ def failed_record(exc, wall_time, M, theta, W) -> dict:
     rec: dict[str, Any] = {k: math.nan for k in FLOATS}
     rec.update(M=M, theta_deg=theta, W=W, wall_time=wall_time, dense_top=False,
                outside_top_range=False, converged=False, regime="", route="",
-               error=str(exc).splitlines()[0][:500])
+               error=str(exc).splitlines()[0][:1000])
     return rec
 
 
@@ -153,14 +160,62 @@ def solve_line(case_toml: str, line: Line, cells: int) -> list[dict]:
                 if result is None:
                     result = SteadySolve(case, cells).solve()
         except Exception as exc:   # noqa: BLE001 -- a case that fails is a row, not a crash
+            if isinstance(exc.__cause__, KeyboardInterrupt):
+                raise KeyboardInterrupt from None   # an interrupt inside a kernel's call
             records.append(failed_record(exc, time.perf_counter() - start, line.M, theta, line.W))
             continue
         records.append(record_of(result, time.perf_counter() - start, line.M, theta, line.W))
         if result.regime == "rest":
             rest = result
-        else:
-            previous = result
+        else:   # an expanding column is no state to relax the next angle from
+            previous = result if result.regime != "expanding" else None
     return records
+
+
+def _solve_job(job: tuple) -> tuple[Line, list[dict]]:
+    case_toml, line, cells = job
+    return line, solve_line(case_toml, line, cells)
+
+
+_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
+def _worker_init() -> None:
+    """A pool worker leaves interrupts to the parent: SIGINT (a Ctrl-C reaches the whole
+    process group) is ignored, and SIGTERM (``Pool.terminate``) ends it at once with no
+    Python handler, so no worker prints a traceback; then the signals blocked around the
+    fork (:func:`start_pool`) are let through."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _SIGNALS)
+
+
+def start_pool(workers: int):
+    """A process pool of ``workers`` whose workers ignore interrupts (:func:`_worker_init`).
+    The signals are blocked while the workers are forked, so that none arrives between a
+    worker's birth and its initializer (it would run the parent's handler there); the
+    parent receives them once the pool is up."""
+    import multiprocessing
+    import sys
+
+    # fork on Linux (the default there before Python 3.14): no server process to outlive
+    # the sweep; elsewhere the platform's default
+    ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else None)
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
+    try:
+        pool = ctx.Pool(workers, initializer=_worker_init)
+    except BaseException:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        raise
+    try:
+        # an interrupt that came while the workers were forked is raised here: the pool
+        # is ended with it, not left to outlive the sweep
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+    except BaseException:
+        pool.terminate()
+        pool.join()
+        raise
+    return pool
 
 
 # ------------------------------------------------------------------ the store
@@ -276,12 +331,21 @@ def run_sweep(case: Case, Ms: Collection[float], thetas: Collection[float], Ws: 
             for job in dask_completed(jobs):
                 finished(jobs[job], job.result())
     elif workers > 1 and len(todo) > 1:
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(solve_line, case_toml, line, cells): line for line in todo}
-            for future in as_completed(futures):
-                finished(futures[future], future.result())
+        pool = start_pool(min(workers, len(todo)))
+        try:
+            for line, records in pool.imap_unordered(_solve_job,
+                                                     [(case_toml, ln, cells) for ln in todo]):
+                finished(line, records)
+            pool.close()
+        except BaseException as exc:
+            # an interrupt (or a worker's error): end the workers now, not after their
+            # lines; the parts written so far stay, so the same command resumes
+            if isinstance(exc, KeyboardInterrupt):
+                interrupt_handled()      # it goes on up as it is
+            pool.terminate()
+            raise
+        finally:
+            pool.join()
     else:
         for line in todo:
             finished(line, solve_line(case_toml, line, cells))

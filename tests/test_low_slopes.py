@@ -15,6 +15,7 @@ import pytest
 from ekt_transient import kernels, paper_case
 from ekt_transient.branch import stability, state_of
 from ekt_transient.controller import RestCriterion, run_history
+from ekt_transient.io import REGIME_CODES
 from ekt_transient.steady import SteadyProblem, solve_steady
 
 N = 100
@@ -67,7 +68,7 @@ def test_below_theta_stop_the_mean_free_path_top_ends_with_no_state(tmp_path, ek
     assert "no state: " in proc.stdout and "no state: " in steady.stdout
     assert "fixed_load" in proc.stdout and "fixed_load" in steady.stdout
     data = np.load(tmp_path / "h.npz")
-    assert data["regime"][-1] == 3.0 and math.isfinite(float(data["t_no_state"]))
+    assert data["regime"][-1] == REGIME_CODES["no state"] and math.isfinite(float(data["t_no_state"]))
     assert math.isnan(float(data["t_stop"])) and str(data["failure"]) == ""
 
 
@@ -181,3 +182,19 @@ def test_states_outside_the_range_of_the_top_condition_say_so():
         r = solve_steady(case, cells=N)
         assert r.regime == "bed" and not r.outside_top_range, r.summary()
         assert r.top_load < TOP_BOUNDS["top_load"] and r.top_supply < 1.0
+
+
+@pytest.mark.slow
+def test_the_fixed_load_branch_ends_past_the_stop_where_docs_stopping_says():
+    """docs/stopping.md, "Past the stop", quotes this run: at (M, W) = (25, 30) and N = 100
+    the fixed-load branch traced down from 30 deg reaches 23.03 deg and ends, back up, at
+    23.97 deg with h - delta = 3.8 (the command ``ekt branch --M 25 --W 30 --theta-from 30
+    --theta-to 18 --cells 100 --model top=fixed_load --no-stability``)."""
+    from ekt_transient.branch import trace
+    branch = trace(paper_case(25.0, 30.0, 30.0).with_model(top="fixed_load"), "theta", 30.0,
+                   18.0, cells=100, stability=False)
+    theta = branch.column("theta_deg")
+    last = branch.points[-1]
+    assert round(float(theta.min()), 2) == 23.03
+    assert round(float(last["theta_deg"]), 2) == 23.97
+    assert round(float(last["h"] - last["delta"]), 1) == 3.8
