@@ -25,9 +25,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from ekt_transient import paper_case  # noqa: E402
+from ekt_transient.bdf2 import TimeOptions  # noqa: E402
 from ekt_transient.controller import dem_protocol  # noqa: E402
 from ekt_transient.dynamics import run_physical  # noqa: E402
-from ekt_transient.timestepper import TimeOptions  # noqa: E402
 
 CASES = [(25.0, 30.0, 30.0), (37.0, 35.0, 20.0), (37.0, 30.0, 20.0), (25.0, 24.0, 30.0),
          (37.0, 28.0, 20.0)]

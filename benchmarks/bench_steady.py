@@ -83,7 +83,7 @@ def median_time(fn, repeat):
 
 
 def newton_iteration_split(case, N, repeat=40):
-    """Median times (s) at N of one Newton iteration as ``stepper.pseudo_time`` does
+    """Median times (s) at N of one Newton iteration as ``pseudotime.pseudo_time`` does
     it, on the steady state, and its parts: the Jacobian (problem.jacobian, which evaluates
     the residual with it), the residual of the line-search trial, the banded solve and the
     rest; plus the Jacobian's cost in residual evaluations (exact and finite-difference)."""
@@ -91,7 +91,7 @@ def newton_iteration_split(case, N, repeat=40):
 
     from ekt_transient import jacobian, kernels
     from ekt_transient.banded import BandedLU, solve_band
-    from ekt_transient.stepper import scaled_norms
+    from ekt_transient.pseudotime import scaled_norms
 
     prob, x = steady_problem_and_state(case, N)
     l, u = prob.bands
@@ -103,7 +103,7 @@ def newton_iteration_split(case, N, repeat=40):
     Rw, sw = np.empty_like(R), np.empty_like(R)
 
     def one_iteration():
-        # as stepper.pseudo_time: the fused call of the trial state gives the next
+        # as pseudotime.pseudo_time: the fused call of the trial state gives the next
         # iteration's Jacobian, so an iteration is one fused call, one solve and the rest
         R_new, scale_new, abi = prob.residual_and_jacobian(x)
         weight = 1.0 / np.maximum(scale_new, 1e-300)

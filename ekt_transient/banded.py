@@ -199,7 +199,7 @@ class BandedLU:
 class BandedLinearAlgebra:
     """The linear algebra of a problem whose Jacobians are band matrices in LAPACK
     storage with ``bands`` (l, u): the ``factor`` hook of the steppers' problem protocols
-    (``stepper.PseudoTimeProblem``, ``timestepper.TimeProblem``), by :class:`BandedLU`
+    (``pseudotime.PseudoTimeProblem``, ``bdf2.TimeProblem``), by :class:`BandedLU`
     and its compiled fast paths."""
 
     bands: tuple[int, int]

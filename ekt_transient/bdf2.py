@@ -1,7 +1,7 @@
 """Variable-step BDF2 in physical time with chord-Newton solves, as a stepper that
-owns its state (:class:`~ekt_transient.timestepper.BDF2`,
-:class:`~ekt_transient.timestepper.BDF2State`; scipy's ``integrate/_ivp/bdf.py`` is the
-model), generic over a problem: :class:`~ekt_transient.timestepper.TimeProblem` is the
+owns its state (:class:`~ekt_transient.bdf2.BDF2`,
+:class:`~ekt_transient.bdf2.BDF2State`; scipy's ``integrate/_ivp/bdf.py`` is the
+model), generic over a problem: :class:`~ekt_transient.bdf2.TimeProblem` is the
 contract (``typing.Protocol``) it relies on, the linear algebra included (the problem's
 ``factor`` hook, :mod:`ekt_transient.linalg`).
 """
@@ -16,7 +16,7 @@ import numpy as np
 
 from ._numba import jit
 from .linalg import Factors
-from .stepper import ConvergenceError
+from .pseudotime import ConvergenceError
 
 
 class TimeProblem(Protocol):

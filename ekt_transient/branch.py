@@ -32,9 +32,9 @@ from .io import (
     write_csv,
     write_netcdf,
 )
+from .pseudotime import ConvergenceError, PseudoTimeStats
 from .routes import SteadySolve, default_options, relax, trial_options
 from .steady import SteadyProblem
-from .stepper import ConvergenceError, PseudoTimeStats
 
 PARAMETERS = {"theta": ("case.inclination_deg", "theta_deg", "degree"),
               "M": ("case.mass_holdup", "M", "rho_p d"),

@@ -370,7 +370,7 @@ def solve_bvp_stepped(case: Case, step_deg: float = 1.0, max_raise_deg: float = 
     BVP there, then step it down to the case's slope in steps of ``step_deg``, each
     solve seeded by the last.  Raises BVPError with the reason when that fails too.
     ``progress`` (``progress.Progress.pseudo``) follows the pseudo-time guesses."""
-    from .stepper import ConvergenceError
+    from .pseudotime import ConvergenceError
 
     theta0 = case.theta_deg
     try:

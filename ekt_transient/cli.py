@@ -87,7 +87,7 @@ def cmd_run(args) -> int:
     from .controller import RunFailed, RunInterrupted, StartError, check_start, run_history
     from .io import read_result, shielded, write_result
     from .progress import Progress
-    from .stepper import ConvergenceError
+    from .pseudotime import ConvergenceError
 
     path = output_path(args, allowed=(".npz",))
     final = checked_output(args.final, (".npz", ".csv", ".nc"), "--final") if args.final else None
@@ -232,7 +232,7 @@ def cmd_bvp(args) -> int:
     from .bvp import BVPError, solve_bvp_case, solve_bvp_stepped
     from .io import read_result, write_result
     from .progress import Progress
-    from .stepper import ConvergenceError
+    from .pseudotime import ConvergenceError
 
     case = case_from_args(args)
     path = output_path(args)
@@ -268,7 +268,7 @@ BRANCH_RANGES = {"theta": ("theta_from", "theta_to"), "M": ("M_from", "M_to"),
 
 def cmd_branch(args) -> int:
     from .branch import PARAMETERS, trace
-    from .stepper import ConvergenceError
+    from .pseudotime import ConvergenceError
 
     given = [name for name, (a, b) in BRANCH_RANGES.items()
              if getattr(args, a) is not None or getattr(args, b) is not None]
@@ -453,8 +453,8 @@ def cmd_plot_sweep(args) -> int:
 def cmd_steady(args) -> int:
     from .io import write_result
     from .progress import Progress
+    from .pseudotime import ConvergenceError
     from .steady import solve_steady
-    from .stepper import ConvergenceError
 
     case = case_from_args(args)
     path = output_path(args)
@@ -547,8 +547,8 @@ def fit_sample(args) -> int:
 
     from .fit import sample
     from .io import write_measured
+    from .pseudotime import ConvergenceError
     from .steady import solve_steady
-    from .stepper import ConvergenceError
 
     if args.data or args.params:
         raise UsageError("--sample makes a data file from the case: give it -o data.csv, not"

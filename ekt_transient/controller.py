@@ -2,11 +2,11 @@
 
 case -> PhysicalTimeProblem -> BDF2 (stepper) -> History (snapshots) -> files.
 
-:class:`Run` advances a :class:`~ekt_transient.timestepper.BDF2` stepper from one stopping
+:class:`Run` advances a :class:`~ekt_transient.bdf2.BDF2` stepper from one stopping
 point (a snapshot or checkpoint time, the end) to the next, as PyClaw's controller calls
 ``solver.evolve_to_time``, and records what is due at each.  A checkpoint holds the case
 (as TOML text), the run's settings, the integrator's state
-(:class:`~ekt_transient.timestepper.BDF2State`, its counters included) and the history so
+(:class:`~ekt_transient.bdf2.BDF2State`, its counters included) and the history so
 far; ``restart`` continues it and reproduces the uninterrupted run (the same steps:
 checkpoint times are stopping points of the integrator in both).  A run that checkpoints
 also writes one at its end, and ``restart(..., t_end=later)`` extends it: the snapshots go
@@ -28,6 +28,7 @@ import numpy as np
 
 from . import kernels
 from ._typing import Progress, StrPath
+from .bdf2 import BDF2, BDF2State, TimeOptions
 from .case import Case, CaseError, case_from_dict, dump_toml, upgrade_written
 from .column import PHYSICAL
 from .dynamics import REST_KINETIC, PhysicalTimeProblem
@@ -44,9 +45,8 @@ from .io import (
     npz_bytes,
     shielded,
 )
+from .pseudotime import ConvergenceError
 from .routes import SteadySolve, rest_result
-from .stepper import ConvergenceError
-from .timestepper import BDF2, BDF2State, TimeOptions
 
 # fault injection for the restart test: SIGKILL this process right after writing this many
 # checkpoints (a known point of the run, whatever the machine's speed)
@@ -85,7 +85,7 @@ class RestCriterion:
 
     def watcher(self, problem: PhysicalTimeProblem) -> Callable[[BDF2State], bool]:
         """A callable ``until(state)`` for
-        :meth:`~ekt_transient.timestepper.BDF2.advance_to`: True at rest."""
+        :meth:`~ekt_transient.bdf2.BDF2.advance_to`: True at rest."""
         recent: list[float] = []
 
         def until(state: BDF2State) -> bool:
@@ -121,7 +121,7 @@ class NoStateCriterion:
     gap: float = NO_STATE_GAP
 
     def watcher(self, problem: PhysicalTimeProblem) -> Callable[[BDF2State], bool]:
-        """``until(state)`` for :meth:`~ekt_transient.timestepper.BDF2.advance_to`: True
+        """``until(state)`` for :meth:`~ekt_transient.bdf2.BDF2.advance_to`: True
         at the end of the top condition's range."""
         nu_c = float(problem.prm[kernels.NUC])
 

@@ -13,11 +13,11 @@ import math
 import numpy as np
 
 from . import jacobian, kernels
+from .bdf2 import BDF2, TimeOptions
 from .case import Case
 from .column import PHYSICAL, Column
 from .io import Profile
 from .problem import ColumnProblem
-from .timestepper import BDF2, TimeOptions
 
 #: kinetic energy per unit hold-up below which a column with every cell in the bed is at
 #: rest (controller.RestCriterion; the regime of each snapshot of a history)
@@ -201,9 +201,9 @@ def run_physical(case: Case, t_end: float, cells: int | None = None, start=None,
         Number of mass cells (default: the case's).
     start : Profile, optional
         A steady profile to start from; default the loose packing released at rest.
-    options : timestepper.TimeOptions, optional
+    options : bdf2.TimeOptions, optional
     progress : callable, optional
-        Passed to :meth:`~ekt_transient.timestepper.BDF2.advance_to`.
+        Passed to :meth:`~ekt_transient.bdf2.BDF2.advance_to`.
 
     Returns
     -------

@@ -2,10 +2,10 @@
 
 Both steppers solve with a matrix of the form  diag(w) (diag(d) + c J)  built from the
 problem's Jacobian J: the pseudo-time step's row-equilibrated  mass / dtau - J
-(``stepper.pseudo_time``: c = -1, d = mass / dtau, w = 1 / scale) and the BDF corrector's
-mass - gamma J  (``timestepper.BDF2``: c = -gamma, d = mass, w = 1).  Which matrix format
+(``pseudotime.pseudo_time``: c = -1, d = mass / dtau, w = 1 / scale) and the BDF corrector's
+mass - gamma J  (``bdf2.BDF2``: c = -gamma, d = mass, w = 1).  Which matrix format
 J has and how it is factored is the problem's choice: its ``factor(J, c, d, w, reuse)``
-hook (``stepper.PseudoTimeProblem``, ``timestepper.TimeProblem``) returns an object
+hook (``pseudotime.PseudoTimeProblem``, ``bdf2.TimeProblem``) returns an object
 with the :class:`Factors` protocol.  The column returns ``banded.BandedLU``
 (``banded.BandedLinearAlgebra``: LAPACK band storage, a compiled LU and compiled fast
 paths of the corrector); a problem with a general sparse Jacobian returns

@@ -63,7 +63,7 @@ class Progress:
                   flush=True)
 
     def pseudo(self, step, tau, dtau, residual, norm):
-        """One pseudo-time step of ``stepper.pseudo_time``."""
+        """One pseudo-time step of ``pseudotime.pseudo_time``."""
         if self.quiet:
             return
         self.steps += 1
@@ -89,7 +89,7 @@ class Progress:
             self._line(text, force=done in (0, total) and not self.last_text)
 
     def physical(self, step, t, dt, t_end, rate):
-        """One accepted step of ``timestepper.bdf2``."""
+        """One accepted step of ``bdf2.bdf2``."""
         if self.quiet:
             return
         text = f"t = {t:.4g} of {t_end:.4g}, step {step}, dt {dt:.2g}, rate {rate:.2e}"

@@ -36,13 +36,13 @@ import numpy as np
 
 from . import kernels
 from ._typing import Progress
+from .bdf2 import TimeStats
 from .case import Case
 from .column import STEADY, Column, pack, unpack
 from .io import Profile
 from .problem import ColumnProblem
+from .pseudotime import ConvergenceError, PseudoTimeOptions, PseudoTimeStats, StallError, pseudo_time
 from .steady import SteadyProblem, coarse_levels, prolong, prolong_profile
-from .stepper import ConvergenceError, PseudoTimeOptions, PseudoTimeStats, StallError, pseudo_time
-from .timestepper import TimeStats
 
 __all__ = ["SteadySolve", "relax", "relax_from", "trial_options", "deposition_branch", "jammed",
            "rest_result", "no_state_result", "default_options", "RoutesExhausted", "BranchEnd",
@@ -430,9 +430,9 @@ class SteadySolve:
         N of the result (the finest level).
     levels : list of int
         The grid sequence ending at ``cells`` (``[cells]`` without sequencing).
-    options : stepper.PseudoTimeOptions
+    options : pseudotime.PseudoTimeOptions
         The step control of every relaxation (the case's by default).
-    stats : stepper.PseudoTimeStats
+    stats : pseudotime.PseudoTimeStats
         The work of every relaxation of this solve (the result's ``stats``).
     started : float
         ``time.perf_counter()`` at construction (the result's ``wall_time`` counts from it).

@@ -18,7 +18,7 @@ from .case import Case
 from .column import STEADY, Column, pack, unpack
 from .io import Profile
 from .problem import ColumnProblem
-from .stepper import PseudoTimeOptions
+from .pseudotime import PseudoTimeOptions
 
 T_FLOOR = 1e-250   # deep cold beds reach T ~ 1e-30 and below (T falls e-fold per ~1.4 d)
 LN_T_FLOOR = math.log(T_FLOOR)
@@ -276,7 +276,7 @@ def solve_steady(case: Case, cells: int | None = None, progress: Progress | None
         Number of mass cells N (default ``case.numerics.cells``).
     progress : callable, optional
         Called after every pseudo-step, e.g. ``progress.Progress(...).pseudo``.
-    options : stepper.PseudoTimeOptions, optional
+    options : pseudotime.PseudoTimeOptions, optional
         Step control (default: the case's tolerance and max_steps).
     temperature_lag : float
         Pseudo-time mass of the energy equation relative to the momentum equations: T is
@@ -304,7 +304,7 @@ def solve_steady(case: Case, cells: int | None = None, progress: Progress | None
 
     Raises
     ------
-    stepper.ConvergenceError
+    pseudotime.ConvergenceError
         The relaxation did not converge; the message says where and why.
     """
     from .routes import SteadySolve  # the routes sit above the problem they solve

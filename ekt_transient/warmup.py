@@ -20,12 +20,12 @@ import time
 # The coloured finite-difference Jacobians are the tests' oracle and no job's.
 _BANDED = ("banded.band_factor_into", "banded.band_solve")
 _STEADY = ("kernels.cell_pressure", "kernels.nu_of_pressure",
-           "jacobian.steady_residual_jacobian", "stepper.scaled_norms") + _BANDED
+           "jacobian.steady_residual_jacobian", "pseudotime.scaled_norms") + _BANDED
 _PHYSICAL = ("kernels.cell_pressure", "kernels.nu_of_pressure", "kernels.evaluate",
              "kernels.physical_rhs", "kernels.physical_diagnostics",
              "kernels.physical_admissible", "kernels.physical_error_weights",
              "jacobian.physical_rhs_jacobian", "banded.chord_update",
-             "timestepper.bdf2_history_and_predictor", "banded.step_error_norm") + _BANDED
+             "bdf2.bdf2_history_and_predictor", "banded.step_error_norm") + _BANDED
 _BVP = ("bvp.rhs_coll", "bvp.rhs_bed", "bvp.in_domain")
 JOBS = {"steady": _STEADY, "sweep": _STEADY, "branch": _STEADY + ("jacobian.physical_rhs_jacobian",),
         "run": _PHYSICAL, "bvp": _BVP, "all": _STEADY + _PHYSICAL + _BVP}

@@ -40,8 +40,8 @@ from ekt_transient import paper_case  # noqa: E402
 from ekt_transient.branch import trace  # noqa: E402
 from ekt_transient.controller import RunFailed, run_history  # noqa: E402
 from ekt_transient.plotting import save_figure  # noqa: E402
+from ekt_transient.pseudotime import ConvergenceError  # noqa: E402
 from ekt_transient.steady import solve_steady  # noqa: E402
-from ekt_transient.stepper import ConvergenceError  # noqa: E402
 
 FIXED = dict(top="fixed_load")            # the default, named for the reader
 MFP = dict(top="mean_free_path")

@@ -117,7 +117,7 @@ def test_newton_matrices_of_the_column_problems(kind):
 def test_row_weights_shift_and_step_norms_of_the_pseudo_time_stepper():
     """BandedLU(ab, bands, c, d, w) factors diag(w) (diag(d) + c A); scaled_norms gives the
     max local residual and the floored RMS of its docstring (NaN propagates)."""
-    from ekt_transient.stepper import scaled_norms
+    from ekt_transient.pseudotime import scaled_norms
     rng = np.random.default_rng(5)
     n, l, u = 30, 3, 2
     ab = random_band(rng, n, l, u)

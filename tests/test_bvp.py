@@ -106,7 +106,7 @@ def test_stepping_in_theta_where_the_pseudo_time_guess_alone_fails(monkeypatch):
     the target slope (ekt steady now finds (30, 24 deg, 30) itself: the guess is refused
     there on purpose) -- and it ends at the state the pseudo-time relaxation gives."""
     from ekt_transient import bvp
-    from ekt_transient.stepper import ConvergenceError
+    from ekt_transient.pseudotime import ConvergenceError
     case = paper_case(30.0, 24.0, 30.0)
     direct = solve_steady(case, cells=400)
 

@@ -30,8 +30,8 @@ from ekt_transient import closures as cl
 from ekt_transient import jacobian, kernels
 from ekt_transient.column import PHYSICAL, STEADY, Column
 from ekt_transient.dynamics import PhysicalTimeProblem
+from ekt_transient.pseudotime import ConvergenceError, PseudoTimeOptions, pseudo_time
 from ekt_transient.steady import SteadyProblem
-from ekt_transient.stepper import ConvergenceError, PseudoTimeOptions, pseudo_time
 
 N = 60
 TOL = 1e-6          # exact vs central differences, relative to the row scale

@@ -41,7 +41,7 @@ def test_stepped_state_equals_the_direct_relaxation():
     direct = solve_steady(case, cells=100)
     assert direct.route == "relaxation"
     problem = SteadyProblem(case, direct_column(case, 100), temperature_lag=100.0)
-    from ekt_transient.stepper import PseudoTimeOptions, PseudoTimeStats
+    from ekt_transient.pseudotime import PseudoTimeOptions, PseudoTimeStats
     solve = SteadySolve(case, 100, options=PseudoTimeOptions(tolerance=1e-8))
     x, start = solve.step_in_theta(problem)
     assert start > 27.0

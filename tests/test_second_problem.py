@@ -1,16 +1,16 @@
 """The steppers are generic over a problem, its linear algebra included: a second problem
 with nothing of the column (a 2-D reaction-diffusion equation on a square, its Jacobian a
 scipy.sparse matrix, factored by SuperLU through ``linalg.SparseLinearAlgebra``) is
-relaxed to its steady state by ``stepper.pseudo_time`` and marched in physical time by
-``timestepper.BDF2``, against exact solutions."""
+relaxed to its steady state by ``pseudotime.pseudo_time`` and marched in physical time by
+``bdf2.BDF2``, against exact solutions."""
 import math
 
 import numpy as np
 import scipy.sparse as sp
 
+from ekt_transient.bdf2 import TimeOptions, bdf2
 from ekt_transient.linalg import SparseLinearAlgebra, SparseLU, chord_update, step_error_norm
-from ekt_transient.stepper import PseudoTimeOptions, pseudo_time
-from ekt_transient.timestepper import TimeOptions, bdf2
+from ekt_transient.pseudotime import PseudoTimeOptions, pseudo_time
 
 
 def laplacian(n):
