@@ -1,5 +1,5 @@
 """Low slopes at (M, W) = (25, 30): the two families of discrete steady states, their
-energy budgets, a grid study and the two-region BVP (issue 21, item 1; docs/low_slopes.md).
+energy budgets, a grid study and the two-region BVP (docs/study_low_slopes.md).
 
 Families:
 

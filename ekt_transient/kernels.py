@@ -174,7 +174,7 @@ def top_extrapolation(lnT1, lnT2, dz1, dz2):
     earlier condition (the face flux of the constitutive law (2.7), one-sided through
     T_h and the two top cells, set equal to (3.14)) had a second, grid-independent root
     with T_h ~ 2000 T_N, on which physical time settled below theta_stop: an artefact of
-    the discretisation (docs/low_slopes.md, sections 5 and 11)."""
+    the discretisation (docs/study_low_slopes.md, sections 5 and 11)."""
     return lnT1 + (lnT1 - lnT2) * (dz1 / (dz1 + dz2))
 
 
