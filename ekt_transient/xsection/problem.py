@@ -1,0 +1,263 @@
+"""The steady cross-section: Ny mass columns across the span y in [-W/2, W/2] (or the
+half span [0, W/2] with a mirror plane at y = 0), each the column's finite-volume mass
+column, coupled by the lateral fluxes and closed at the sidewalls by flat frictional
+walls (docs/cross_section.md).
+
+The state is the columns' steady states one after another (column.STEADY per column:
+ln p, ln T, u per cell, then ln T_h); the residual is each column's own (the column's
+kernels with no span-averaged wall force) plus the lateral terms
+(:mod:`~ekt_transient.xsection.kernels`).  The Jacobian is a scipy.sparse matrix: the
+column blocks exact (the column's analytic banded Jacobian), the lateral blocks by
+coloured central differences (27 colours: the lateral rows of cell (j, i) read the cells
+(j +- 1, i +- 1)); it is factored by SuperLU through ``linalg.SparseLinearAlgebra``, so
+``stepper.pseudo_time`` relaxes it unchanged.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.sparse as sp
+
+from .. import kernels as K
+from ..case import Case
+from ..closures import jenkins_wall_slope
+from ..column import STEADY
+from ..linalg import SparseLinearAlgebra
+from ..steady import SteadyProblem
+from . import kernels as XK
+
+WALL_KINDS = ("jenkins", "free")
+#: relative step of the lateral blocks' central differences (in ln p, ln T; u: times
+#: max(1, |u|))
+FD_STEP = 1e-6
+
+
+#: mu_w of the columns' span-averaged wall force: the case validation asks for > 0, and
+#: 1e-300 p adds nothing to any term of O(1e-280) or more (every term there is)
+NO_WALL_FRICTION = 1e-300
+
+
+def column_case(case: Case) -> Case:
+    """The case of every column of the cross-section: the case's own with no span-averaged
+    wall force (``wall_friction = "constant"``, coefficient :data:`NO_WALL_FRICTION`):
+    the walls act through the boundary conditions of the outer columns instead."""
+    return case.with_overrides(**{"model.wall_friction": "constant",
+                                  "model.wall_friction_coefficient": NO_WALL_FRICTION})
+
+
+class CrossSection(SparseLinearAlgebra):
+    """The steady cross-section problem (``stepper.PseudoTimeProblem``).
+
+    Parameters
+    ----------
+    case : Case
+        The case; its W is the span, its ``[model]`` base and top apply to every column.
+    span_cells : int
+        Columns across the span (across the half span when ``half``).
+    cells : int
+        Mass cells per column (the column's graded grid).
+    half : bool
+        Solve y in [0, W/2] with a mirror plane at y = 0 (an option, not an assumption:
+        compare with the full span).
+    walls : str
+        "jenkins" (flat frictional walls, the default) or "free" (frictionless and
+        adiabatic: the reduction to the column).
+    wall_friction, wall_restitution : float, optional
+        The wall-grain friction mu and normal restitution e_w (default: the material's
+        ``friction`` and ``restitution_normal``).
+    """
+
+    def __init__(self, case: Case, span_cells: int, cells: int, half: bool = False,
+                 walls: str = "jenkins", wall_friction: float | None = None,
+                 wall_restitution: float | None = None, temperature_lag: float = 100.0):
+        if walls not in WALL_KINDS:
+            raise ValueError(f"walls = {walls!r}; allowed: {', '.join(WALL_KINDS)}")
+        self.case = case
+        self.col = SteadyProblem.for_case(column_case(case), cells, temperature_lag)
+        self.Ny, self.N, self.half, self.walls = int(span_cells), int(cells), bool(half), walls
+        self.W = float(case.W)
+        width = 0.5 * self.W if half else self.W
+        self.dy = width / self.Ny
+        left = -0.5 * self.W if not half else 0.0
+        self.y = left + (np.arange(self.Ny) + 0.5) * self.dy
+        mat = case.material
+        self.mu_wall = mat.friction if wall_friction is None else float(wall_friction)
+        self.e_wall = mat.restitution_normal if wall_restitution is None else float(wall_restitution)
+        self.k_wall = jenkins_wall_slope(mat.restitution_normal, mat.restitution_tangential)
+        kind = "jenkins" if walls == "jenkins" else "free"
+        self.wall = XK.wall_parameters("symmetry" if half else kind, kind, self.k_wall,
+                                       self.mu_wall, self.e_wall)
+        self.nc = STEADY.size(self.N)
+        self.n = self.nc * self.Ny
+        self.row_groups = np.tile(self.col.row_groups, self.Ny)
+        self._pattern()
+
+    # ------------------------------------------------------------------ layout
+    def columns(self, x: np.ndarray) -> np.ndarray:
+        """x as (Ny, nc): one column's steady state per row (a view)."""
+        return x.reshape(self.Ny, self.nc)
+
+    def cell_fields(self, x: np.ndarray):
+        """(ln p, ln T, u) of every cell, each (Ny, N) (copies)."""
+        X = self.columns(x)[:, :STEADY.n * self.N].reshape(self.Ny, self.N, STEADY.n)
+        return (np.ascontiguousarray(X[:, :, K.S_LNP]), np.ascontiguousarray(X[:, :, K.S_LNT]),
+                np.ascontiguousarray(X[:, :, K.S_U]))
+
+    def extrude(self, x_column: np.ndarray) -> np.ndarray:
+        """The cross-section state of a column state (the 1-D state across the span)."""
+        return np.tile(np.asarray(x_column, dtype=float), self.Ny)
+
+    def _pattern(self):
+        """Index arrays of the sparse Jacobian: the band of every column block and the
+        lateral blocks' entries for each of the 27 colours."""
+        l, u = self.col.bands
+        nc, Ny, N = self.nc, self.Ny, self.N
+        flat, rows, cols = [], [], []
+        for k in range(l + u + 1):
+            j = np.arange(nc)
+            i = j + k - u
+            ok = (i >= 0) & (i < nc)
+            flat.append(k * nc + j[ok])
+            rows.append(i[ok])
+            cols.append(j[ok])
+        flat_a, rows_a, cols_a = (np.concatenate(a) for a in (flat, rows, cols))
+        offs = (np.arange(Ny) * nc)[:, None]
+        self._band_flat = flat_a
+        self._band_rows = (offs + rows_a[None, :]).ravel()
+        self._band_cols = (offs + cols_a[None, :]).ravel()
+        # lateral: row cell (j, i), rows e and x; source cell (j + dj, i + di), var k
+        J, I = np.meshgrid(np.arange(Ny), np.arange(N), indexing="ij")
+        self._colours = []
+        for cj in range(3):
+            for ci in range(3):
+                mask = (J % 3 == cj) & (I % 3 == ci)
+                entries = []
+                for dj in (-1, 0, 1):
+                    for di in (-1, 0, 1):
+                        sj, si = J + dj, I + di
+                        ok = (sj >= 0) & (sj < Ny) & (si >= 0) & (si < N)
+                        ok &= (np.where(ok, sj, 0) % 3 == cj) & (np.where(ok, si, 0) % 3 == ci)
+                        rj, ri = J[ok], I[ok]
+                        entries.append((rj, ri, sj[ok], si[ok]))
+                rj = np.concatenate([e[0] for e in entries])
+                ri = np.concatenate([e[1] for e in entries])
+                sj = np.concatenate([e[2] for e in entries])
+                si = np.concatenate([e[3] for e in entries])
+                self._colours.append((mask, rj, ri, sj, si))
+
+    # ------------------------------------------------------------------ terms
+    def lateral(self, lnp, lnT, u):
+        """(Re, Rx, Se, Sx, diag) of the lateral terms for cell fields (Ny, N)."""
+        Ny, N = lnp.shape
+        Re, Rx, Se, Sx = (np.empty((Ny, N)) for _ in range(4))
+        diag = np.empty((Ny, N, len(XK.LAT_NAMES)))
+        XK.lateral_terms(lnp, lnT, u, self.col.dm, self.dy, self.col.prm, self.wall,
+                         Re, Rx, Se, Sx, diag)
+        return Re, Rx, Se, Sx, diag
+
+    def _columns_terms(self, x, with_jacobian=True):
+        X = self.columns(x)
+        R = np.empty(self.n)
+        scale = np.empty(self.n)
+        abs_ = []
+        diags = []
+        for j in range(self.Ny):
+            Rj, sj, cell, face, top, ab = self.col._residual_and_jacobian(np.ascontiguousarray(X[j]))
+            R[j * self.nc:(j + 1) * self.nc] = Rj
+            scale[j * self.nc:(j + 1) * self.nc] = sj
+            abs_.append(ab)
+            diags.append((cell, face, top))
+        return R, scale, abs_, diags
+
+    def _add_lateral(self, R, scale, x):
+        lnp, lnT, u = self.cell_fields(x)
+        if not (np.all(np.abs(lnp) < K.LN_LIMIT) and np.all(np.abs(lnT) < K.LN_LIMIT)):
+            R[:] = np.nan
+            return None
+        Re, Rx, Se, Sx, diag = self.lateral(lnp, lnT, u)
+        Rv = R.reshape(self.Ny, self.nc)[:, :STEADY.n * self.N].reshape(self.Ny, self.N, STEADY.n)
+        Sv = scale.reshape(self.Ny, self.nc)[:, :STEADY.n * self.N].reshape(self.Ny, self.N, STEADY.n)
+        Rv[:, :, K.S_LNT] += Re
+        Rv[:, :, K.S_U] += Rx
+        Sv[:, :, K.S_LNT] += Se
+        Sv[:, :, K.S_U] += Sx
+        return diag
+
+    def residual(self, x):
+        """(R, scale): every column's steady rows with the lateral terms added."""
+        R, scale, _, _ = self._columns_terms(x)
+        self._add_lateral(R, scale, x)
+        return R, scale
+
+    def lateral_jacobian(self, x):
+        """(rows, cols, values) of d(lateral terms)/dx by coloured central differences."""
+        lnp, lnT, u = self.cell_fields(x)
+        fields = [lnp, lnT, u]
+        rows, cols, vals = [], [], []
+        nc, NS = self.nc, STEADY.n
+        for k in range(3):
+            base = fields[k]
+            h = FD_STEP * (np.maximum(1.0, np.abs(base)) if k == 2 else np.ones_like(base))
+            for mask, rj, ri, sj, si in self._colours:
+                plus = [f.copy() for f in fields]
+                minus = [f.copy() for f in fields]
+                plus[k][mask] += h[mask]
+                minus[k][mask] -= h[mask]
+                Rp = self.lateral(*plus)
+                Rm = self.lateral(*minus)
+                step = 2.0 * h[sj, si]
+                col_index = sj * nc + NS * si + k
+                for slot, which in ((K.S_LNT, 0), (K.S_U, 1)):
+                    d = (Rp[which][rj, ri] - Rm[which][rj, ri]) / step
+                    rows.append(rj * nc + NS * ri + slot)
+                    cols.append(col_index)
+                    vals.append(d)
+        return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+
+    def residual_and_jacobian(self, x):
+        """(R, scale, J): J a scipy.sparse CSC matrix."""
+        R, scale, abs_, _ = self._columns_terms(x)
+        if self._add_lateral(R, scale, x) is None or not np.all(np.isfinite(R)):
+            R[:] = np.nan
+            return R, scale, sp.identity(self.n, format="csc")
+        band = np.concatenate([ab.ravel()[self._band_flat] for ab in abs_])
+        lr, lc, lv = self.lateral_jacobian(x)
+        J = sp.csc_matrix((np.concatenate([band, lv]),
+                           (np.concatenate([self._band_rows, lr]),
+                            np.concatenate([self._band_cols, lc]))), shape=(self.n, self.n))
+        return R, scale, J
+
+    def jacobian(self, x, R):
+        return self.residual_and_jacobian(x)[2]
+
+    # ------------------------------------------------------------------ stepper protocol
+    def mass(self, x):
+        X = self.columns(x)
+        return np.concatenate([self.col.mass(np.ascontiguousarray(X[j])) for j in range(self.Ny)])
+
+    def limit(self, x, dx, cap):
+        """The column's bound on the steps of ln p, ln T, ln T_h, over every column at once."""
+        D = self.columns(dx)
+        cells = D[:, :STEADY.n * self.N].reshape(self.Ny, self.N, STEADY.n)
+        biggest = max(float(np.max(np.abs(cells[:, :, K.S_LNP]))),
+                      float(np.max(np.abs(cells[:, :, K.S_LNT]))),
+                      float(np.max(np.abs(D[:, -1]))))
+        return dx * (cap / biggest) if biggest > cap else dx
+
+    def admissible(self, x):
+        X = self.columns(x)
+        return all(self.col.admissible(np.ascontiguousarray(X[j])) for j in range(self.Ny))
+
+    def describe(self, row):
+        j, r = divmod(int(row), self.nc)
+        equation, cell = self.col.describe(r)
+        return f"{equation} of span column {j}", cell
+
+    def per_equation(self, scaled):
+        out: dict = {}
+        for j in range(self.Ny):
+            part = self.col.per_equation(scaled[j * self.nc:(j + 1) * self.nc])
+            for k, v in part.items():
+                out[k] = max(out.get(k, 0.0), v)
+        return out
