@@ -81,20 +81,10 @@ def phi_of(nu, dz, i, nu_c):
 
 
 @jit
-def lateral_terms(lnp, lnT, u, dm, dy, prm, wall, Re, Rx, Se, Sx, diag):
-    """The lateral parts of the energy (Re) and x-momentum (Rx) rows of every cell, per
-    unit basal area of its column like the column's rows, and their magnitudes (Se, Sx)
-    for the convergence test; diag[j, i] the wall quantities (LAT_NAMES) of the wall
-    cells.  (lnp, lnT, u) (Ny, N) are the steady unknowns of the cells."""
+def cell_properties(lnp, lnT, dm, prm, nu, T, dz, eta, kap, P):
+    """The cells' own properties (each from its own state alone): nu from the equation of
+    state, T, the height dz, the viscosity, the conductivity and the pressure."""
     Ny, N = lnp.shape
-    nu_c = prm[K.NUC]
-    nu = np.empty((Ny, N))
-    T = np.empty((Ny, N))
-    dz = np.empty((Ny, N))
-    eta = np.empty((Ny, N))
-    kap = np.empty((Ny, N))
-    phi = np.empty((Ny, N))
-    P = np.empty((Ny, N))
     for j in range(Ny):
         for i in range(N):
             P[j, i] = math.exp(lnp[j, i])
@@ -103,6 +93,32 @@ def lateral_terms(lnp, lnT, u, dm, dy, prm, wall, Re, Rx, Se, Sx, diag):
             dz[j, i] = dm[i] / nu[j, i]
             eta[j, i] = K.viscosity(nu[j, i], T[j, i], prm)
             kap[j, i] = K.conductivity(nu[j, i], T[j, i], prm)
+
+
+@jit
+def lateral_terms(lnp, lnT, u, dm, dy, prm, wall, Re, Rx, Se, Sx, diag):
+    """The lateral parts of the energy (Re) and x-momentum (Rx) rows of every cell, per
+    unit basal area of its column like the column's rows, and their magnitudes (Se, Sx)
+    for the convergence test; diag[j, i] the wall quantities (LAT_NAMES) of the wall
+    cells.  (lnp, lnT, u) (Ny, N) are the steady unknowns of the cells."""
+    Ny, N = lnp.shape
+    nu = np.empty((Ny, N))
+    T = np.empty((Ny, N))
+    dz = np.empty((Ny, N))
+    eta = np.empty((Ny, N))
+    kap = np.empty((Ny, N))
+    P = np.empty((Ny, N))
+    cell_properties(lnp, lnT, dm, prm, nu, T, dz, eta, kap, P)
+    assemble(nu, T, dz, eta, kap, P, u, dy, prm, wall, Re, Rx, Se, Sx, diag)
+
+
+@jit
+def assemble(nu, T, dz, eta, kap, P, u, dy, prm, wall, Re, Rx, Se, Sx, diag):
+    """The lateral terms (:func:`lateral_terms`) from the cells' properties."""
+    Ny, N = nu.shape
+    nu_c = prm[K.NUC]
+    phi = np.empty((Ny, N))
+    for j in range(Ny):
         for i in range(N):
             phi[j, i] = phi_of(nu[j], dz[j], i, nu_c)
     Re[:, :] = 0.0

@@ -191,28 +191,52 @@ class CrossSection(SparseLinearAlgebra):
         return R, scale
 
     def lateral_jacobian(self, x):
-        """(rows, cols, values) of d(lateral terms)/dx by coloured central differences."""
+        """(rows, cols, values) of d(lateral terms)/dx by coloured central differences:
+        the cells' own properties (the equation of state, viscosity, conductivity) at
+        +- h for every cell at once, then per colour the assembly with the perturbed
+        cells' properties."""
         lnp, lnT, u = self.cell_fields(x)
-        fields = [lnp, lnT, u]
+        Ny, N = lnp.shape
+        shape = (Ny, N)
+
+        def props(a, b):
+            out = tuple(np.empty(shape) for _ in range(6))
+            XK.cell_properties(a, b, self.col.dm, self.col.prm, *out)
+            return out
+
+        base = props(lnp, lnT)
+        buf = tuple(np.empty(shape) for _ in range(4))
+        diag = np.empty((Ny, N, len(XK.LAT_NAMES)))
+
+        def assemble(pr, uu):
+            Re, Rx, Se, Sx = (np.empty(shape) for _ in range(4))
+            XK.assemble(*pr, uu, self.dy, self.col.prm, self.wall, Re, Rx, Se, Sx, diag)
+            return Re, Rx
+
         rows, cols, vals = [], [], []
         nc, NS = self.nc, STEADY.n
+        del buf
         for k in range(3):
-            base = fields[k]
-            h = FD_STEP * (np.maximum(1.0, np.abs(base)) if k == 2 else np.ones_like(base))
+            if k == 2:
+                h = FD_STEP * np.maximum(1.0, np.abs(u))
+                plus_p, minus_p = base, base
+            else:
+                h = np.full(shape, FD_STEP)
+                plus_p = props(lnp + h, lnT) if k == 0 else props(lnp, lnT + h)
+                minus_p = props(lnp - h, lnT) if k == 0 else props(lnp, lnT - h)
             for mask, rj, ri, sj, si in self._colours:
-                plus = [f.copy() for f in fields]
-                minus = [f.copy() for f in fields]
-                plus[k][mask] += h[mask]
-                minus[k][mask] -= h[mask]
-                Rp = self.lateral(*plus)
-                Rm = self.lateral(*minus)
+                if k == 2:
+                    Rp = assemble(base, np.where(mask, u + h, u))
+                    Rm = assemble(base, np.where(mask, u - h, u))
+                else:
+                    Rp = assemble(tuple(np.where(mask, a, b) for a, b in zip(plus_p, base)), u)
+                    Rm = assemble(tuple(np.where(mask, a, b) for a, b in zip(minus_p, base)), u)
                 step = 2.0 * h[sj, si]
                 col_index = sj * nc + NS * si + k
                 for slot, which in ((K.S_LNT, 0), (K.S_U, 1)):
-                    d = (Rp[which][rj, ri] - Rm[which][rj, ri]) / step
                     rows.append(rj * nc + NS * ri + slot)
                     cols.append(col_index)
-                    vals.append(d)
+                    vals.append((Rp[which][rj, ri] - Rm[which][rj, ri]) / step)
         return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
 
     def residual_and_jacobian(self, x):

@@ -1,0 +1,175 @@
+"""The cross-section (docs/cross_section.md): reduction to the column, decay of a lateral
+perturbation, the Jacobian against finite differences, the lateral operator's order on a
+manufactured solution, the x-momentum and energy budgets of a steady state, and the
+half span against the full span."""
+import math
+
+import numpy as np
+import pytest
+
+from ekt_transient import paper_case
+from ekt_transient import kernels as K
+from ekt_transient.column import STEADY, pack
+from ekt_transient.steady import solve_steady
+from ekt_transient.stepper import PseudoTimeOptions, pseudo_time
+from ekt_transient.xsection import kernels as XK
+from ekt_transient.xsection.problem import CrossSection, column_case
+from ekt_transient.xsection.solve import CrossSectionResult, make_result, solve_cross_section
+
+CELLS = 40
+
+
+def column_state(profile):
+    return pack(profile.p[1:-1], profile.T[1:-1], profile.u[1:-1], profile.T[-1])
+
+
+@pytest.fixture(scope="module")
+def free_case():
+    """(25, 25 deg, 30) with the fixed-load top: without wall friction the column still
+    has a steady flowing state at 25 deg (it has none at 30)."""
+    case = paper_case(25.0, 25.0, 30.0).with_model(top="fixed_load")
+    profile = solve_steady(column_case(case), cells=CELLS)
+    return case, profile
+
+
+def perturbed(problem, x, amplitude=0.1):
+    """x with a lateral perturbation of u (relative) and ln T."""
+    x = x.copy()
+    cols = problem.columns(x)
+    shape = np.cos(math.pi * (problem.y + 0.5 * problem.W) / problem.W)
+    cols[:, K.S_U:STEADY.n * problem.N:STEADY.n] *= (1.0 + amplitude * shape)[:, None]
+    cols[:, K.S_LNT:STEADY.n * problem.N:STEADY.n] += amplitude * shape[:, None]
+    return x
+
+
+def test_frictionless_walls_reduce_to_the_column_and_a_perturbation_decays(free_case):
+    """Frictionless, adiabatic walls: a lateral perturbation of the extruded column state
+    relaxes back to the y-independent state, which is the column's with mu_w = 0 (the
+    same discrete equations: to the solver tolerance, far inside tests/limits.py)."""
+    case, profile = free_case
+    problem = CrossSection(case, 5, CELLS, walls="free")
+    x_col = column_state(profile)
+    R, scale = problem.residual(problem.extrude(x_col))
+    assert np.max(np.abs(R) / scale) < 1e-8          # the column state is steady here
+    x0 = perturbed(problem, problem.extrude(x_col))
+    R0, s0 = problem.residual(x0)
+    assert np.max(np.abs(R0) / s0) > 1e-2            # the perturbation is not steady
+    x, stats = pseudo_time(problem, x0, PseudoTimeOptions(tolerance=1e-10, dtau0=1.0))
+    cols = problem.columns(x)
+    spread = np.max(np.abs(cols - cols.mean(axis=0)), axis=0)
+    assert np.max(spread) < 1e-6, np.max(spread)
+    assert np.max(np.abs(cols - x_col[None, :])) < 1e-6
+    res = make_result(problem, x, True)
+    assert abs(res.flux - profile.flux) < 1e-6 * profile.flux
+
+
+def test_jacobian_against_finite_differences(free_case):
+    """The sparse Jacobian (column blocks exact, lateral blocks coloured) against full
+    central differences of the residual, at a perturbed state with frictional walls."""
+    case, profile = free_case
+    N = 12
+    problem = CrossSection(case.with_overrides(**{"case.inclination_deg": 30.0}), 4, N)
+    from ekt_transient.steady import SteadyProblem, prolong_profile
+    x = perturbed(problem, problem.extrude(prolong_profile(profile, SteadyProblem.for_case(
+        problem.case, N))), 0.2)
+    R, scale, J = problem.residual_and_jacobian(x)
+    J = J.toarray()
+    fd = np.empty_like(J)
+    for k in range(x.size):
+        h = 1e-6 * max(1.0, abs(x[k]))
+        a, b = x.copy(), x.copy()
+        a[k] += h
+        b[k] -= h
+        fd[:, k] = (problem.residual(a)[0] - problem.residual(b)[0]) / (2 * h)
+    row_size = np.maximum(np.max(np.abs(fd), axis=1), 1e-300)[:, None]
+    err = np.abs(J - fd) / row_size
+    assert np.max(err) < 1e-6, np.max(err)
+    # the lateral blocks are there (the walls and the lateral faces couple the columns)
+    nc = problem.nc
+    assert np.max(np.abs(J[:nc, nc:2 * nc])) > 0.0
+
+
+def lateral_operator_error(ny):
+    """Max error of the discrete lateral x-momentum term against the exact
+    d/dy (eta du/dy) for u = cos(pi y / W) at a y-independent state (orthogonal grid):
+    the row is per unit basal area, so it approximates dz d/dy (eta du/dy)."""
+    case = paper_case(25.0, 30.0, 30.0)
+    N = 10
+    problem = CrossSection(case, ny, N, walls="free")
+    p = 1.0 + np.linspace(5.0, 0.5, N)
+    lnp = np.tile(np.log(p), (ny, 1))
+    lnT = np.full((ny, N), math.log(0.5))
+    y = problem.y[:, None]
+    W = problem.W
+    u = np.cos(math.pi * y / W) * np.ones((1, N))
+    Re, Rx, *_ = problem.lateral(lnp, lnT, u)
+    nu = np.array([K.nu_of_pressure(a, 0.5, problem.col.prm) for a in p])
+    eta = np.array([K.viscosity(a, 0.5, problem.col.prm) for a in nu])
+    dz = problem.col.dm / nu
+    exact = -dz[None, :] * eta[None, :] * (math.pi / W) ** 2 * np.cos(math.pi * y / W)
+    inner = slice(1, ny - 1)      # the free boundary rows are first order in a ghost-free scheme
+    return float(np.max(np.abs(Rx[inner] - exact[inner]) / np.max(np.abs(exact))))
+
+
+def test_lateral_operator_is_second_order():
+    """Manufactured solution for the lateral operator: the measured order of the
+    interior error between Ny = 16 and 32 is 2."""
+    e1, e2 = lateral_operator_error(16), lateral_operator_error(32)
+    order = math.log(e1 / e2) / math.log(2.0)
+    assert 1.9 < order < 2.1, (e1, e2, order)
+
+
+@pytest.fixture(scope="module")
+def wall_state():
+    case = paper_case(25.0, 30.0, 30.0).with_model(top="fixed_load")
+    column = solve_steady(case, cells=CELLS)
+    res, problem, x = solve_cross_section(case, 3, CELLS, half=True, start=column)
+    return case, column, res, problem, x
+
+
+def test_steady_x_momentum_balance_and_energy_budget(wall_state):
+    """Gravity = base + walls (+ top traction) to the solver tolerance, and the energy
+    budget (production - dissipation + boundary fluxes) closes likewise."""
+    case, column, res, problem, x = wall_state
+    col = problem.col
+    X = problem.columns(x)
+    gravity = base = top = production = dissipation = q_top = q_base = 0.0
+    for j in range(problem.Ny):
+        d = col.diagnostics(np.ascontiguousarray(X[j]))
+        gravity += problem.col.M * col.prm[K.SIN] * problem.dy
+        base += d.face[0, K.SFACE] * problem.dy
+        top += d.face[-1, K.SFACE] * problem.dy
+        q_top += d.face[-1, K.QFACE] * problem.dy
+        q_base += d.face[0, K.QFACE] * problem.dy
+        production += np.sum(d.cell[:, K.PROD]) * problem.dy
+        dissipation += np.sum(d.cell[:, K.GAMMA]) * problem.dy
+    lnp, lnT, u = problem.cell_fields(x)
+    Re, Rx, Se, Sx, diag = problem.lateral(lnp, lnT, u)
+    dz = res.z * 0.0 + np.array([col.diagnostics(np.ascontiguousarray(X[j])).cell[:, K.DZ]
+                                 for j in range(problem.Ny)])
+    wall = np.sum(diag[-1, :, XK.LSW] * dz[-1])
+    # the half span carries half of the gravity; the mirror plane carries nothing
+    imbalance = gravity + top - base - wall
+    assert abs(imbalance) < 1e-6 * gravity, (gravity, base, wall, imbalance)
+    assert wall > 0.0 and base > 0.0
+    # energy: sum of the energy rows = (production + lateral production) - dissipation
+    # - (q_top - q_base) + wall flux; the rows sum to ~0
+    lateral_total = np.sum(Re) * problem.dy
+    budget = production - dissipation - (q_top - q_base) + lateral_total
+    scale = production + dissipation + abs(q_top) + np.sum(Se) * problem.dy
+    assert abs(budget) < 1e-6 * scale, (budget, scale)
+
+
+def test_half_span_equals_full_span_and_the_result_file_round_trips(wall_state, tmp_path):
+    """The symmetric option is not an assumption: the full span from the same start finds
+    the same state (symmetric to the solver tolerance) as the half span."""
+    case, column, res_half, _, _ = wall_state
+    res_full, _, x_full = solve_cross_section(case, 6, CELLS, start=column)
+    assert abs(res_full.flux - res_half.flux) < 1e-6 * res_half.flux
+    np.testing.assert_allclose(res_full.u[3:], res_half.u, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(res_full.u[:3][::-1], res_half.u, rtol=1e-6, atol=1e-9)
+    path = tmp_path / "xs.npz"
+    res_half.write(path)
+    back = CrossSectionResult.read(path)
+    assert back.flux == res_half.flux and back.walls == "jenkins" and back.half
+    np.testing.assert_array_equal(back.u, res_half.u)
