@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from ekt_transient import paper_case
 from ekt_transient import kernels as K
+from ekt_transient import paper_case
 from ekt_transient.column import STEADY, pack
 from ekt_transient.steady import solve_steady
 from ekt_transient.stepper import PseudoTimeOptions, pseudo_time
@@ -173,3 +173,63 @@ def test_half_span_equals_full_span_and_the_result_file_round_trips(wall_state, 
     back = CrossSectionResult.read(path)
     assert back.flux == res_half.flux and back.walls == "jenkins" and back.half
     np.testing.assert_array_equal(back.u, res_half.u)
+
+
+# ---------------------------------------------------------------- physical time
+def test_physical_time_reduces_to_the_column_and_conserves_mass():
+    """BDF2 on the cross-section (the same stepper, SuperLU factors) from the loose
+    packing extruded across the span: with frictionless, adiabatic walls every column
+    follows the column's own run (mu_w = 0) to the time-integration tolerance and the
+    columns stay identical; each column's mass int nu dz = M to round-off at the end (it
+    is carried by the Lagrangian cells: no lateral mass flux in this model)."""
+    from ekt_transient.dynamics import PhysicalTimeProblem
+    from ekt_transient.timestepper import BDF2, TimeOptions
+    from ekt_transient.xsection.dynamics import CrossSectionTime
+
+    case = paper_case(25.0, 30.0, 30.0).with_model(top="fixed_load")
+    N, t_end = 12, 2.0
+    column = PhysicalTimeProblem.for_case(column_case(case), N)
+    y0 = column.loose_packing()
+    options = TimeOptions(rtol=1e-5)
+    ref = BDF2.start(column, y0, 0.0, options).advance_to(t_end)
+    problem = CrossSectionTime(case, 3, N, walls="free")
+    end = BDF2.start(problem, problem.extrude(y0), 0.0, options).advance_to(t_end)
+    Y = problem.columns(end.y)
+    assert np.max(np.abs(Y - Y[0][None, :])) < 1e-9
+    u_ref = ref.y[K.T_U:4 * N:4]
+    u = Y[1, K.T_U:4 * N:4]
+    assert np.max(np.abs(u - u_ref)) < 1e-3 * np.max(np.abs(u_ref)), np.max(np.abs(u - u_ref))
+    nu = np.exp(Y[:, K.T_LNNU:4 * N:4])
+    mass = np.sum(nu * (problem.col.dm[None, :] / nu), axis=1)
+    np.testing.assert_allclose(mass, case.M, rtol=1e-13)
+    # with frictional walls the columns part: the walls slow the outer ones
+    walls = CrossSectionTime(case, 3, N, half=True)
+    end = BDF2.start(walls, walls.extrude(y0), 0.0, options).advance_to(0.5)
+    Yw = walls.columns(end.y)
+    assert Yw[-1, K.T_U + 4 * (N - 1)] < Yw[0, K.T_U + 4 * (N - 1)]
+
+
+def test_physical_time_jacobian_against_finite_differences():
+    """The physical-time sparse Jacobian against full central differences of f."""
+    from ekt_transient.dynamics import PhysicalTimeProblem
+    from ekt_transient.xsection.dynamics import CrossSectionTime
+
+    case = paper_case(25.0, 30.0, 30.0).with_model(top="fixed_load")
+    N = 10
+    problem = CrossSectionTime(case, 3, N, half=True)
+    y0 = PhysicalTimeProblem.for_case(column_case(case), N).loose_packing()
+    y = problem.extrude(y0)
+    cols = problem.columns(y)
+    cols[:, K.T_U:4 * N:4] = np.linspace(0.5, 3.0, N)[None, :] * np.array([1.0, 0.9, 0.7])[:, None]
+    cols[:, K.T_LNT:4 * N:4] += np.array([0.0, -0.2, 0.3])[:, None]
+    f, J = problem.rhs_and_jacobian(y)
+    J = J.toarray()
+    fd = np.empty_like(J)
+    for k in range(y.size):
+        h = 1e-6 * max(1.0, abs(y[k]))
+        a, b = y.copy(), y.copy()
+        a[k] += h
+        b[k] -= h
+        fd[:, k] = (problem.rhs(a) - problem.rhs(b)) / (2 * h)
+    err = np.abs(J - fd) / np.maximum(np.max(np.abs(fd), axis=1), 1e-300)[:, None]
+    assert np.max(err) < 1e-6, np.max(err)

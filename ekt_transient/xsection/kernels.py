@@ -96,6 +96,20 @@ def cell_properties(lnp, lnT, dm, prm, nu, T, dz, eta, kap, P):
 
 
 @jit
+def cell_properties_nu(lnnu, lnT, dm, prm, nu, T, dz, eta, kap, P):
+    """:func:`cell_properties` of cells given by (ln nu, ln T) (physical time)."""
+    Ny, N = lnnu.shape
+    for j in range(Ny):
+        for i in range(N):
+            nu[j, i] = math.exp(lnnu[j, i])
+            T[j, i] = math.exp(lnT[j, i])
+            P[j, i] = K.cell_pressure(nu[j, i], T[j, i], prm)
+            dz[j, i] = dm[i] / nu[j, i]
+            eta[j, i] = K.viscosity(nu[j, i], T[j, i], prm)
+            kap[j, i] = K.conductivity(nu[j, i], T[j, i], prm)
+
+
+@jit
 def lateral_terms(lnp, lnT, u, dm, dy, prm, wall, Re, Rx, Se, Sx, diag):
     """The lateral parts of the energy (Re) and x-momentum (Rx) rows of every cell, per
     unit basal area of its column like the column's rows, and their magnitudes (Se, Sx)

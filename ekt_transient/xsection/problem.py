@@ -14,8 +14,6 @@ coloured central differences (27 colours: the lateral rows of cell (j, i) read t
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import scipy.sparse as sp
 
@@ -74,7 +72,7 @@ class CrossSection(SparseLinearAlgebra):
         if walls not in WALL_KINDS:
             raise ValueError(f"walls = {walls!r}; allowed: {', '.join(WALL_KINDS)}")
         self.case = case
-        self.col = SteadyProblem.for_case(column_case(case), cells, temperature_lag)
+        self.col = self.column_problem(column_case(case), cells, temperature_lag)
         self.Ny, self.N, self.half, self.walls = int(span_cells), int(cells), bool(half), walls
         self.W = float(case.W)
         width = 0.5 * self.W if half else self.W
@@ -88,21 +86,43 @@ class CrossSection(SparseLinearAlgebra):
         kind = "jenkins" if walls == "jenkins" else "free"
         self.wall = XK.wall_parameters("symmetry" if half else kind, kind, self.k_wall,
                                        self.mu_wall, self.e_wall)
-        self.nc = STEADY.size(self.N)
+        self.nc = self.layout.size(self.N)
         self.n = self.nc * self.Ny
-        self.row_groups = np.tile(self.col.row_groups, self.Ny)
+        if hasattr(self.col, "row_groups"):
+            self.row_groups = np.tile(self.col.row_groups, self.Ny)
         self._pattern()
+
+    @staticmethod
+    def column_problem(case, cells, temperature_lag):
+        return SteadyProblem.for_case(case, cells, temperature_lag)
 
     # ------------------------------------------------------------------ layout
     def columns(self, x: np.ndarray) -> np.ndarray:
         """x as (Ny, nc): one column's steady state per row (a view)."""
         return x.reshape(self.Ny, self.nc)
 
+    # what the lateral terms read of a cell and which of its rows they enter (the
+    # physical-time problem, xsection.dynamics, reads ln nu instead of ln p)
+    layout = STEADY
+    inputs = (K.S_LNP, K.S_LNT, K.S_U)
+    rows_e_x = (K.S_LNT, K.S_U)
+
+    def properties(self, a, b):
+        """The cells' own properties (nu, T, dz, eta, kappa, p) from the first two inputs."""
+        out = tuple(np.empty(a.shape) for _ in range(6))
+        XK.cell_properties(a, b, self.col.dm, self.col.prm, *out)
+        return out
+
+    def row_terms(self, Re, Rx, props):
+        """The lateral terms as they enter the rows (steady: as they are)."""
+        return Re, Rx
+
     def cell_fields(self, x: np.ndarray):
-        """(ln p, ln T, u) of every cell, each (Ny, N) (copies)."""
-        X = self.columns(x)[:, :STEADY.n * self.N].reshape(self.Ny, self.N, STEADY.n)
-        return (np.ascontiguousarray(X[:, :, K.S_LNP]), np.ascontiguousarray(X[:, :, K.S_LNT]),
-                np.ascontiguousarray(X[:, :, K.S_U]))
+        """The three inputs of the lateral terms of every cell (steady: ln p, ln T, u), each
+        (Ny, N) (copies)."""
+        n = self.layout.n
+        X = self.columns(x)[:, :n * self.N].reshape(self.Ny, self.N, n)
+        return tuple(np.ascontiguousarray(X[:, :, k]) for k in self.inputs)
 
     def extrude(self, x_column: np.ndarray) -> np.ndarray:
         """The cross-section state of a column state (the 1-D state across the span)."""
@@ -152,8 +172,10 @@ class CrossSection(SparseLinearAlgebra):
         Ny, N = lnp.shape
         Re, Rx, Se, Sx = (np.empty((Ny, N)) for _ in range(4))
         diag = np.empty((Ny, N, len(XK.LAT_NAMES)))
-        XK.lateral_terms(lnp, lnT, u, self.col.dm, self.dy, self.col.prm, self.wall,
-                         Re, Rx, Se, Sx, diag)
+        props = self.properties(lnp, lnT)
+        XK.assemble(*props, u, self.dy, self.col.prm, self.wall, Re, Rx, Se, Sx, diag)
+        Re, Rx = self.row_terms(Re, Rx, props)
+        Se, Sx = self.row_terms(Se, Sx, props)
         return Re, Rx, Se, Sx, diag
 
     def _columns_terms(self, x, with_jacobian=True):
@@ -176,12 +198,15 @@ class CrossSection(SparseLinearAlgebra):
             R[:] = np.nan
             return None
         Re, Rx, Se, Sx, diag = self.lateral(lnp, lnT, u)
-        Rv = R.reshape(self.Ny, self.nc)[:, :STEADY.n * self.N].reshape(self.Ny, self.N, STEADY.n)
-        Sv = scale.reshape(self.Ny, self.nc)[:, :STEADY.n * self.N].reshape(self.Ny, self.N, STEADY.n)
-        Rv[:, :, K.S_LNT] += Re
-        Rv[:, :, K.S_U] += Rx
-        Sv[:, :, K.S_LNT] += Se
-        Sv[:, :, K.S_U] += Sx
+        n = self.layout.n
+        re, rx = self.rows_e_x
+        Rv = R.reshape(self.Ny, self.nc)[:, :n * self.N].reshape(self.Ny, self.N, n)
+        Rv[:, :, re] += Re
+        Rv[:, :, rx] += Rx
+        if scale is not None:
+            Sv = scale.reshape(self.Ny, self.nc)[:, :n * self.N].reshape(self.Ny, self.N, n)
+            Sv[:, :, re] += Se
+            Sv[:, :, rx] += Sx
         return diag
 
     def residual(self, x):
@@ -199,10 +224,7 @@ class CrossSection(SparseLinearAlgebra):
         Ny, N = lnp.shape
         shape = (Ny, N)
 
-        def props(a, b):
-            out = tuple(np.empty(shape) for _ in range(6))
-            XK.cell_properties(a, b, self.col.dm, self.col.prm, *out)
-            return out
+        props = self.properties
 
         base = props(lnp, lnT)
         buf = tuple(np.empty(shape) for _ in range(4))
@@ -211,10 +233,10 @@ class CrossSection(SparseLinearAlgebra):
         def assemble(pr, uu):
             Re, Rx, Se, Sx = (np.empty(shape) for _ in range(4))
             XK.assemble(*pr, uu, self.dy, self.col.prm, self.wall, Re, Rx, Se, Sx, diag)
-            return Re, Rx
+            return self.row_terms(Re, Rx, pr)
 
         rows, cols, vals = [], [], []
-        nc, NS = self.nc, STEADY.n
+        nc, NS = self.nc, self.layout.n
         del buf
         for k in range(3):
             if k == 2:
@@ -232,8 +254,8 @@ class CrossSection(SparseLinearAlgebra):
                     Rp = assemble(tuple(np.where(mask, a, b) for a, b in zip(plus_p, base)), u)
                     Rm = assemble(tuple(np.where(mask, a, b) for a, b in zip(minus_p, base)), u)
                 step = 2.0 * h[sj, si]
-                col_index = sj * nc + NS * si + k
-                for slot, which in ((K.S_LNT, 0), (K.S_U, 1)):
+                col_index = sj * nc + NS * si + self.inputs[k]
+                for slot, which in ((self.rows_e_x[0], 0), (self.rows_e_x[1], 1)):
                     rows.append(rj * nc + NS * ri + slot)
                     cols.append(col_index)
                     vals.append((Rp[which][rj, ri] - Rm[which][rj, ri]) / step)

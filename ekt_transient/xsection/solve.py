@@ -15,8 +15,8 @@ from ..case import Case, dump_toml
 from ..column import STEADY
 from ..files import atomic_write_bytes, npz_bytes
 from ..io import Profile
-from ..steady import SteadyProblem, prolong_profile, solve_steady
 from ..routes import NEAR_STEADY, _accumulate, _stalling, _with_cell_on_side, trial_options
+from ..steady import SteadyProblem, prolong_profile, solve_steady
 from ..stepper import ConvergenceError, PseudoTimeOptions, PseudoTimeStats, StallError, pseudo_time
 from . import kernels as XK
 from .problem import CrossSection
@@ -235,7 +235,8 @@ def prolong_span(coarse: CrossSection, x: np.ndarray, fine: CrossSection) -> np.
 def solve_cross_section(case: Case, span_cells: int = 16, cells: int = 100, half: bool = False,
                         walls: str = "jenkins", start: np.ndarray | Profile | None = None,
                         options: PseudoTimeOptions | None = None, progress=None,
-                        sequencing: bool = False, **wall) -> tuple[CrossSectionResult, CrossSection, np.ndarray]:
+                        sequencing: bool = False,
+                        **wall) -> tuple[CrossSectionResult, CrossSection, np.ndarray]:
     """Relax the cross-section of ``case`` to its steady state from a column start
     (``start``: a column Profile, a cross-section state, or None: the case's column
     steady state).  From a column start the span is sequenced (``sequencing``): the
