@@ -14,6 +14,7 @@ SMOKE = {
     "low_slopes_study": [("--smoke",)],
     "stopping_study": [("--smoke",)],
     "modes_agree": [("--smoke",)],
+    "bench_xsection": [("--smoke",)],
 }
 
 
@@ -43,6 +44,9 @@ def test_benchmark_smoke_run(name, args, tmp_path):
     elif name == "stopping_study":
         assert re.search(r"^\| paper \| 37 \| 30 \| 50 \|", out, re.M), out
         assert "## Fits of tan" in out, out
+    elif name == "bench_xsection":
+        rows = re.findall(r"^\s+[23]\s+\d+\s", out, re.M)
+        assert len(rows) == 2 and "COLAMD" in out, out
     elif name == "modes_agree":
         rows = re.findall(r"^\| \(15, 25, 10\) \|", out, re.M)
         assert len(rows) == 2, out                          # one per top condition

@@ -38,8 +38,8 @@ def theta_stop_of(result):
 
 
 def test_every_example_is_tested():
-    tested = {"bed_formation", "eps_sensitivity", "paper_figures", "regime_map",
-              "stopping_angle", "tilt", "wall_friction_laws"}
+    tested = {"bed_formation", "cross_section", "eps_sensitivity", "paper_figures",
+              "regime_map", "stopping_angle", "tilt", "wall_friction_laws"}
     assert {p.stem for p in EXAMPLES.glob("*.py")} == tested | {"tutorial"}
 
 
@@ -229,3 +229,22 @@ def test_regime_map(tmp_path):
     assert same >= 4, same
     for kind in ("all", "map", "flux", "scaling"):
         assert (tmp_path / f"regime_{kind}.png").stat().st_size > 0, kind
+
+
+def test_cross_section(tmp_path):
+    """The cross-section at (25, 30 deg, 30) (--fast: N = 40, 3 columns across the half
+    span) writes its figures and result, and its numbers are the solver's: the flux of
+    the table equals that of the result file, the walls slow the flow (surface velocity
+    at the wall below the centre's), and the fitted C lies where its own wall points put
+    it (between the rolling slope's and zero)."""
+    from ekt_transient.xsection.solve import CrossSectionResult
+
+    out = run_example("cross_section", tmp_path)
+    for name in ("fields.png", "span_averages.png", "wall_friction.png"):
+        assert (tmp_path / name).stat().st_size > 10_000
+    res = CrossSectionResult.read(tmp_path / "xsection_M25_theta30_W30.npz")
+    row = re.search(rf"\(25, 30°, 30\)\s+({FLOAT})\s+({FLOAT})", out)
+    assert float(row.group(2)) == pytest.approx(res.flux, abs=1e-4)
+    assert res.u_h[-1] < res.u_h[0]
+    C = float(re.search(rf"span-averaged u/T\^1/2\) = ({FLOAT})", out).group(1))
+    assert 0.0 < C < 5.0

@@ -94,8 +94,8 @@ class CrossSectionResult:
         return self.wall_slip / np.sqrt(self.wall_T)
 
     def span_average(self, z_grid: np.ndarray) -> dict:
-        """Span averages at fixed heights: nu (0 above h(y)), and u, T, p over the
-        columns whose cells reach z (NaN where none does)."""
+        """Span averages at fixed heights: nu (0 above h(y)), and u, T, p where every
+        column's cells reach z (NaN above the lowest column's top cell)."""
         out = {}
         for name in ("nu", "u", "T", "p"):
             f = getattr(self, name)
@@ -104,10 +104,9 @@ class CrossSectionResult:
                 inside = z_grid <= self.z[j, -1]
                 vals[j, inside] = np.interp(z_grid[inside], self.z[j], f[j])
             if name == "nu":
-                out[name] = np.nanmean(np.where(np.isnan(vals), 0.0, vals), axis=0)
+                out[name] = np.mean(np.where(np.isnan(vals), 0.0, vals), axis=0)
             else:
-                with np.errstate(all="ignore"):
-                    out[name] = np.nanmean(vals, axis=0)
+                out[name] = np.mean(vals, axis=0)     # NaN above the lowest column top
         return out
 
     def summary(self) -> str:
