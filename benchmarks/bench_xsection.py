@@ -75,8 +75,10 @@ def main(argv=None):
         R, scale, J = problem.residual_and_jacobian(x)
         weight = 1.0 / np.maximum(scale, 1e-300)
         d = problem.mass(x)
-        t_jac = median_time(lambda: problem.residual_and_jacobian(x), max(args.repeat, 3))
-        t_lu = median_time(lambda: SparseLU(J, -1.0, d, weight), max(args.repeat, 3))
+        t_jac = median_time(lambda p=problem, s=x: p.residual_and_jacobian(s),
+                            max(args.repeat, 3))
+        t_lu = median_time(lambda A=J, m=d, w=weight: SparseLU(A, -1.0, m, w),
+                           max(args.repeat, 3))
         lu = SparseLU(J, -1.0, d, weight)
         nnz_lu = lu.lu.L.nnz + lu.lu.U.nnz if lu.lu is not None else 0
         print(f"{ny:>7} {problem.n:>8} {J.nnz:>8} {nnz_lu:>8} {t_solve:>8.2f} "
@@ -88,7 +90,7 @@ def main(argv=None):
     print(f"\nSuperLU column orderings on the Newton matrix of the {problem.Ny}-column state "
           f"({problem.n} unknowns): median factorisation s, nnz(L + U)")
     for order in ORDERINGS:
-        t = median_time(lambda: SparseLU(J, -1.0, d, weight, permc_spec=order),
+        t = median_time(lambda o=order: SparseLU(J, -1.0, d, weight, permc_spec=o),
                         max(args.repeat, 3))
         lu = SparseLU(J, -1.0, d, weight, permc_spec=order)
         print(f"{order:>14} {t:>8.4f} {lu.lu.L.nnz + lu.lu.U.nnz if lu.lu else 0:>9}")

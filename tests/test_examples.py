@@ -231,6 +231,7 @@ def test_regime_map(tmp_path):
         assert (tmp_path / f"regime_{kind}.png").stat().st_size > 0, kind
 
 
+@pytest.mark.slow
 def test_cross_section(tmp_path):
     """The cross-section at (25, 30 deg, 30) (--fast: N = 40, 3 columns across the half
     span) writes its figures and result, and its numbers are the solver's: the flux of
