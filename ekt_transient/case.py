@@ -312,8 +312,9 @@ def case_from_dict(data: dict, name: str = "case") -> Case:
     """Build and validate a :class:`Case` from a nested dict (the parsed TOML)."""
     if not isinstance(data, dict):
         raise CaseError("case data must be a table")
-    # a [sweep] table (the grid of `ekt sweep`) is read by that command alone
-    data = {k: v for k, v in data.items() if k != "sweep"}
+    # a [sweep] table (the grid of `ekt sweep`) is read by that command alone, and a
+    # [geometry] table by xsection.case (the cross-section, issue 31)
+    data = {k: v for k, v in data.items() if k not in ("sweep", "geometry")}
     for section in data:
         if section not in SECTIONS:
             raise CaseError(f"unknown table [{section}]; allowed: " + ", ".join(SECTIONS))

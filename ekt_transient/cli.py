@@ -410,6 +410,15 @@ def cmd_steady(args) -> int:
     from .steady import solve_steady
     from .stepper import ConvergenceError
 
+    if getattr(args, "case", None):
+        # a case file whose [geometry] is the cross-section (issue 31): its own command
+        from .xsection.case import read_geometry
+
+        geometry = read_geometry(args.case)
+        if geometry is not None and geometry.kind == "cross_section":
+            from .xsection.cli import steady as cross_section_steady
+
+            return cross_section_steady(args)
     case = case_from_args(args)
     path = output_path(args)
     compile_notice("steady", quiet=args.quiet)

@@ -14,7 +14,8 @@ Louge's law at C = 0.14 and the C that fits it), and narrow (W = 10) against wid
     python examples/cross_section.py [--out cross_section] [--cells 60] [--span 8] [--fast]
 
 ``--fast`` solves (25, 30 deg, 30) alone on a coarse grid (N = 40, 3 columns across the
-half span), seconds long.  The half span with a mirror plane at y = 0 is used (the full
+half span), seconds long.  ``--span`` columns across the half span at W = 30; other
+widths keep the column width W / (2 Ny).  The half span with a mirror plane at y = 0 is used (the full
 span finds the same symmetric state: tests/test_xsection.py).
 """
 from __future__ import annotations
@@ -31,6 +32,7 @@ from scipy.optimize import minimize_scalar  # noqa: E402
 
 from ekt_transient import paper_case  # noqa: E402
 from ekt_transient.steady import solve_steady  # noqa: E402
+from ekt_transient.stepper import ConvergenceError  # noqa: E402
 from ekt_transient.xsection.solve import solve_cross_section  # noqa: E402
 
 PAPER_CASES = [(25.0, 30.0, 30.0), (25.0, 25.0, 30.0), (37.0, 35.0, 20.0)]
@@ -185,8 +187,14 @@ def main(argv=None):
     for M, theta, W in cases:
         case = paper_case(M, theta, W).with_model(top="fixed_load")
         col = solve_steady(case, cells=N)
-        res, problem, x = solve_cross_section(case, Ny, N, half=True, start=col)
         label = f"({M:g}, {theta:g}°, {W:g})"
+        # the same column width W / (2 Ny) as at W = 30 (>= 2 columns)
+        ny = Ny if W == 30.0 else max(2, round(Ny * W / 30.0))
+        try:
+            res, problem, x = solve_cross_section(case, ny, N, half=True, start=col)
+        except ConvergenceError as exc:
+            print(f"{label}: no steady cross-section found ({ny} columns, N = {N}): {exc}")
+            continue
         results[label] = res
         res.write(out / f"xsection_M{M:g}_theta{theta:g}_W{W:g}.npz")
         centre_u = res.u_h[0]
@@ -217,7 +225,7 @@ def main(argv=None):
     span_figure(pairs[:3]).savefig(out / "span_averages.png", dpi=110)
     wall_figure(points, C_wall, C_col).savefig(out / "wall_friction.png", dpi=110)
     if not args.fast:
-        for label in ("(25, 30°, 10)", "(25, 30°, 50)"):
+        for label in (lb for lb in ("(25, 30°, 10)", "(25, 30°, 50)") if lb in results):
             fields_figure(results[label], f"cross-section {label}").savefig(
                 out / f"fields_W{label.split(', ')[-1].rstrip(')')}.png", dpi=110)
     print(f"wrote {out}/fields.png, span_averages.png, wall_friction.png and the npz results")

@@ -3,6 +3,7 @@ perturbation, the Jacobian against finite differences, the lateral operator's or
 manufactured solution, the x-momentum and energy budgets of a steady state, and the
 half span against the full span."""
 import math
+import re
 
 import numpy as np
 import pytest
@@ -233,3 +234,53 @@ def test_physical_time_jacobian_against_finite_differences():
         fd[:, k] = (problem.rhs(a) - problem.rhs(b)) / (2 * h)
     err = np.abs(J - fd) / np.maximum(np.max(np.abs(fd), axis=1), 1e-300)[:, None]
     assert np.max(err) < 1e-6, np.max(err)
+
+
+# ---------------------------------------------------------------- case files and CLI
+CASE_FILE = """[case]
+mass_holdup = 25.0
+inclination_deg = 30.0
+wall_spacing = 30.0
+[model]
+top = "fixed_load"
+[numerics]
+cells = 40
+[geometry]
+kind = "cross_section"
+span_cells = 3
+"""
+
+
+@pytest.mark.parametrize("line, message", [
+    ("span_cells = 0", "geometry.span_cells = 0 is outside [1, inf)"),
+    ('walls = "sticky"', "geometry.walls = 'sticky' is not one of: jenkins, free"),
+    ("wall_restitution = 1.5", "geometry.wall_restitution = 1.5 is outside (0, 1]"),
+    ("colour = 1", "unknown key geometry.colour"),
+])
+def test_geometry_table_is_validated(tmp_path, line, message):
+    from ekt_transient.case import CaseError
+    from ekt_transient.xsection.case import load_cross_section_case
+
+    path = tmp_path / "bad.toml"
+    key = line.split(" = ")[0]
+    text = "\n".join(ln for ln in CASE_FILE.splitlines() if not ln.startswith(key + " "))
+    path.write_text(text + "\n" + line + "\n")
+    with pytest.raises(CaseError, match=re.escape(message)):
+        load_cross_section_case(path)
+
+
+def test_ekt_steady_dispatches_on_the_geometry(tmp_path, ekt):
+    """`ekt steady` of a case file with [geometry] kind = "cross_section" writes a
+    cross-section result; a bad [geometry] is exit 2 with a one-line error."""
+    from ekt_transient.xsection.solve import CrossSectionResult
+
+    (tmp_path / "xs.toml").write_text(CASE_FILE)
+    done = ekt("steady", "xs.toml", "-o", "xs.npz", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr[-2000:]
+    res = CrossSectionResult.read(tmp_path / "xs.npz")
+    assert res.half and len(res.y) == 3 and res.converged
+    (tmp_path / "bad.toml").write_text(CASE_FILE.replace("span_cells = 3", "span_cells = 0"))
+    done = ekt("steady", "bad.toml", "-o", "bad.npz", cwd=tmp_path)
+    assert done.returncode == 2
+    assert "geometry.span_cells = 0 is outside [1, inf)" in done.stderr
+    assert not (tmp_path / "bad.npz").exists()
