@@ -284,3 +284,22 @@ def test_ekt_steady_dispatches_on_the_geometry(tmp_path, ekt):
     assert done.returncode == 2
     assert "geometry.span_cells = 0 is outside [1, inf)" in done.stderr
     assert not (tmp_path / "bad.npz").exists()
+
+
+@pytest.mark.slow
+def test_grid_convergence_across_the_span():
+    """(25, 30 deg, 30), N = 40, 3, 6 and 12 columns across the half span: the
+    span-averaged flux and the mean bed surface converge, the flux at an observed order
+    between 1.5 and 2.5 (the lateral operator is second order, the wall's half cell in
+    series with the wall law too)."""
+    case = paper_case(25.0, 30.0, 30.0).with_model(top="fixed_load")
+    column = solve_steady(case, cells=CELLS)
+    flux, delta = [], []
+    for ny in (3, 6, 12):
+        res, _, _ = solve_cross_section(case, ny, CELLS, half=True, start=column)
+        flux.append(res.flux)
+        delta.append(res.mean_delta)
+    d1, d2 = flux[0] - flux[1], flux[1] - flux[2]
+    order = math.log(abs(d1 / d2)) / math.log(2.0)
+    assert 1.5 < order < 2.5, (flux, order)
+    assert abs(delta[2] - delta[1]) < abs(delta[1] - delta[0]), delta
