@@ -88,3 +88,50 @@ class CrossSectionTime(CrossSection):
         Y = self.columns(y)
         nu = np.exp(Y[:, :PHYSICAL.n * self.N].reshape(self.Ny, self.N, PHYSICAL.n)[:, :, K.T_LNNU])
         return np.sum(self.col.dm[None, :] / nu, axis=1)
+
+
+def steady_state_of(problem: CrossSectionTime, y) -> np.ndarray:
+    """The steady cross-section state (``CrossSection`` layout: ln p, ln T, u, ln T_h per
+    column) of a physical-time state: p from the equation of state of each cell."""
+    from ..column import STEADY
+
+    Y = problem.columns(y)
+    out = []
+    for j in range(problem.Ny):
+        nu, T, u, _ = problem.col.cell_states(np.ascontiguousarray(Y[j]))
+        p = np.array([K.cell_pressure(a, b, problem.col.prm) for a, b in zip(nu, T)])
+        out.append(STEADY.pack(problem.N, ln_p=np.log(p), ln_T=np.log(T), u=u,
+                               ln_T_h=float(Y[j, -1])))
+    return np.concatenate(out)
+
+
+def run_cross_section(case, span_cells: int, cells: int, t_end: float, half: bool = True,
+                      walls: str = "jenkins", y0=None, outputs: int = 50, options=None,
+                      progress=None, **wall):
+    """March the cross-section of ``case`` (a slope schedule followed, e.g.
+    ``controller.dem_protocol``) from ``y0`` (default: the loose packing in every column)
+    to ``t_end`` with BDF2.  Returns (problem, final BDF2State, history) with the history
+    a dict of arrays at ``outputs`` times: t, flux (span-averaged int nu u dz), mean h,
+    u_top at the centre and at the wall, max over columns of the steady residual is left to
+    the caller (``steady_state_of`` and ``CrossSection.residual``)."""
+    from ..column import PHYSICAL
+    from ..timestepper import BDF2, TimeOptions
+    from .problem import column_case
+
+    problem = CrossSectionTime(case, span_cells, cells, half=half, walls=walls, **wall)
+    if y0 is None:
+        column = PhysicalTimeProblem.for_case(column_case(case), cells)
+        y0 = problem.extrude(column.loose_packing())
+    stepper = BDF2.start(problem, y0, 0.0, options or TimeOptions())
+    hist: dict = {k: [] for k in ("t", "flux", "h", "u_top_centre", "u_top_wall")}
+    dm = problem.col.dm
+    for t in np.linspace(0.0, t_end, outputs + 1)[1:]:
+        stepper.advance_to(float(t), progress)
+        Y = problem.columns(stepper.y)
+        u = Y[:, K.T_U:PHYSICAL.n * cells:PHYSICAL.n]
+        hist["t"].append(stepper.t)
+        hist["flux"].append(float(np.mean(np.sum(dm[None, :] * u, axis=1))))
+        hist["h"].append(float(np.mean(problem.heights(stepper.y))))
+        hist["u_top_centre"].append(float(u[0, -1]))
+        hist["u_top_wall"].append(float(u[-1, -1]))
+    return problem, stepper.state, {k: np.array(v) for k, v in hist.items()}
