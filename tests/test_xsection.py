@@ -303,3 +303,37 @@ def test_grid_convergence_across_the_span():
     order = math.log(abs(d1 / d2)) / math.log(2.0)
     assert 1.5 < order < 2.5, (flux, order)
     assert abs(delta[2] - delta[1]) < abs(delta[1] - delta[0]), delta
+
+
+@pytest.mark.slow
+def test_the_steady_state_is_a_rest_point_of_physical_time_and_attracts(wall_state):
+    """The pseudo-time steady cross-section, converted to the physical-time unknowns, is a
+    rest point of the physical-time right-hand side (to the steady tolerance), and a 5 %
+    perturbation of u decays under BDF2 (monotonically at t = 0, 50, 100)."""
+    from ekt_transient.column import PHYSICAL
+    from ekt_transient.timestepper import BDF2, TimeOptions
+    from ekt_transient.xsection.dynamics import CrossSectionTime, steady_state_of
+
+    case, column, res, steady, x = wall_state
+    N = steady.N
+    tp = CrossSectionTime(case, steady.Ny, N, half=True)
+    X = steady.columns(x)
+    Y = np.empty((steady.Ny, tp.nc))
+    for j in range(steady.Ny):
+        xj = np.ascontiguousarray(X[j])
+        nu = steady.col.diagnostics(xj).nu
+        Y[j] = PHYSICAL.pack(N, ln_nu=np.log(nu), ln_T=STEADY.view(xj, "ln_T"),
+                             u=STEADY.view(xj, "u"), v=0.0, ln_T_h=xj[-1])
+    y0 = Y.ravel()
+    R, scale = steady.residual(steady_state_of(tp, y0))
+    assert np.max(np.abs(R) / scale) < 1e-8
+    assert np.max(np.abs(tp.rhs(y0))) < 1e-6
+    y = y0.copy()
+    tp.columns(y)[:, K.T_U:4 * N:4] *= 1.05
+    u0 = Y[:, K.T_U:4 * N:4]
+    gaps = [float(np.max(np.abs(tp.columns(y)[:, K.T_U:4 * N:4] - u0)))]
+    stepper = BDF2.start(tp, y, 0.0, TimeOptions())
+    for t in (50.0, 100.0):
+        stepper.advance_to(t)
+        gaps.append(float(np.max(np.abs(tp.columns(stepper.y)[:, K.T_U:4 * N:4] - u0))))
+    assert gaps[0] > gaps[1] > gaps[2] and gaps[2] < 0.3 * gaps[0], gaps
