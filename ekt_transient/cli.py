@@ -82,6 +82,15 @@ def cmd_run(args) -> int:
     from .progress import Progress
     from .stepper import ConvergenceError
 
+    if getattr(args, "case", None):
+        # a case file whose [geometry] is the cross-section (issue 31): its own command
+        from .xsection.case import read_geometry
+
+        geometry = read_geometry(args.case)
+        if geometry is not None and geometry.kind == "cross_section":
+            from .xsection.cli import run as cross_section_run
+
+            return cross_section_run(args)
     path = output_path(args, allowed=(".npz",))
     final = checked_output(args.final, (".npz", ".csv", ".nc"), "--final") if args.final else None
     if args.netcdf:

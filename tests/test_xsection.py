@@ -337,3 +337,20 @@ def test_the_steady_state_is_a_rest_point_of_physical_time_and_attracts(wall_sta
         stepper.advance_to(t)
         gaps.append(float(np.max(np.abs(tp.columns(stepper.y)[:, K.T_U:4 * N:4] - u0))))
     assert gaps[0] > gaps[1] > gaps[2] and gaps[2] < 0.3 * gaps[0], gaps
+
+
+@pytest.mark.slow
+def test_ekt_run_of_a_cross_section_case(tmp_path, ekt):
+    """`ekt run` of a cross-section case marches it in physical time and writes the
+    history and the final state; the column's history options are refused (exit 2)."""
+    (tmp_path / "xs.toml").write_text(CASE_FILE.replace("cells = 40", "cells = 20"))
+    done = ekt("run", "xs.toml", "--t-end", "1", "-o", "h.npz", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr[-2000:]
+    with np.load(tmp_path / "h.npz") as f:
+        assert str(f["kind"]) == "cross_section_history"
+        assert f["t"][-1] == pytest.approx(1.0) and f["final_u"].shape == (3, 20)
+        assert np.all(np.diff(f["t"]) > 0)
+    done = ekt("run", "xs.toml", "--t-end", "1", "--snapshots", "5", "-o", "h2.npz",
+               cwd=tmp_path)
+    assert done.returncode == 2 and "--snapshots" in done.stderr
+    assert not (tmp_path / "h2.npz").exists()
