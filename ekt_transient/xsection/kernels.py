@@ -126,9 +126,23 @@ def lateral_terms(lnp, lnT, u, dm, dy, prm, wall, Re, Rx, Se, Sx, diag):
     assemble(nu, T, dz, eta, kap, P, u, dy, prm, wall, Re, Rx, Se, Sx, diag)
 
 
+@subroutine
+def vertical_slope(f, z, j, i):
+    """df/dz of column j at cell i: central between the neighbouring cells, one-sided at
+    the ends of the column."""
+    N = f.shape[1]
+    lo = i - 1 if i > 0 else i
+    hi = i + 1 if i < N - 1 else i
+    return (f[j, hi] - f[j, lo]) / (z[j, hi] - z[j, lo])
+
+
 @jit
-def assemble(nu, T, dz, eta, kap, P, u, dy, prm, wall, Re, Rx, Se, Sx, diag):
-    """The lateral terms (:func:`lateral_terms`) from the cells' properties."""
+def assemble(nu, T, dz, eta, kap, P, u, dy, prm, wall, Re, Rx, Se, Sx, diag, zc=None,
+             tilt=0.0):
+    """The lateral terms (:func:`lateral_terms`) from the cells' properties.  With
+    ``tilt`` = 1 the lateral gradients at the faces are taken at fixed height, not at
+    fixed mass level: (f_b - f_a)/dy - (dz/dy)|_m df/dz, with the cell-centre heights
+    ``zc`` (docs/cross_section.md section 4 (a), the option ``tilt``)."""
     Ny, N = nu.shape
     nu_c = prm[K.NUC]
     phi = np.empty((Ny, N))
@@ -145,9 +159,15 @@ def assemble(nu, T, dz, eta, kap, P, u, dy, prm, wall, Re, Rx, Se, Sx, diag):
         for i in range(N):
             a, b = j, j + 1
             area = 0.5 * (dz[a, i] + dz[b, i]) / dy        # face height per unit width
-            S = K.harmonic(eta[a, i], eta[b, i]) * (u[b, i] - u[a, i]) / dy
-            q = -K.harmonic(kap[a, i], kap[b, i]) * (T[b, i] - T[a, i]) / dy
-            work = S * (u[b, i] - u[a, i]) * area          # shear work of the face
+            du = u[b, i] - u[a, i]
+            dT = T[b, i] - T[a, i]
+            if tilt != 0.0 and zc is not None:
+                slope = (zc[b, i] - zc[a, i]) / dy
+                du -= slope * dy * 0.5 * (vertical_slope(u, zc, a, i) + vertical_slope(u, zc, b, i))
+                dT -= slope * dy * 0.5 * (vertical_slope(T, zc, a, i) + vertical_slope(T, zc, b, i))
+            S = K.harmonic(eta[a, i], eta[b, i]) * du / dy
+            q = -K.harmonic(kap[a, i], kap[b, i]) * dT / dy
+            work = S * du * area                           # shear work of the face
             Rx[a, i] += S * area
             Rx[b, i] -= S * area
             Sx[a, i] += abs(S * area)

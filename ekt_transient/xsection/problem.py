@@ -68,12 +68,16 @@ class CrossSection(SparseLinearAlgebra):
 
     def __init__(self, case: Case, span_cells: int, cells: int, half: bool = False,
                  walls: str = "jenkins", wall_friction: float | None = None,
-                 wall_restitution: float | None = None, temperature_lag: float = 100.0):
+                 wall_restitution: float | None = None, temperature_lag: float = 100.0,
+                 tilt: bool = False):
         if walls not in WALL_KINDS:
             raise ValueError(f"walls = {walls!r}; allowed: {', '.join(WALL_KINDS)}")
         self.case = case
         self.col = self.column_problem(column_case(case), cells, temperature_lag)
         self.Ny, self.N, self.half, self.walls = int(span_cells), int(cells), bool(half), walls
+        # lateral gradients at fixed height (the non-orthogonality correction, section 4 (a)
+        # of docs/cross_section.md); its Jacobian holds the cells' heights fixed
+        self.tilt = bool(tilt)
         self.W = float(case.W)
         width = 0.5 * self.W if half else self.W
         self.dy = width / self.Ny
@@ -112,6 +116,11 @@ class CrossSection(SparseLinearAlgebra):
         out = tuple(np.empty(a.shape) for _ in range(6))
         XK.cell_properties(a, b, self.col.dm, self.col.prm, *out)
         return out
+
+    @staticmethod
+    def heights_of(dz):
+        """Cell-centre heights (Ny, N) of the cells' heights dz."""
+        return np.cumsum(dz, axis=1) - 0.5 * dz
 
     def row_terms(self, Re, Rx, props):
         """The lateral terms as they enter the rows (steady: as they are)."""
@@ -173,7 +182,8 @@ class CrossSection(SparseLinearAlgebra):
         Re, Rx, Se, Sx = (np.empty((Ny, N)) for _ in range(4))
         diag = np.empty((Ny, N, len(XK.LAT_NAMES)))
         props = self.properties(lnp, lnT)
-        XK.assemble(*props, u, self.dy, self.col.prm, self.wall, Re, Rx, Se, Sx, diag)
+        XK.assemble(*props, u, self.dy, self.col.prm, self.wall, Re, Rx, Se, Sx, diag,
+                    self.heights_of(props[2]), float(self.tilt))
         Re, Rx = self.row_terms(Re, Rx, props)
         Se, Sx = self.row_terms(Se, Sx, props)
         return Re, Rx, Se, Sx, diag
@@ -230,9 +240,12 @@ class CrossSection(SparseLinearAlgebra):
         buf = tuple(np.empty(shape) for _ in range(4))
         diag = np.empty((Ny, N, len(XK.LAT_NAMES)))
 
+        zc = self.heights_of(base[2])     # held fixed: the heights' Jacobian is left out
+
         def assemble(pr, uu):
             Re, Rx, Se, Sx = (np.empty(shape) for _ in range(4))
-            XK.assemble(*pr, uu, self.dy, self.col.prm, self.wall, Re, Rx, Se, Sx, diag)
+            XK.assemble(*pr, uu, self.dy, self.col.prm, self.wall, Re, Rx, Se, Sx, diag,
+                        zc, float(self.tilt))
             return self.row_terms(Re, Rx, pr)
 
         rows, cols, vals = [], [], []
