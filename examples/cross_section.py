@@ -177,6 +177,8 @@ def main(argv=None):
     ap.add_argument("--cells", type=int, default=60, help="mass cells per column (default 60)")
     ap.add_argument("--span", type=int, default=8, help="columns across the half span (default 8)")
     ap.add_argument("--fast", action="store_true", help="(25, 30, 30) alone, N = 40, 3 columns")
+    ap.add_argument("--tilt", action="store_true", help="lateral gradients at fixed height"
+                    " (the option tilt of CrossSection, docs/cross_section.md section 4)")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -191,7 +193,8 @@ def main(argv=None):
         # the same column width W / (2 Ny) as at W = 30 (>= 2 columns)
         ny = Ny if W == 30.0 else max(2, round(Ny * W / 30.0))
         try:
-            res, problem, x = solve_cross_section(case, ny, N, half=True, start=col)
+            res, problem, x = solve_cross_section(case, ny, N, half=True, start=col,
+                                                  tilt=args.tilt)
         except ConvergenceError as exc:
             print(f"{label}: no steady cross-section found ({ny} columns, N = {N}): {exc}")
             continue
