@@ -177,8 +177,10 @@ def main(argv=None):
     ap.add_argument("--cells", type=int, default=60, help="mass cells per column (default 60)")
     ap.add_argument("--span", type=int, default=8, help="columns across the half span (default 8)")
     ap.add_argument("--fast", action="store_true", help="(25, 30, 30) alone, N = 40, 3 columns")
-    ap.add_argument("--tilt", action="store_true", help="lateral gradients at fixed height"
-                    " (the option tilt of CrossSection, docs/cross_section.md section 4)")
+    ap.add_argument("--tilt", type=int, default=0, choices=(0, 1, 2),
+                    help="the non-orthogonality correction (CrossSection's tilt,"
+                    " docs/cross_section.md section 4): 0 none (default), 1 the lateral faces,"
+                    " 2 and the tilted faces of constant mass")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -21,6 +21,9 @@ class CrossSectionTime(CrossSection):
     another (column.PHYSICAL per column).  Parameters as :class:`CrossSection`."""
 
     layout = PHYSICAL
+    # TimeProblem.mass is an array (1: differential rows, 0: the top condition), where the
+    # steady problem's is a method of the state
+    mass: np.ndarray  # type: ignore[assignment]
     inputs = (K.T_LNNU, K.T_LNT, K.T_U)
     rows_e_x = (K.T_LNT, K.T_U)
 

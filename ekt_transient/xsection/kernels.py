@@ -140,9 +140,10 @@ def vertical_slope(f, z, j, i):
 def assemble(nu, T, dz, eta, kap, P, u, dy, prm, wall, Re, Rx, Se, Sx, diag, zc=None,
              tilt=0.0):
     """The lateral terms (:func:`lateral_terms`) from the cells' properties.  With
-    ``tilt`` = 1 the lateral gradients at the faces are taken at fixed height, not at
+    ``tilt`` >= 1 the lateral gradients at the faces are taken at fixed height, not at
     fixed mass level: (f_b - f_a)/dy - (dz/dy)|_m df/dz, with the cell-centre heights
-    ``zc`` (docs/cross_section.md section 4 (a), the option ``tilt``)."""
+    ``zc``; with ``tilt`` = 2 the tilted faces of constant mass carry their lateral parts
+    too (docs/cross_section.md section 4 (a), the option ``tilt``)."""
     Ny, N = nu.shape
     nu_c = prm[K.NUC]
     phi = np.empty((Ny, N))
@@ -154,6 +155,10 @@ def assemble(nu, T, dz, eta, kap, P, u, dy, prm, wall, Re, Rx, Se, Sx, diag, zc=
     Se[:, :] = 0.0
     Sx[:, :] = 0.0
     diag[:, :, :] = 0.0
+    # the lateral stresses and fluxes at the faces y_{j-1/2}, j = 0 .. Ny (for the tilted
+    # faces of constant mass, below)
+    Sf = np.zeros((Ny + 1, N))
+    qf = np.zeros((Ny + 1, N))
     # interior faces j + 1/2
     for j in range(Ny - 1):
         for i in range(N):
@@ -167,6 +172,8 @@ def assemble(nu, T, dz, eta, kap, P, u, dy, prm, wall, Re, Rx, Se, Sx, diag, zc=
                 dT -= slope * dy * 0.5 * (vertical_slope(T, zc, a, i) + vertical_slope(T, zc, b, i))
             S = K.harmonic(eta[a, i], eta[b, i]) * du / dy
             q = -K.harmonic(kap[a, i], kap[b, i]) * dT / dy
+            Sf[b, i] = S
+            qf[b, i] = q
             work = S * du * area                           # shear work of the face
             Rx[a, i] += S * area
             Rx[b, i] -= S * area
@@ -195,3 +202,38 @@ def assemble(nu, T, dz, eta, kap, P, u, dy, prm, wall, Re, Rx, Se, Sx, diag, zc=
             diag[j, i, LUS] = u_s
             diag[j, i, LQW] = Q
             diag[j, i, LPW] = P[j, i]
+            # as face values: the flux into the cell is +S_f, -q_f through its left face
+            Sf[0 if side == 0 else Ny, i] = S if side == 0 else -S
+            qf[0 if side == 0 else Ny, i] = Q if side == 0 else -Q
+    if tilt > 1.5 and zc is not None and Ny > 1:
+        # the faces of constant mass are tilted, slope (dz/dy)|_m: their normal fluxes
+        # are s_xz - z_y s_xy and Q_z - z_y Q_y; the column carries the first parts, here
+        # the second, with s_xy, Q_y at the face the mean of the four lateral faces around
+        # it (the top face, the free surface, keeps the column's condition)
+        for j in range(Ny):
+            for f in range(N - 1):
+                zf = 0.5 * (zc[j, f] + zc[j, f + 1])
+                zr = zf
+                zl = zf
+                if j + 1 < Ny:
+                    zr = 0.5 * (zc[j + 1, f] + zc[j + 1, f + 1])
+                if j > 0:
+                    zl = 0.5 * (zc[j - 1, f] + zc[j - 1, f + 1])
+                if 0 < j < Ny - 1:
+                    slope = (zr - zl) / (2.0 * dy)
+                elif j == 0:
+                    slope = (zr - zf) / (2.0 * dy) if wall[WKL] == SYMMETRY else (zr - zf) / dy
+                else:
+                    slope = (zf - zl) / dy
+                sxy = 0.25 * (Sf[j, f] + Sf[j + 1, f] + Sf[j, f + 1] + Sf[j + 1, f + 1])
+                qy = 0.25 * (qf[j, f] + qf[j + 1, f] + qf[j, f + 1] + qf[j + 1, f + 1])
+                G = -slope * sxy
+                H = slope * qy
+                Rx[j, f] += G
+                Rx[j, f + 1] -= G
+                Re[j, f] += H
+                Re[j, f + 1] -= H
+                Sx[j, f] += abs(G)
+                Sx[j, f + 1] += abs(G)
+                Se[j, f] += abs(H)
+                Se[j, f + 1] += abs(H)

@@ -69,7 +69,7 @@ class CrossSection(SparseLinearAlgebra):
     def __init__(self, case: Case, span_cells: int, cells: int, half: bool = False,
                  walls: str = "jenkins", wall_friction: float | None = None,
                  wall_restitution: float | None = None, temperature_lag: float = 100.0,
-                 tilt: bool = False):
+                 tilt: bool | int = False):
         if walls not in WALL_KINDS:
             raise ValueError(f"walls = {walls!r}; allowed: {', '.join(WALL_KINDS)}")
         self.case = case
@@ -77,7 +77,8 @@ class CrossSection(SparseLinearAlgebra):
         self.Ny, self.N, self.half, self.walls = int(span_cells), int(cells), bool(half), walls
         # lateral gradients at fixed height (the non-orthogonality correction, section 4 (a)
         # of docs/cross_section.md); its Jacobian holds the cells' heights fixed
-        self.tilt = bool(tilt)
+        # (0: off; 1 or True: the lateral faces; 2: and the tilted faces of constant mass)
+        self.tilt = int(tilt)
         self.W = float(case.W)
         width = 0.5 * self.W if half else self.W
         self.dy = width / self.Ny
@@ -158,15 +159,19 @@ class CrossSection(SparseLinearAlgebra):
         # lateral: row cell (j, i), rows e and x; source cell (j + dj, i + di), var k
         J, I = np.meshgrid(np.arange(Ny), np.arange(N), indexing="ij")
         self._colours = []
+        # the lateral rows of cell (j, i) read cells (j +- 1, i +- 1); with the tilted
+        # faces (tilt = 2) cells (j +- 1, i +- 2)
+        reach = 2 if self.tilt >= 2 else 1
+        ni = 2 * reach + 1
         for cj in range(3):
-            for ci in range(3):
-                mask = (J % 3 == cj) & (I % 3 == ci)
+            for ci in range(ni):
+                mask = (J % 3 == cj) & (I % ni == ci)
                 entries = []
                 for dj in (-1, 0, 1):
-                    for di in (-1, 0, 1):
+                    for di in range(-reach, reach + 1):
                         sj, si = J + dj, I + di
                         ok = (sj >= 0) & (sj < Ny) & (si >= 0) & (si < N)
-                        ok &= (np.where(ok, sj, 0) % 3 == cj) & (np.where(ok, si, 0) % 3 == ci)
+                        ok &= (np.where(ok, sj, 0) % 3 == cj) & (np.where(ok, si, 0) % ni == ci)
                         rj, ri = J[ok], I[ok]
                         entries.append((rj, ri, sj[ok], si[ok]))
                 rj = np.concatenate([e[0] for e in entries])
