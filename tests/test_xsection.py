@@ -52,10 +52,11 @@ def test_frictionless_walls_reduce_to_the_column_and_a_perturbation_decays(free_
     x_col = column_state(profile)
     R, scale = problem.residual(problem.extrude(x_col))
     assert np.max(np.abs(R) / scale) < 1e-8          # the column state is steady here
-    # and with the lateral gradients at fixed height (the isobars do not tilt here)
-    R, scale = CrossSection(case, 5, CELLS, walls="free", tilt=True).residual(
-        problem.extrude(x_col))
-    assert np.max(np.abs(R) / scale) < 1e-8
+    # and with the non-orthogonality corrections (the isobars do not tilt here)
+    for tilt in (1, 2):
+        R, scale = CrossSection(case, 5, CELLS, walls="free", tilt=tilt).residual(
+            problem.extrude(x_col))
+        assert np.max(np.abs(R) / scale) < 1e-8
     x0 = perturbed(problem, problem.extrude(x_col))
     R0, s0 = problem.residual(x0)
     assert np.max(np.abs(R0) / s0) > 1e-2            # the perturbation is not steady
