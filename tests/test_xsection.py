@@ -133,10 +133,20 @@ def wall_state():
     return case, column, res, problem, x
 
 
-def test_steady_x_momentum_balance_and_energy_budget(wall_state):
+@pytest.mark.parametrize("tilt", [0, 2])
+def test_steady_x_momentum_balance_and_energy_budget(wall_state, tilt):
     """Gravity = base + walls (+ top traction) to the solver tolerance, and the energy
-    budget (production - dissipation + boundary fluxes) closes likewise."""
+    budget (production - dissipation + boundary fluxes) closes likewise; also with the
+    non-orthogonality correction (tilt = 2), whose tilted-face fluxes telescope."""
     case, column, res, problem, x = wall_state
+    if tilt:
+        from ekt_transient.stepper import PseudoTimeStats
+        from ekt_transient.xsection.solve import relax
+
+        problem = CrossSection(case, problem.Ny, problem.N, half=True, tilt=tilt)
+        x = relax(problem, x, PseudoTimeOptions(tolerance=1e-9, dtau0=1.0, max_steps=3000),
+                  PseudoTimeStats())
+        res = make_result(problem, x, True)
     col = problem.col
     X = problem.columns(x)
     gravity = base = top = production = dissipation = q_top = q_base = 0.0
