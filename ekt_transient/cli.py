@@ -89,6 +89,15 @@ def cmd_run(args) -> int:
     from .progress import Progress
     from .pseudotime import ConvergenceError
 
+    if getattr(args, "case", None):
+        # a case file whose [geometry] is the cross-section (issue 31): its own command
+        from .xsection.case import read_geometry
+
+        geometry = read_geometry(args.case)
+        if geometry is not None and geometry.kind == "cross_section":
+            from .xsection.cli import run as cross_section_run
+
+            return cross_section_run(args)
     path = output_path(args, allowed=(".npz",))
     final = checked_output(args.final, (".npz", ".csv", ".nc"), "--final") if args.final else None
     if args.netcdf:
@@ -456,6 +465,15 @@ def cmd_steady(args) -> int:
     from .pseudotime import ConvergenceError
     from .steady import solve_steady
 
+    if getattr(args, "case", None):
+        # a case file whose [geometry] is the cross-section (issue 31): its own command
+        from .xsection.case import read_geometry
+
+        geometry = read_geometry(args.case)
+        if geometry is not None and geometry.kind == "cross_section":
+            from .xsection.cli import steady as cross_section_steady
+
+            return cross_section_steady(args)
     case = case_from_args(args)
     path = output_path(args)
     compile_notice("steady", quiet=args.quiet)

@@ -15,6 +15,7 @@ SMOKE = {
     "stopping_study": [("--smoke",)],
     "modes_agree": [("--smoke",)],
     "steep_slopes": [("--smoke",)],
+    "bench_xsection": [("--smoke",)],
 }
 
 
@@ -47,6 +48,9 @@ def test_benchmark_smoke_run(name, args, tmp_path):
     elif name == "steep_slopes":
         (row,) = re.findall(r"^\| 25 \| 30 \| 70 \| 2\.75 \|.*$", out, re.M)
         assert row.count("expanding (h = ") == 3, row       # steady, run and sweep agree
+    elif name == "bench_xsection":
+        rows = re.findall(r"^\s+[23]\s+\d+\s", out, re.M)
+        assert len(rows) == 2 and "COLAMD" in out, out
     elif name == "modes_agree":
         rows = re.findall(r"^\| \(15, 25, 10\) \|", out, re.M)
         assert len(rows) == 2, out                          # one per top condition
