@@ -172,7 +172,10 @@ def wall_points(res):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[1])
+    # (a literal: sphinx-gallery runs the script without its module docstring)
+    ap = argparse.ArgumentParser(description="The steady cross-section of the paper's cases"
+                                 " against the column: span averages, the effective wall"
+                                 " friction and the C that fits it, narrow and wide channels.")
     ap.add_argument("--out", default="cross_section")
     ap.add_argument("--cells", type=int, default=60, help="mass cells per column (default 60)")
     ap.add_argument("--span", type=int, default=8, help="columns across the half span (default 8)")
