@@ -180,9 +180,10 @@ class Profile:
     # ---------------------------------------------------------- headline numbers
     @property
     def theta_stop(self) -> float:
-        """For a column at rest: the angle (degrees) where the flowing branch of this
-        (M, W) ends on lowering theta.  NaN for a flowing state, and for a column at rest
-        whose branch end was not found above its slope."""
+        """For a column at rest (or "no state"): the angle (degrees) where the flowing
+        branch of this (M, W) ends on lowering theta; for a flowing state on the fast arm
+        near that end (``stats["arm"]``), the same angle.  NaN for a flowing state of the
+        direct route, and where the branch end was not found above the slope."""
         return float(self.stats.get("theta_stop", math.nan))
 
     @property

@@ -99,7 +99,9 @@ def test_at_rest_below_the_end_of_the_flowing_branch(tmp_path, ekt):
     # (the fixed load there: u_top 0.57, flux 1.44 at N = 100; the mean-free-path top, whose
     # branch ends at 22.0 deg, flowed faster just above its end)
     assert flowing.regime == "bed" and flowing.u_top > 0.3 and flowing.flux > 1.0
-    assert math.isnan(flowing.theta_stop)          # a flowing state has no stopping angle
+    # a flowing state by the direct route has no stopping angle; on the fast arm near its
+    # end it carries that arm's, the same number as the pile's (one per (M, W, grid))
+    assert math.isnan(flowing.theta_stop) or flowing.theta_stop == r.theta_stop
 
 
 @pytest.mark.slow
