@@ -1,5 +1,5 @@
 """Banded LU with partial pivoting, compiled: the linear algebra of the column's implicit
-steps (:class:`BandedLinearAlgebra` is the column problems' ``factor`` hook; the steppers
+steps (``BandedLinearAlgebra`` is the column problems' ``factor`` hook; the steppers
 take whatever factors a problem's hook returns, ``linalg.Factors``).
 
 The matrices are small (a few hundred to a few thousand unknowns, 7 + 8 bands), and at

@@ -125,7 +125,7 @@ def write_netcdf(path, dimensions: dict, variables: dict, attributes: dict) -> N
 
 def load_npz(path, what: str) -> dict:
     """All arrays of an .npz, or ResultFileError naming ``what`` if missing or unreadable
-    (saying what the file is instead, :func:`describe_file`)."""
+    (saying what the file is instead, :func:`~ekt_transient.filekinds.describe_file`)."""
     path = Path(path)
     if not path.exists():
         raise ResultFileError(f"{what} {path} does not exist")

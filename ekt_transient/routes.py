@@ -369,7 +369,7 @@ def fast_arm(case: Case, cells: int) -> FastArm | None:
     relaxation gives a flow with a dilute top, then pseudo-arclength continuation in theta
     (``branch.trace``, no stability) down to its first fold and ARM_EXTRA points past it;
     a fold at a kink (the branch's turning point) is then located by bisection
-    (:func:`_bisect_fold`).  None when no reference slope flows so, or the trace fails."""
+    (``_bisect_fold``).  None when no reference slope flows so, or the trace fails."""
     key = _arm_key(case, cells)
     if key in _ARMS:
         return _ARMS[key]

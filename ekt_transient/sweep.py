@@ -191,7 +191,7 @@ def _worker_init() -> None:
 
 
 def start_pool(workers: int):
-    """A process pool of ``workers`` whose workers ignore interrupts (:func:`_worker_init`).
+    """A process pool of ``workers`` whose workers ignore interrupts (``_worker_init``).
     The signals are blocked while the workers are forked, so that none arrives between a
     worker's birth and its initializer (it would run the parent's handler there); the
     parent receives them once the pool is up."""
