@@ -1,4 +1,4 @@
-"""Steep slopes (issue 29): what each mode answers at theta = 40 ... 89 deg.
+"""Steep slopes: what each mode answers at theta = 40 ... 89 deg.
 
 For (M, W) = (25, 30) and (37, 20) and each theta, all at N = --cells (ekt's default 200):
 ``ekt steady``, ``ekt run`` from the loose packing to t = 3000 (a snapshot every 20: the
@@ -10,7 +10,7 @@ faster, with M/h below 1e-3 when it is called so), or "failed" with where.
     python benchmarks/steep_slopes.py [--cells 200] [--thetas 40 50 60 70 80 89] [--smoke]
 
 The Markdown table is printed (docs/steady.md, "Steep slopes", quotes it), then the
-expanding rows of (25, 30) with the fixed-load top, and then the evidence behind
+expanding rows of (25, 30) with the mean-free-path top, and then the evidence behind
 "expanding": the run at (25, 70 deg, 30), N = 50, without the expansion
 test, to t = 6000 or its failure.  A few minutes
 on one core; ``--smoke`` (one angle, N = 50), seconds long.
@@ -129,13 +129,13 @@ def main(argv=None) -> None:
 
 
 def other_top(cells, M=25.0, W=30.0, thetas=(70.0, 80.0)) -> None:
-    """The expanding rows with the fixed-load top (docs/model.md 10.3) instead of the
-    paper's: the answer does not hang on the top condition."""
-    print(f"\nWith [model] top = \"fixed_load\", (M, W) = ({M:g}, {W:g}):\n")
+    """The expanding rows with the mean-free-path top (docs/model.md 10.3) instead of the
+    default fixed load: the answer does not hang on the top condition."""
+    print(f"\nWith [model] top = \"mean_free_path\", (M, W) = ({M:g}, {W:g}):\n")
     print(f"| θ (deg) | ekt steady | ekt run (t ≤ {RUN_TIME:g}) |")
     print("|---|---|---|")
     for theta in thetas:
-        model = dict(top="fixed_load")
+        model = dict(top="mean_free_path")
         print(f"| {theta:g} | {steady_answer(M, theta, W, cells, model)} |"
               f" {run_answer(M, theta, W, cells, model)} |", flush=True)
 
