@@ -25,12 +25,19 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from ekt_transient import paper_case  # noqa: E402
-from ekt_transient.bdf2 import TimeOptions  # noqa: E402
+from ekt_transient.bdf2 import BDF2, TimeOptions  # noqa: E402
 from ekt_transient.controller import dem_protocol  # noqa: E402
-from ekt_transient.dynamics import run_physical  # noqa: E402
+from ekt_transient.dynamics import PhysicalTimeProblem  # noqa: E402
 
 CASES = [(25.0, 30.0, 30.0), (37.0, 35.0, 20.0), (37.0, 30.0, 20.0), (25.0, 24.0, 30.0),
          (37.0, 28.0, 20.0)]
+
+
+def run_physical(case, t_end, cells, options):
+    """BDF2 alone (no output cadence) from the loose packing to t_end: (Profile, problem, y)."""
+    problem = PhysicalTimeProblem.for_case(case, cells)
+    state = BDF2.start(problem, problem.loose_packing(), 0.0, options).advance_to(t_end)
+    return problem.to_result(state.y, state.t, state.stats, label=case.name), problem, state.y
 
 
 def main(argv=None):

@@ -53,11 +53,7 @@ class TimeProblem(Protocol):
 # floor of the chord iteration's contraction rate carried to the next step: a smaller
 # measured rate is the round-off of an iteration that had converged (1e-13 on a linear
 # problem), not the contraction, and carried it passed a first update 50x too large
-# floor of the chord iteration's contraction rate carried to the next step: a smaller
-# measured rate is the round-off of an iteration that had converged (1e-13 on a linear
-# problem), not the contraction, and carried it passed a first update 50x too large
 RATE_FLOOR = 0.05
-
 
 
 @dataclass
@@ -207,49 +203,14 @@ def bdf2_history_and_predictor(y, y_prev, ydot, dt, dt_prev, a1, a2, first):
     return history, predictor
 
 
-def corrector(problem, newton, z, history, gamma, w, tol, options, stats):
-    """Modified Newton on  mass (z - history) - gamma f(z) = 0  from the predictor z.
-    Returns (converged, z, f at the last iterate but one): f(z) itself is not evaluated
-    once the update shows convergence.  Gives up when an iteration does not contract
-    (rate >= 0.9) or when the rate shows the tolerance will not be met in the iterations
-    left; z is then the last finite iterate."""
-    mass = problem.mass
-    if not newton.factor(gamma):
-        return False, z, None
-    previous = math.inf
-    rate = None
-    for it in range(options.max_newton):
-        f = problem.rhs(z)
-        assert newton.lu is not None              # factored above
-        z_new, size = newton.lu.chord_update(mass, z, history, gamma, f, w)
-        if not math.isfinite(size):
-            return False, z, None
-        if it > 0:
-            rate = size / previous
-            if rate >= 0.9 or rate ** (options.max_newton - it) / (1.0 - rate) * size > 1e3 * tol:
-                return False, z, None
-            carried = rate if newton.rate is None else max(0.3 * newton.rate, rate)
-            newton.rate = max(RATE_FLOOR, carried)
-        elif newton.rate is not None:
-            # the rate seen with these factors on earlier steps (CVODE's crate, damped as
-            # there): a first update that small has converged
-            rate = newton.rate
-        z = z_new
-        stats.newton_iterations += 1
-        previous = size
-        if size < tol or (rate is not None and rate / (1.0 - rate) * size < tol):
-            return True, z, f
-    return False, z, None
-
-
 def jump(trials) -> bool:
     """Whether the error estimates of a step's failed trials (dt, err) show a jump, not a
     truncation error: since a trial with an eightfold or longer dt, the estimate has not
     halved (BDF2's would have fallen ~500-fold), and it stays below 10.  A component in
     quasi-equilibrium whose equilibrium moves discontinuously (v where a cell crosses the
     regime kink of a slowly migrating bed surface) changes by the same amount at any dt;
-    cutting dt further only ends the run (it did, at 1.2-1.4 over a 400-fold cut, in a
-    slow tilt).  Such a step is accepted: its error is that of the jump, at the
+    cutting dt further only ends the run (in a slow tilt the estimate stays at 1.2-1.4
+    over a 400-fold cut).  Such a step is accepted: its error is that of the jump, at the
     tolerance's order."""
     dt1, e1 = trials[-1]
     if e1 >= 10.0:
@@ -258,6 +219,36 @@ def jump(trials) -> bool:
         if dt0 >= 8.0 * dt1:
             return e1 > 0.5 * e0
     return False
+
+
+def bdf2_coefficients(dt: float, dt_prev: float | None,
+                      first: bool) -> tuple[float, float, float]:
+    """(a1, a2, beta) of  y + a1 y_n + a2 y_{n-1} = beta dt f(y)  for a step dt after one
+    of dt_prev: backward Euler on the first step, variable-step BDF2 after it."""
+    if first:
+        # backward Euler: y - y_n = dt f(y)
+        return -1.0, 0.0, 1.0
+    assert dt_prev is not None      # set with y_prev
+    omega = dt / dt_prev
+    a1 = -(1.0 + omega) ** 2 / (1.0 + 2.0 * omega)
+    a2 = omega ** 2 / (1.0 + 2.0 * omega)
+    beta = (1.0 + omega) / (1.0 + 2.0 * omega)
+    return a1, a2, beta
+
+
+@dataclass
+class Trial:
+    """One try at a step (:meth:`BDF2._attempt`): its dt and beta, the BDF history, the
+    corrector z and f there (None: Newton failed), the error weights, the error estimate
+    (inf when Newton failed) and whether it is the first (backward-Euler) step."""
+    dt: float
+    beta: float
+    history: np.ndarray
+    z: np.ndarray | None
+    f: np.ndarray | None
+    w: np.ndarray
+    err: float
+    first: bool
 
 
 class BDF2:
@@ -359,105 +350,171 @@ class BDF2:
     def step(self, t_bound: float) -> None:
         """One accepted step, not past ``t_bound``: a failed step (Newton or the error
         test) is retried with a shorter one.  Landing on ``t_bound`` makes it a stopping
-        point (see :meth:`advance_to`)."""
-        s, problem, options, newton, stats = (self.state, self.problem, self.options,
-                                              self.newton, self.state.stats)
-        t, y = s.t, s.y
-        tol = options.newton_tol / options.rtol
+        point (see :meth:`advance_to`).  The work is handed out as scipy's ``BDF`` does
+        it: :meth:`_attempt` (coefficients, predictor, :meth:`_correct`, :meth:`_error`),
+        then :meth:`_accept` (the new state and the next step)."""
+        s, options, stats = self.state, self.options, self.state.stats
         dt = s.dt
         cuts = 0
-        trials = []                   # (dt, err) of the steps that failed the error test
+        trials: list[tuple[float, float]] = []   # (dt, err) of trials failing the error test
         while True:
             if stats.steps >= options.max_steps:
                 raise ConvergenceError(f"physical-time run stopped after {stats.steps} steps"
-                                       f" at t = {t:.6g}")
-            dt = min(dt, options.dt_max, t_bound - t)
-            first = s.y_prev is None
-            if first:
-                # backward Euler: y - y_n = dt f(y)
-                a1, a2, beta = -1.0, 0.0, 1.0
+                                       f" at t = {s.t:.6g}")
+            dt = min(dt, options.dt_max, t_bound - s.t)
+            trial = self._attempt(dt)
+            err = trial.err
+            if trial.z is None:
+                stats.newton_failures += 1
+                ok = False
             else:
-                assert s.dt_prev is not None      # set with y_prev
-                omega = dt / s.dt_prev
-                a1 = -(1.0 + omega) ** 2 / (1.0 + 2.0 * omega)
-                a2 = omega ** 2 / (1.0 + 2.0 * omega)
-                beta = (1.0 + omega) / (1.0 + 2.0 * omega)
-            problem.set_time(t)  # J and ydot below are at t_n; the corrector at t_n + dt
-            if newton.J is None or newton.age >= options.jacobian_age:
-                newton.update_jacobian(y)
-            if s.ydot is None:
-                # the first step (or a resumed one without it): f(y), the algebraic rows held
-                ydot = problem.rhs(y)
-                ydot[self._algebraic] = 0.0
-                s.ydot = ydot
-            # predictor: the quadratic through y_{n-1}, y_n with slope ydot at t_n (third
-            # order), or the explicit Euler step on the first step
-            history, y_pred = bdf2_history_and_predictor(
-                y, y if first else s.y_prev, s.ydot, dt, 1.0 if first else s.dt_prev, a1, a2,
-                first)
-            problem.set_time(t + dt)
-            w = problem.error_weights(y, options.rtol)
-            ok, z, f = corrector(problem, newton, y_pred, history, beta * dt, w, tol, options,
-                                 stats)
-            if not ok and not newton.fresh:
-                # Newton failed with an old Jacobian: evaluate it at y_n and retry the step
-                problem.set_time(t)
-                newton.update_jacobian(y)
-                problem.set_time(t + dt)
-                ok, z, f = corrector(problem, newton, y_pred, history, beta * dt, w, tol,
-                                     options, stats)
-            if not ok and options.newton_restart and z is not None and problem.admissible(z):
-                # the chord iteration stalled with the Jacobian of y_n (a cell whose rates
-                # change fast along the step, e.g. across the regime switch): Newton again
-                # from where it stopped, with the Jacobian there, before cutting dt
-                newton.update_jacobian(z)
-                newton.fresh = False        # not y_n's: the next step evaluates its own
-                ok, z, f = corrector(problem, newton, z, history, beta * dt, w, tol, options,
-                                     stats)
-            ok = ok and problem.admissible(z)
-            if ok:
-                # BE: error ~ (1/2) dt^2 y'' ~ (1/2)(z - explicit Euler);
-                # BDF2: error ~ (2/9) dt^3 y''' and corrector - predictor ~ (5/9) dt^3 y'''.
-                # Filtered (Shampine, Hairer & Wanner IV.8, as RADAU5), a component that
-                # relaxes within the step (gamma |lambda| >> 1) has its estimate divided
-                # by gamma |lambda|: unfiltered, one that jumps to a new quasi-equilibrium
-                # (v near a cell crossing a regime kink) does so at any dt, and its
-                # estimate does not fall as dt is cut
-                lu = newton.lu
-                assert lu is not None             # factored by the corrector
-                gap = lu.error_norm(problem.mass, z, y_pred, w, options.error_filter)
-                err = 0.5 * gap if first else 0.4 * gap
                 ok = err <= 1.0
                 if not ok:
                     trials.append((dt, err))
                     ok = jump(trials)
                     stats.jump_steps += int(ok)
-            else:
-                stats.newton_failures += 1
-                err = math.inf
             if ok:
                 break
             stats.rejected += 1
             cuts += 1
             dt *= 0.25 if not np.isfinite(err) else max(0.2, 0.9 * err ** (-1.0 / 3.0))
             if cuts > options.max_cuts:
-                problem.set_time(t)
-                fz = problem.rhs(y)
-                row = int(np.nanargmax(np.abs(fz * w)))
-                equation, cell = problem.describe(row)
-                raise ConvergenceError(
-                    f"time step failed {cuts} times at t = {t:.6g} (dt = {dt:.3g}): worst "
-                    f"{equation} at cell {cell}", dict(t=t, dt=dt, equation=equation, cell=cell,
-                                                       state=y.copy()))
-        s.ydot = (z - history) / (beta * dt)
+                raise self._failure(cuts, dt, trial.w)
+        self._accept(trial, t_bound)
+
+    def _attempt(self, dt: float) -> Trial:
+        """One try at a step of ``dt``: the coefficients (:func:`bdf2_coefficients`), the
+        predictor, the corrector (:meth:`_correct`) and the error estimate
+        (:meth:`_error`); ``Trial.z`` is None (``err`` inf) when no corrector converged
+        to an admissible state."""
+        s, problem, options, newton = self.state, self.problem, self.options, self.newton
+        t, y = s.t, s.y
+        first = s.y_prev is None
+        a1, a2, beta = bdf2_coefficients(dt, s.dt_prev, first)
+        problem.set_time(t)  # J and ydot below are at t_n; the corrector at t_n + dt
+        if newton.J is None or newton.age >= options.jacobian_age:
+            newton.update_jacobian(y)
+        if s.ydot is None:
+            # the first step (or a resumed one without it): f(y), the algebraic rows held
+            ydot = problem.rhs(y)
+            ydot[self._algebraic] = 0.0
+            s.ydot = ydot
+        # predictor: the quadratic through y_{n-1}, y_n with slope ydot at t_n (third
+        # order), or the explicit Euler step on the first step
+        history, y_pred = bdf2_history_and_predictor(
+            y, y if first else s.y_prev, s.ydot, dt, 1.0 if first else s.dt_prev, a1, a2,
+            first)
+        problem.set_time(t + dt)
+        w = problem.error_weights(y, options.rtol)
+        z, f = self._correct(y_pred, history, dt, beta * dt, w)
+        err = math.inf if z is None else self._error(z, y_pred, w, first)
+        return Trial(dt, beta, history, z, f, w, err, first)
+
+    def _correct(self, y_pred: np.ndarray, history: np.ndarray, dt: float, gamma: float,
+                 w: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """The corrector attempts of a step (scipy's ``solve_bdf_system`` and its retry
+        with a fresh Jacobian): with the Newton matrix as it is; failing that with an old
+        Jacobian, with one at y_n; failing that (``newton_restart``), from where it
+        stopped with the Jacobian there.  (z, f) of a converged, admissible corrector,
+        else (None, None)."""
+        s, problem, options, newton = self.state, self.problem, self.options, self.newton
+        ok, z, f = self._chord(y_pred, history, gamma, w)
+        if not ok and not newton.fresh:
+            # Newton failed with an old Jacobian: evaluate it at y_n and retry the step
+            problem.set_time(s.t)
+            newton.update_jacobian(s.y)
+            problem.set_time(s.t + dt)
+            ok, z, f = self._chord(y_pred, history, gamma, w)
+        if not ok and options.newton_restart and z is not None and problem.admissible(z):
+            # the chord iteration stalled with the Jacobian of y_n (a cell whose rates
+            # change fast along the step, e.g. across the regime switch): Newton again
+            # from where it stopped, with the Jacobian there, before cutting dt
+            newton.update_jacobian(z)
+            newton.fresh = False        # not y_n's: the next step evaluates its own
+            ok, z, f = self._chord(z, history, gamma, w)
+        if ok and problem.admissible(z):
+            return z, f
+        return None, None
+
+    def _chord(self, z: np.ndarray, history: np.ndarray, gamma: float,
+               w: np.ndarray) -> tuple[bool, np.ndarray, np.ndarray | None]:
+        """One corrector: modified Newton on  mass (z - history) - gamma f(z) = 0  from the predictor z.
+        Returns (converged, z, f at the last iterate but one): f(z) itself is not evaluated
+        once the update shows convergence.  Gives up when an iteration does not contract
+        (rate >= 0.9) or when the rate shows the tolerance will not be met in the iterations
+        left; z is then the last finite iterate."""
+        problem, newton, options, stats = self.problem, self.newton, self.options, self.state.stats
+        tol = options.newton_tol / options.rtol
+        mass = problem.mass
+        if not newton.factor(gamma):
+            return False, z, None
+        previous = math.inf
+        rate = None
+        for it in range(options.max_newton):
+            f = problem.rhs(z)
+            assert newton.lu is not None              # factored above
+            z_new, size = newton.lu.chord_update(mass, z, history, gamma, f, w)
+            if not math.isfinite(size):
+                return False, z, None
+            if it > 0:
+                rate = size / previous
+                if rate >= 0.9 or rate ** (options.max_newton - it) / (1.0 - rate) * size > 1e3 * tol:
+                    return False, z, None
+                carried = rate if newton.rate is None else max(0.3 * newton.rate, rate)
+                newton.rate = max(RATE_FLOOR, carried)
+            elif newton.rate is not None:
+                # the rate seen with these factors on earlier steps (CVODE's crate, damped as
+                # there): a first update that small has converged
+                rate = newton.rate
+            z = z_new
+            stats.newton_iterations += 1
+            previous = size
+            if size < tol or (rate is not None and rate / (1.0 - rate) * size < tol):
+                return True, z, f
+        return False, z, None
+
+    def _error(self, z: np.ndarray, y_pred: np.ndarray, w: np.ndarray, first: bool) -> float:
+        """The local error estimate of a converged step, in the error norm (scipy's
+        error of ``_step_impl``).
+
+        BE: error ~ (1/2) dt^2 y'' ~ (1/2)(z - explicit Euler); BDF2: error ~ (2/9) dt^3
+        y^(3) and corrector - predictor ~ (5/9) dt^3 y^(3).  Filtered (Shampine, Hairer &
+        Wanner IV.8, as RADAU5), a component that relaxes within the step
+        (gamma |lambda| >> 1) has its estimate divided by gamma |lambda|: unfiltered, one
+        that jumps to a new quasi-equilibrium (v near a cell crossing a regime kink) does
+        so at any dt, and its estimate does not fall as dt is cut."""
+        lu = self.newton.lu
+        assert lu is not None             # factored by the corrector
+        gap = lu.error_norm(self.problem.mass, z, y_pred, w, self.options.error_filter)
+        return 0.5 * gap if first else 0.4 * gap
+
+    def _failure(self, cuts: int, dt: float, w: np.ndarray) -> ConvergenceError:
+        """The error of a step cut ``cuts`` times: time, step and the worst row of f(y_n)."""
+        t, y, problem = self.state.t, self.state.y, self.problem
+        problem.set_time(t)
+        fz = problem.rhs(y)
+        row = int(np.nanargmax(np.abs(fz * w)))
+        equation, cell = problem.describe(row)
+        return ConvergenceError(
+            f"time step failed {cuts} times at t = {t:.6g} (dt = {dt:.3g}): worst "
+            f"{equation} at cell {cell}", dict(t=t, dt=dt, equation=equation, cell=cell,
+                                               state=y.copy()))
+
+    def _accept(self, trial: Trial, t_bound: float) -> None:
+        """Take an accepted trial: the new state, its slope, and the next step from the
+        step-size controller (PI on this error and the last accepted one)."""
+        s, options, newton = self.state, self.options, self.newton
+        assert trial.z is not None and trial.f is not None, "an accepted trial converged"
+        dt, t, y = trial.dt, s.t, s.y
+        s.ydot = (trial.z - trial.history) / (trial.beta * dt)
         s.y_prev, s.dt_prev = y, dt
-        s.y = z
+        s.y = trial.z
         s.t = t + dt
-        stats.steps += 1
+        s.stats.steps += 1
         newton.accepted()
-        k = 2.0 if first else 3.0
-        e = max(err, 1e-10)
-        if options.pi_control and not first and s.err_prev is not None:
+        k = 2.0 if trial.first else 3.0
+        e = max(trial.err, 1e-10)
+        if options.pi_control and not trial.first and s.err_prev is not None:
             # PI control (Gustafsson): the last error damps the growth, so that the step
             # does not run into the next regime kink at full size and fail there
             a, b = options.pi_gains
@@ -466,15 +523,8 @@ class BDF2:
             factor = 0.9 * e ** (-1.0 / k)
         s.err_prev = e
         s.dt = dt * min(2.0, max(0.3, factor))
-        self._last = (f, w)
+        self._last = (trial.f, trial.w)
         if s.t >= t_bound * (1 - 1e-14):
             # a stopping point: the next step starts as a run resumed here does, with a
             # Jacobian of its own and no carried Newton rate
             newton.forget()
-
-
-def bdf2(problem: TimeProblem, y0, t0: float, t_end: float, options: TimeOptions | None = None,
-         progress=None) -> BDF2State:
-    """Integrate from (t0, y0) to t_end with :class:`BDF2`; returns the final
-    :class:`BDF2State` (``.y``, ``.t``, ``.stats``)."""
-    return BDF2.start(problem, y0, t0, options).advance_to(t_end, progress)

@@ -19,13 +19,21 @@ import numpy as np
 
 from . import kernels
 from ._typing import StrPath
-from .case import Case, CaseError
-from .column import STEADY, pack
-from .continuation import ArclengthSystem, trace_branch
+from .case import CONTROLS, Case, CaseError
+from .column import STEADY
+from .continuation import (
+    ArclengthSteps,
+    ArclengthSystem,
+    Branch,
+    BranchHooks,
+    BranchPoint,
+    trace_branch,
+)
 from .dynamics import PhysicalTimeProblem
 from .io import (
     REGIME_CODES,
     UNITS,
+    Profile,
     ResultFileError,
     check_output_folder,
     read_table,
@@ -36,9 +44,8 @@ from .pseudotime import ConvergenceError, PseudoTimeStats
 from .routes import SteadySolve, default_options, relax, trial_options
 from .steady import SteadyProblem
 
-PARAMETERS = {"theta": ("case.inclination_deg", "theta_deg", "degree"),
-              "M": ("case.mass_holdup", "M", "rho_p d"),
-              "W": ("case.wall_spacing", "W", "d")}
+#: the control parameters (one table: case.CONTROLS), by the name the branch files use
+PARAMETERS = CONTROLS
 COLUMNS = ("theta_deg", "M", "W", "delta", "h", "flux", "u_top", "s0", "p0", "nu_h", "p_h",
            "T_base", "top_load", "top_supply", "top_jump", "regime", "stable",
            "rightmost_eigenvalue", "stability_note")
@@ -70,14 +77,14 @@ class BranchResult:
 
     @property
     def values(self) -> np.ndarray:
-        key = PARAMETERS[self.parameter][1]
+        key = CONTROLS[self.parameter][1]
         return np.array([p[key] for p in self.points])
 
     def column(self, key: str) -> np.ndarray:
         return np.array([p[key] for p in self.points])
 
     def summary(self) -> str:
-        name = PARAMETERS[self.parameter][1]
+        name = CONTROLS[self.parameter][1]
         v = self.values
         parts = [f"{len(self.points)} points, {name} {v.min():.4g} .. {v.max():.4g}"]
         if self.fold_details:
@@ -217,20 +224,17 @@ def read_branch(path: StrPath) -> BranchResult:
 
 
 
-def state_of(profile) -> np.ndarray:
-    """The steady state vector of a profile, on the column it was solved on."""
-    return pack(profile.p[1:-1], profile.T[1:-1], profile.u[1:-1], float(profile.T[-1]))
-
-
-def stability(case: Case, problem: SteadyProblem, x) -> tuple[float, str]:
+def stability(case: Case, problem: SteadyProblem, x,
+              profile: Profile | None = None) -> tuple[float, str]:
     """(rightmost eigenvalue, note): the largest real part of the eigenvalues of the
     physical-time problem linearised at the steady state x (> 0: unstable;
     ``PhysicalTimeProblem.linearisation``, the system ``ekt run`` integrates), or NaN and
-    why it could not be computed."""
+    why it could not be computed.  ``profile``: x as a profile, where the caller has it."""
     tp = PhysicalTimeProblem(case, problem.column)
     tp.prm[:] = problem.prm
     tp.prm[kernels.ETA_N_MAX] = case.numerics.normal_viscosity_max
-    profile = problem.to_result(x, True, PseudoTimeStats())
+    if profile is None:
+        profile = problem.to_result(x, True, PseudoTimeStats())
     y = tp.from_profile(profile)
     f = tp.rhs(y)
     if not np.all(np.isfinite(f)):
@@ -251,17 +255,17 @@ def rightmost_eigenvalue(case: Case, problem: SteadyProblem, x) -> float:
     return stability(case, problem, x)[0]
 
 
-def point_record(case: Case, problem: SteadyProblem, x, with_stability) -> dict:
-    """One row of the branch: the state's headline record (``Profile.headline``) in the
-    columns ``COLUMNS``, with its stability (and why it is unknown, where it is)."""
-    profile = problem.to_result(x, True, PseudoTimeStats())
+def point_record(problem: SteadyProblem, x, profile: Profile, with_stability: bool) -> dict:
+    """One row of the branch: the state's headline record (``profile.headline()``, the
+    profile of x) in the columns ``COLUMNS``, with its stability (and why it is unknown,
+    where it is)."""
     headline = profile.headline()
     rec = {k: headline[k] for k in COLUMNS if k in headline}
     # the parameters as the problem holds them (its case follows them: set_parameter)
     rec.update(theta_deg=problem.parameter("theta"), M=problem.parameter("M"),
                W=problem.parameter("W"))
     if with_stability:
-        lam, note = stability(case, problem, x)
+        lam, note = stability(problem.case, problem, x, profile)
         rec.update(stable=float(lam < 0.0) if math.isfinite(lam) else math.nan,
                    rightmost_eigenvalue=lam, stability_note=note)
     else:
@@ -270,132 +274,156 @@ def point_record(case: Case, problem: SteadyProblem, x, with_stability) -> dict:
     return rec
 
 
-def trace(case: Case, parameter: str, start: float, end: float, cells: int | None = None,
-          ds: float = 0.5, ds_max: float = 2.0, max_points: int = 200, stability: bool = True,
-          progress: Callable[[dict], object] | None = None,
-          profiles: bool = False, stop: Callable[[list], bool] | None = None,
-          start_profile=None) -> BranchResult:
-    """Trace the steady branch of ``case`` in ``parameter`` ("theta" in degrees, "M" or
-    "W") from ``start`` (solved by :func:`~ekt_transient.steady.solve_steady`) towards ``end``.
+class ControlProblem:
+    """The steady problem as a function of one control parameter, in pacopy's style: the
+    :class:`~ekt_transient.continuation.ContinuationProblem` that
+    :class:`~ekt_transient.continuation.ArclengthSystem` follows.  ``problem`` is the
+    steady problem at the last parameter asked for (:meth:`at`: theta and W change in
+    place, M makes a new grid).  A corrector iterate outside the parameter's range is not
+    on the branch: a NaN residual (Jacobian, derivative) makes the corrector fail there,
+    and the step shrink."""
 
-    Parameters
-    ----------
-    case : Case
-        The other parameters, the material and the numerics.
-    parameter : {"theta", "M", "W"}
-    start, end : float
-        Range of the parameter; the trace may pass folds and turn back (it stops when it
-        leaves the range on either side).
-    cells : int, optional
-        N (default the case's).
-    ds, ds_max : float
-        Initial and largest arclength step (in the parameter's units, roughly).
-    stability : bool
-        Compute the rightmost eigenvalue of the physical-time Jacobian at every point.
-    progress : callable, optional
-        Called with each point's record.
-    profiles : bool
-        Keep each point's steady profile in ``BranchResult.profiles``.
-    stop : callable, optional
-        ``stop(records)`` (the points so far) ends the trace when true.
-    start_profile : Profile, optional
-        The steady state at ``start`` (default: solved here, by the direct route).
+    def __init__(self, problem: SteadyProblem, parameter: str):
+        self.problem = problem
+        self.parameter = parameter
+        self.bands = problem.bands
 
-    Returns
-    -------
-    BranchResult
-    """
-    if parameter not in PARAMETERS:
-        raise ValueError(f"parameter = {parameter!r}; allowed: {', '.join(PARAMETERS)}")
-    t0 = time.perf_counter()
-    field_name = PARAMETERS[parameter][0]
-    at_start = case.with_overrides(**{field_name: float(start)})
-    N = cells or case.numerics.cells
-    profile = start_profile or SteadySolve(at_start, N, arms=False).solve()
-    if profile.regime == "rest":
-        raise ValueError(f"no flowing steady state at {parameter} = {start:g} to start from"
-                         f" ({profile.summary()})")
-    holder = {"problem": SteadyProblem.for_case(at_start, N)}
-    x0 = state_of(profile)
+    def at(self, lam: float) -> SteadyProblem:
+        """The steady problem at ``parameter = lam`` (:func:`at_parameter`)."""
+        self.problem = at_parameter(self.problem, self.parameter, lam)
+        return self.problem
 
-    def problem_at(lam):
-        holder["problem"] = at_parameter(holder["problem"], parameter, lam)
-        return holder["problem"]
-
-    # a corrector iterate outside the parameter's range is not on the branch: a NaN
-    # residual makes the corrector fail there (and the step shrink)
-    def residual(x, lam):
+    def residual(self, x: np.ndarray, lam: float) -> tuple[np.ndarray, np.ndarray]:
         try:
-            return problem_at(lam).residual(x)
+            return self.at(lam).residual(x)
         except CaseError:
             return np.full(x.size, math.nan), np.ones(x.size)
 
-    def jacobian(x, lam, R):
+    def jacobian(self, x: np.ndarray, lam: float, R: np.ndarray) -> np.ndarray:
         try:
-            return problem_at(lam).jacobian(x, R)
+            return self.at(lam).jacobian(x, R)
         except CaseError:
-            l, u = holder["problem"].bands
+            l, u = self.problem.bands
             return np.full((l + u + 1, x.size), math.nan)
 
-    def derivative(x, lam):
+    def df_dlambda(self, x: np.ndarray, lam: float) -> np.ndarray:
+        """dR/dlam (``SteadyProblem.parameter_derivative``)."""
         try:
-            return problem_at(lam).parameter_derivative(x, parameter)
+            return self.at(lam).parameter_derivative(x, self.parameter)
         except CaseError:
             return np.full(x.size, math.nan)
 
-    def admissible(x, lam):
-        return problem_at(lam).admissible(x)
+    def admissible(self, x: np.ndarray, lam: float) -> bool:
+        return self.at(lam).admissible(x)
 
-    span = abs(end - start)
 
-    def fallback(x, lam, direction):
+@dataclass(frozen=True)
+class TraceOptions:
+    """The options of :func:`trace` beside the range: the first and largest arclength
+    step (in the parameter's units, roughly), the most points, whether to keep each
+    point's profile (``BranchResult.profiles``), ``progress(record)`` after each point,
+    ``stop(records)`` (the points so far) to end the trace when true, and the steady state
+    at the start (default: solved by the direct route)."""
+    ds: float = 0.5
+    ds_max: float = 2.0
+    max_points: int = 200
+    profiles: bool = False
+    progress: Callable[[dict], object] | None = None
+    stop: Callable[[list], bool] | None = None
+    start_profile: Profile | None = None
+
+
+class BranchRecorder(BranchHooks):
+    """The hooks of one trace (:class:`~ekt_transient.continuation.BranchHooks`): each
+    point made a profile once and recorded (:func:`point_record`), the caller's progress
+    and stop, and the step across a kink (:meth:`fallback`)."""
+
+    def __init__(self, control: ControlProblem, result: BranchResult, with_stability: bool,
+                 options: TraceOptions, span: tuple[float, float]):
+        self.control, self.result, self.options = control, result, options
+        self.with_stability = with_stability
+        self.lo, self.hi = sorted(span)
+        self.span = abs(span[1] - span[0])
+        self.pseudo_time = default_options(control.problem.case)
+        self.jumped: list[tuple[float, float]] = []
+
+    def on_point(self, point: BranchPoint) -> None:
+        problem = self.control.at(point.lam)
+        profile = problem.to_result(point.x, True, PseudoTimeStats(), label=problem.case.name,
+                                    route=f"branch in {self.control.parameter}")
+        rec = point_record(problem, point.x, profile, self.with_stability)
+        self.result.points.append(rec)
+        if self.options.profiles:
+            self.result.profiles.append(profile)
+        if self.options.progress is not None:
+            self.options.progress(rec)
+
+    def stop(self, point: BranchPoint) -> bool:
+        return self.options.stop is not None and bool(self.options.stop(self.result.points))
+
+    def fallback(self, x: np.ndarray, lam: float,
+                 direction: float) -> tuple[np.ndarray, float] | None:
         """Across a kink: a natural-parameter step relaxed in pseudo-time (with the
         regime trials of routes.relax), from the current state.  A relaxation that lands
         on another arm (the top velocity changed by more than ARM_JUMP for a step of a
         fraction of a degree) is not the branch going on: the trace ends there."""
-        u_here = problem_at(lam).diagnostics(x).top_u_h
+        u_here = self.control.at(lam).diagnostics(x).top_u_h
         for fraction in (0.002, 0.01):
-            target = min(hi, max(lo, lam + direction * fraction * span))
-            if abs(target - lam) < 1e-12 * max(1.0, span):
+            target = min(self.hi, max(self.lo, lam + direction * fraction * self.span))
+            if abs(target - lam) < 1e-12 * max(1.0, self.span):
                 return None
-            problem = problem_at(target)
+            problem = self.control.at(target)
             try:
-                x_new = relax(problem, x, trial_options(options, dtau0=1.0), PseudoTimeStats())
+                x_new = relax(problem, x, trial_options(self.pseudo_time, dtau0=1.0),
+                              PseudoTimeStats())
             except ConvergenceError:
                 continue
             if problem.admissible(x_new):
                 u_new = problem.diagnostics(x_new).top_u_h
                 if max(u_new, u_here) > ARM_JUMP * max(min(u_new, u_here), 1e-300):
-                    jumped.append((lam, target))
+                    self.jumped.append((lam, target))
                     return None
                 return x_new, target
         return None
 
-    jumped: list = []
-    options = default_options(case)
-    lo, hi = sorted((start, end))
+
+def trace(case: Case, parameter: str, start: float, end: float, cells: int | None = None,
+          stability: bool = True, *, options: TraceOptions | None = None) -> BranchResult:
+    """Trace the steady branch of ``case`` in ``parameter`` ("theta" in degrees, "M" or
+    "W") from ``start`` towards ``end`` (the trace may pass folds and turn back; it stops
+    when it leaves the range on either side), on N = ``cells`` (default the case's), with
+    the rightmost eigenvalue of the physical-time Jacobian at every point if
+    ``stability``; ``options`` (:class:`TraceOptions`) the steps, profiles, progress, stop
+    and start state."""
+    if parameter not in CONTROLS:
+        raise ValueError(f"parameter = {parameter!r}; allowed: {', '.join(CONTROLS)}")
+    t0 = time.perf_counter()
+    options = options or TraceOptions()
+    at_start = case.with_control(**{parameter: float(start)})
+    N = cells or case.numerics.cells
+    profile = options.start_profile or SteadySolve(at_start, N, arms=False).solve()
+    if profile.regime == "rest":
+        raise ValueError(f"no flowing steady state at {parameter} = {start:g} to start from"
+                         f" ({profile.summary()})")
+    control = ControlProblem(SteadyProblem.for_case(at_start, N), parameter)
+    x0 = control.problem.state_from_profile(profile)
     x_scale = np.ones_like(x0)
     STEADY.view(x_scale, "u")[:] = max(1.0, float(np.max(np.abs(STEADY.view(x0, "u")))))
-    system = ArclengthSystem(residual, jacobian, holder["problem"].bands, x_scale, admissible,
-                             parameter_derivative=derivative)
     result = BranchResult(parameter, case_name=case.name)
+    recorder = BranchRecorder(control, result, stability, options, (start, end))
+    steps = ArclengthSteps(ds=options.ds, ds_max=options.ds_max, max_points=options.max_points,
+                           lam_bounds=(recorder.lo - 1e-9, recorder.hi + 1e-9))
+    branch = trace_branch(ArclengthSystem(control, x_scale), x0, float(start), float(end),
+                          steps, recorder)
+    finish(result, branch, recorder.jumped)
+    result.wall_time = time.perf_counter() - t0
+    return result
 
-    def on_point(point):
-        problem = problem_at(point.lam)
-        rec = point_record(problem.case, problem, point.x, stability)
-        result.points.append(rec)
-        if profiles:
-            result.profiles.append(problem.to_result(point.x, True, PseudoTimeStats(),
-                                                     label=problem.case.name,
-                                                     route=f"branch in {parameter}"))
-        if progress is not None:
-            progress(rec)
 
-    branch = trace_branch(system, x0, float(start), float(end), ds=ds, ds_max=ds_max,
-                          max_points=max_points, on_point=on_point,
-                          lam_bounds=(lo - 1e-9, hi + 1e-9), fallback=fallback,
-                          stop=(lambda point: stop(result.points)) if stop else None)
-    key = PARAMETERS[parameter][1]
+def finish(result: BranchResult, branch: Branch, jumped: list) -> None:
+    """The traced branch's folds, why it ended, and where the bed appears or vanishes."""
+    parameter = result.parameter
+    key = CONTROLS[parameter][1]
     result.fold_details = fold_details(result.points, branch.turns, branch.folds,
                                        branch.singular, key)
     result.folds = [f["value"] for f in result.fold_details]
@@ -408,5 +436,3 @@ def trace(case: Case, parameter: str, start: float, end: float, cells: int | Non
         if (a["regime"] == "bed") != (b["regime"] == "bed"):
             result.bed_events.append((0.5 * (a[key] + b[key]),
                                       "appears" if b["regime"] == "bed" else "vanishes"))
-    result.wall_time = time.perf_counter() - t0
-    return result

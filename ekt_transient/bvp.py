@@ -388,7 +388,7 @@ def solve_bvp_stepped(case: Case, step_deg: float = 1.0, max_raise_deg: float = 
     start = None
     raise_deg = step_deg
     while raise_deg <= max_raise_deg + 1e-9:
-        steeper = case.with_overrides(**{"case.inclination_deg": min(theta0 + raise_deg, 89.0)})
+        steeper = case.with_control(theta=min(theta0 + raise_deg, 89.0))
         try:
             guess = solve_steady(steeper, cells=guess_cells, progress=progress)
             if math.isfinite(guess.delta):
@@ -403,7 +403,7 @@ def solve_bvp_stepped(case: Case, step_deg: float = 1.0, max_raise_deg: float = 
     raise_deg, result = start
     while raise_deg > 1e-9:
         raise_deg = max(0.0, raise_deg - step_deg)
-        here = case.with_overrides(**{"case.inclination_deg": theta0 + raise_deg})
+        here = case.with_control(theta=theta0 + raise_deg)
         try:
             result = solve_bvp_case(here, guess=result, **kw)
         except BVPError as exc:

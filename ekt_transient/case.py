@@ -195,6 +195,12 @@ class Model:
                          for k, v in self.non_default().items())
 
 
+#: the control parameters by name: the field of ``[case]``, the results' key, the units
+#: (``Case.with_control``, the problem's ``parameter``/``set_parameter``, ``ekt branch``)
+CONTROLS = {"theta": ("inclination_deg", "theta_deg", "degree"),
+            "M": ("mass_holdup", "M", "rho_p d"),
+            "W": ("wall_spacing", "W", "d")}
+
 SECTIONS = {"case": Control, "material": Material, "initial": Initial, "numerics": Numerics,
             "model": Model}
 
@@ -241,6 +247,15 @@ class Case:
                         data["model"].pop(name, None)
             data[section][key] = value
         return case_from_dict(data, name=self.name)
+
+    def with_control(self, **values: float) -> Case:
+        """A validated copy with control parameters set by name (:data:`CONTROLS`), e.g.
+        ``with_control(theta=25.0)``, ``with_control(M=20.0, W=30.0)``."""
+        unknown = [name for name in values if name not in CONTROLS]
+        if unknown:
+            raise ValueError(f"control parameter {unknown[0]!r}; allowed: {', '.join(CONTROLS)}")
+        return self.with_overrides(**{f"case.{CONTROLS[name][0]}": value
+                                      for name, value in values.items()})
 
     def with_model(self, **options: object) -> Case:
         """A validated copy with ``[model]`` options, e.g. ``with_model(base="bumpy")``."""

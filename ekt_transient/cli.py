@@ -84,7 +84,15 @@ def cmd_plot(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from .controller import RunFailed, RunInterrupted, StartError, check_start, run_history
+    from .controller import (
+        RunFailed,
+        RunInterrupted,
+        RunOptions,
+        StartError,
+        check_start,
+        resume_history,
+        run_history,
+    )
     from .io import read_result, shielded, write_result
     from .progress import Progress
     from .pseudotime import ConvergenceError
@@ -113,8 +121,8 @@ def cmd_run(args) -> int:
             checked_output(args.checkpoint, (".npz",), "--checkpoint")
         # the checkpoints go beside the restart file (controller.restart_checkpoint) unless
         # --checkpoint names one; the checkpoint's cadence goes on unless told otherwise
-        job = dict(restart=args.restart, t_end=t_end, checkpoint=args.checkpoint, every=every,
-                   checkpoint_every=every_ckpt)
+        job: dict = dict(t_end=t_end)
+        options = dict(checkpoint=args.checkpoint, every=every, checkpoint_every=every_ckpt)
         checkpoint = None
     else:
         checkpoint = args.checkpoint or (str(path.with_suffix("")) + ".ckpt.npz" if every_ckpt else None)
@@ -141,11 +149,12 @@ def cmd_run(args) -> int:
                 check_start(case, start, f"--start {args.start}")
             except StartError as exc:
                 raise UsageError(str(exc)) from None
-        job = dict(case=case, t_end=t_end, snapshots=snapshots, every=every, start=start,
-                   protocol=args.protocol, checkpoint=checkpoint, checkpoint_every=every_ckpt,
-                   log_snapshots=args.log_snapshots)
+        job = dict(case=case, t_end=t_end, snapshots=snapshots, start=start,
+                   protocol=args.protocol)
+        options = dict(every=every, checkpoint=checkpoint, checkpoint_every=every_ckpt,
+                       log_snapshots=args.log_snapshots)
         if steep is not None:
-            job["steep_deg"] = steep
+            options["steep_deg"] = steep
     progress = Progress("run", quiet=args.quiet)
 
     started = []
@@ -156,7 +165,9 @@ def cmd_run(args) -> int:
         progress.label = f"run {run.case.name} N={run.problem.N}"
 
     try:
-        history = run_history(**job, progress=progress.physical, on_start=on_start)
+        cadence = RunOptions(**options, progress=progress.physical, on_start=on_start)
+        history = (resume_history(args.restart, **job, options=cadence) if args.restart
+                   else run_history(**job, options=cadence))
     except RunInterrupted as exc:
         progress.close(interrupted=True)
         with shielded():     # a second Ctrl-C does not cut the history short
@@ -267,7 +278,7 @@ BRANCH_RANGES = {"theta": ("theta_from", "theta_to"), "M": ("M_from", "M_to"),
 
 
 def cmd_branch(args) -> int:
-    from .branch import PARAMETERS, trace
+    from .branch import TraceOptions, trace
     from .pseudotime import ConvergenceError
 
     given = [name for name, (a, b) in BRANCH_RANGES.items()
@@ -288,7 +299,7 @@ def cmd_branch(args) -> int:
     if getattr(args, flag) is None:
         setattr(args, flag, str(start))
     case = case_from_args(args)
-    case.with_overrides(**{PARAMETERS[parameter][0]: end})   # validates the end value
+    case.with_control(**{parameter: end})   # validates the end value
     if parameter == "theta":
         warn_small_angle(end, "--theta-to")
     path = checked_output(args.output, (".csv", ".nc"))
@@ -305,7 +316,7 @@ def cmd_branch(args) -> int:
     compile_notice("branch", quiet=quiet)
     try:
         result = trace(case, parameter, start, end, cells=args.cells and int(args.cells),
-                       stability=not args.no_stability, progress=progress)
+                       stability=not args.no_stability, options=TraceOptions(progress=progress))
     except (ConvergenceError, ValueError) as exc:
         print(f"error: branch not traced: {exc}", file=sys.stderr)
         return EXIT_FAILED

@@ -20,8 +20,8 @@ weights each unknown by a fixed scale, so that lam and the profiles count alike.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 from scipy.sparse import csc_matrix
@@ -101,21 +101,31 @@ class Branch:
     stopped: str = ""                             # why the trace ended
 
 
+class ContinuationProblem(Protocol):
+    """What :class:`ArclengthSystem` needs of a problem R(x, lam) = 0, as pacopy takes it:
+    ``residual(x, lam) -> (R, scale)``, ``jacobian(x, lam, R) -> ab`` in LAPACK band
+    storage with ``bands`` (l, u); optionally ``df_dlambda(x, lam) -> dR/dlam`` (else a
+    forward difference) and ``admissible(x, lam)`` (may refuse a corrected state)."""
+    bands: tuple[int, int]
+
+    def residual(self, x: np.ndarray, lam: float) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def jacobian(self, x: np.ndarray, lam: float, R: np.ndarray) -> np.ndarray: ...
+
+
 class ArclengthSystem:
-    """The bordered Newton machinery for R(x, lam) = 0 (see the module docstring).
+    """The bordered Newton machinery for R(x, lam) = 0 (see the module docstring) of a
+    :class:`ContinuationProblem`; ``x_scale`` the typical size of each unknown (the
+    arclength metric).  dR/dlam is the problem's ``df_dlambda`` where it has one (as
+    pacopy takes it), else a forward difference with step ``lam_step``."""
 
-    ``residual(x, lam) -> (R, scale)``; ``jacobian(x, lam, R) -> ab`` in band storage
-    with ``bands``; ``x_scale`` the typical size of each unknown (the arclength metric);
-    ``admissible(x, lam)`` may refuse a corrected state; ``parameter_derivative(x, lam)
-    -> dR/dlam`` from the problem (as pacopy takes it), or else a forward difference with
-    step ``lam_step``."""
-
-    def __init__(self, residual, jacobian, bands, x_scale, admissible=None, tol=1e-8,
-                 newton_max=12, lam_step=1e-4, parameter_derivative=None):
-        self.residual, self.jacobian, self.bands = residual, jacobian, bands
-        self.parameter_derivative = parameter_derivative
+    def __init__(self, problem: ContinuationProblem, x_scale, tol=1e-8, newton_max=12,
+                 lam_step=1e-4):
+        self.problem = problem
+        self.residual, self.jacobian, self.bands = problem.residual, problem.jacobian, problem.bands
+        self.parameter_derivative = getattr(problem, "df_dlambda", None)
         self.weight = 1.0 / (np.asarray(x_scale, dtype=float) * math.sqrt(len(x_scale)))
-        self.admissible = admissible or (lambda x, lam: True)
+        self.admissible = getattr(problem, "admissible", None) or (lambda x, lam: True)
         self.tol, self.newton_max, self.lam_step = tol, newton_max, lam_step
         self.singular_at: list[float] = []     # lam where a tangent met a singular matrix
 
@@ -242,41 +252,67 @@ class ArclengthSystem:
         return lam_fold
 
 
-def trace_branch(system: ArclengthSystem, x0: np.ndarray, lam0: float, lam_end: float,
-                 ds: float = 0.5, ds_min: float = 1e-4, ds_max: float = 2.0,
-                 max_points: int = 400, on_point: Callable | None = None,
-                 stop: Callable | None = None, lam_bounds=(-math.inf, math.inf),
-                 fallback: Callable | None = None) -> Branch:
-    """Follow R(x, lam) = 0 from the solution (x0, lam0) towards ``lam_end`` by
-    pseudo-arclength (it may pass folds and come back).  Stops on reaching ``lam_end``,
-    leaving ``lam_bounds``, after ``max_points``, when the step falls below ``ds_min``
-    (the message says where), or when ``stop(point)`` says so.  Folds are located to
-    ~1e-8 in lam (:meth:`ArclengthSystem.refine_fold`); every point where lam turns
-    (the sequence of points goes down then up, or up then down: a smooth fold or one at a
-    kink of the discrete equations, where the tangent jumps instead of passing dlam/ds =
-    0) is in ``Branch.turns`` (its index).
+@dataclass(frozen=True)
+class ArclengthSteps:
+    """The steps of :func:`trace_branch`: the first and the smallest and largest arclength
+    step, the most points, and the range of lam outside which the trace ends."""
+    ds: float = 0.5
+    ds_min: float = 1e-4
+    ds_max: float = 2.0
+    max_points: int = 400
+    lam_bounds: tuple[float, float] = (-math.inf, math.inf)
 
+
+class BranchHooks:
+    """What :func:`trace_branch` tells and asks its caller (override any):
+    ``on_point(point)`` after each point, ``stop(point)`` ends the trace when true,
     ``fallback(x, lam, direction) -> (x, lam) | None`` is tried where the corrector fails
     at the smallest step (a kink of the discrete equations, e.g. a cell changing regime):
     a step in lam by another method, after which the trace goes on from a fresh tangent."""
+
+    def on_point(self, point: BranchPoint) -> None:
+        pass
+
+    def stop(self, point: BranchPoint) -> bool:
+        return False
+
+    def fallback(self, x: np.ndarray, lam: float,
+                 direction: float) -> tuple[np.ndarray, float] | None:
+        return None
+
+
+def _add(branch: Branch, point: BranchPoint, hooks: BranchHooks) -> None:
+    """Append ``point``; where lam turns at the point before it, that is a turn (a fold of
+    the traced branch, smooth or at a kink of the discrete equations)."""
+    pts = branch.points
+    if len(pts) >= 2:
+        a, b = pts[-1].lam - pts[-2].lam, point.lam - pts[-1].lam
+        if a * b < 0.0:
+            branch.turns.append(len(pts) - 1)
+    pts.append(point)
+    hooks.on_point(point)
+
+
+def trace_branch(system: ArclengthSystem, x0: np.ndarray, lam0: float, lam_end: float,
+                 steps: ArclengthSteps | None = None, hooks: BranchHooks | None = None) -> Branch:
+    """Follow R(x, lam) = 0 from the solution (x0, lam0) towards ``lam_end`` by
+    pseudo-arclength (it may pass folds and come back).  Stops on reaching ``lam_end``,
+    leaving ``steps.lam_bounds``, after ``steps.max_points``, when the step falls below
+    ``steps.ds_min`` (the message says where), or when ``hooks.stop(point)`` says so.
+    Folds are located to ~1e-8 in lam (:meth:`ArclengthSystem.refine_fold`); every point
+    where lam turns (the sequence of points goes down then up, or up then down: a smooth
+    fold or one at a kink of the discrete equations, where the tangent jumps instead of
+    passing dlam/ds = 0) is in ``Branch.turns`` (its index).  ``hooks.fallback`` steps
+    across a kink (:class:`BranchHooks`)."""
+    steps = steps or ArclengthSteps()
+    hooks = hooks or BranchHooks()
+    ds, ds_min, ds_max, max_points, lam_bounds = (steps.ds, steps.ds_min, steps.ds_max,
+                                                  steps.max_points, steps.lam_bounds)
     direction = 1.0 if lam_end >= lam0 else -1.0
     branch = Branch()
     t = system.tangent(x0, lam0, towards=direction)
     point = BranchPoint(lam0, x0.copy(), t[1])
-
-    def add(point):
-        """Append ``point``; where lam turns at the point before it, that is a turn (a
-        fold of the traced branch, smooth or at a kink of the discrete equations)."""
-        pts = branch.points
-        if len(pts) >= 2:
-            a, b = pts[-1].lam - pts[-2].lam, point.lam - pts[-1].lam
-            if a * b < 0.0:
-                branch.turns.append(len(pts) - 1)
-        pts.append(point)
-        if on_point:
-            on_point(point)
-
-    add(point)
+    _add(branch, point, hooks)
     while len(branch.points) < max_points:
         lam = point.lam
         if (lam_end - lam) * direction <= 1e-12:
@@ -292,14 +328,14 @@ def trace_branch(system: ArclengthSystem, x0: np.ndarray, lam0: float, lam_end: 
         if res is None:
             ds *= 0.5
             if ds < ds_min:
-                jump = fallback(point.x, lam, 1.0 if t[1] >= 0 else -1.0) if fallback else None
+                jump = hooks.fallback(point.x, lam, 1.0 if t[1] >= 0 else -1.0)
                 if jump is None:
                     branch.stopped = f"arclength step below {ds_min:g} at lam = {lam:.6g}"
                     break
                 xj, lj = jump
                 t = system.tangent(xj, lj, previous=t)
                 point = BranchPoint(lj, xj, t[1])
-                add(point)
+                _add(branch, point, hooks)
                 ds = max(10 * ds_min, 0.05)
             continue
         xc, lc, its = res
@@ -310,8 +346,8 @@ def trace_branch(system: ArclengthSystem, x0: np.ndarray, lam0: float, lam_end: 
                 branch.folds.append(fold)
         t = t_new
         point = BranchPoint(lc, xc, t_new[1], newton=its)
-        add(point)
-        if stop is not None and stop(point):
+        _add(branch, point, hooks)
+        if hooks.stop(point):
             branch.stopped = "stopped by the caller"
             break
         ds = min(ds_max, ds * (1.5 if its <= 4 else 1.0))

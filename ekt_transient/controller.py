@@ -23,16 +23,17 @@ import tomllib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
 from . import kernels
 from ._typing import Progress, StrPath
-from .bdf2 import BDF2, BDF2State, TimeOptions
+from .bdf2 import BDF2, BDF2State, TimeOptions, TimeStats
 from .case import Case, CaseError, case_from_dict, dump_toml, upgrade_written
 from .column import PHYSICAL
 from .dynamics import REST_KINETIC, PhysicalTimeProblem
-from .history import DIAGNOSTICS, SNAPSHOT_FIELDS, History, output_times
+from .history import History, output_times
 from .io import (
     EXPANDING_DENSITY,
     REGIME_CODES,
@@ -191,6 +192,13 @@ class RunSettings:
     expansion: ExpansionCriterion | None = ExpansionCriterion()
 
 
+class FinalState(NamedTuple):
+    """The last state of a run: y, t and the integrator's counters."""
+    y: np.ndarray
+    t: float
+    stats: TimeStats
+
+
 class Run:
     """A physical-time run of ``case`` on ``cells`` mass cells with ``settings``: ``run()``
     integrates it (from the loose packing or a given state) and returns the
@@ -204,7 +212,7 @@ class Run:
         the last one after it.
     stepper : BDF2 or None
         The stepper of the last :meth:`run`.
-    final : tuple
+    final : FinalState or None
         (y, t, stats) of the last state, after :meth:`run`.
     """
 
@@ -220,6 +228,7 @@ class Run:
         self.options = TimeOptions()
         self.checkpoints_written = 0
         self.last_checkpoint: tuple[str, float] | None = None   # (path, t) of the last one
+        self.final: FinalState | None = None
 
     def observe(self, state: BDF2State) -> float | None:
         """At a stopping point: record the snapshot and write the checkpoint that are due
@@ -296,8 +305,30 @@ class Run:
                 interrupted = self.interrupted()
             raise interrupted from None
         t_final = self.history.t[-1] if math.isfinite(self.history.t_stop) else stepper.t
-        self.final = (stepper.y, t_final, stepper.stats)
+        self.final = FinalState(stepper.y, t_final, stepper.stats)
         return self.history
+
+    def history_of(self, y0: np.ndarray | None = None,
+                   progress: Progress | None = None) -> History:
+        """:meth:`run`, and the history's ``final`` set: the last state as a
+        :class:`~ekt_transient.io.Profile` (the static pile of a run come to rest, the
+        "no state" or "expanding" end of one that has none)."""
+        history = self.run(y0, progress=progress)
+        if math.isfinite(history.t_stop):
+            history.final = self.rest_result()
+        elif math.isfinite(history.t_no_state):
+            history.final = self.no_state_result()
+        else:
+            y, t, stats = self.last()
+            history.final = self.problem.to_result(y, t, stats, label=self.case.name)
+            if math.isfinite(history.t_expanding):
+                mark_expanding(history.final, history)
+        return history
+
+    def last(self) -> FinalState:
+        """:attr:`final`, after :meth:`run`."""
+        assert self.final is not None, "a run's last state is set by run()"
+        return self.final
 
     def slope_changes_after(self, t: float) -> bool:
         """Whether the case's slope schedule has a corner after t."""
@@ -329,7 +360,7 @@ class Run:
         if not self.history.t or self.history.t[-1] < t:
             self.history.record(t, y)
         self.history.failure = message
-        self.final = (y, t, stepper.stats)
+        self.final = FinalState(y, t, stepper.stats)
         self.history.final = self.problem.to_result(y, t, stepper.stats, label=self.case.name)
 
     def interrupted(self) -> RunInterrupted:
@@ -360,7 +391,7 @@ class Run:
         if not self.history.t or self.history.t[-1] < t:
             self.history.record(t, y)
         self.history.failure = message
-        self.final = (y, t, stepper.stats)
+        self.final = FinalState(y, t, stepper.stats)
         self.history.final = problem.to_result(y, t, stepper.stats, label=self.case.name)
         return RunFailed(message, self.history, getattr(exc, "report", None))
 
@@ -369,11 +400,11 @@ class Run:
         (:class:`NoStateCriterion`), labelled "no state", with what ``ekt steady`` says of
         the case at that slope: the end of its flowing branch (``theta_stop``), or the
         steady flow it finds there that this run did not reach (``steady_flux``)."""
-        y, t, stats = self.final
+        y, t, stats = self.last()
         result = self.problem.to_result(y, t, stats, label=self.case.name)
         result.regime = "no state"
         theta = self.case.control.inclination_at(t)
-        case = self.case.with_overrides(**{"case.inclination_deg": theta})
+        case = self.case.with_control(theta=theta)
         result.stats.update(t_no_state=float(t), theta_stop=math.nan, steady_flux=math.nan)
         try:
             steady = SteadySolve(case, self.problem.N).solve()
@@ -388,9 +419,9 @@ class Run:
     def rest_result(self) -> Profile:
         """The static pile at the case's final slope, as ``ekt steady`` returns a column at
         rest, with the run's statistics and t_stop."""
-        y, t, stats = self.final
+        y, t, stats = self.last()
         theta = self.case.control.inclination_at(t)
-        case = self.case.with_overrides(**{"case.inclination_deg": theta})
+        case = self.case.with_control(theta=theta)
         result = rest_result(case, self.problem.N, self.history.theta_stop, stats,
                              route=f"physical time: at rest at t = {self.history.t_stop:.6g}")
         result.solver = "physical"
@@ -411,12 +442,8 @@ class Run:
             checkpoint_every=np.asarray(self.settings.checkpoint_every or math.nan),
             next_checkpoint=np.asarray(self.next_checkpoint),
             snapshot_spacing=np.asarray(self.settings.spacing or math.nan),
-            history_next=np.asarray(h._next), history_t=np.asarray(h.t), **state.to_arrays(),
+            **h.to_checkpoint(), **state.to_arrays(),
         )
-        for k in SNAPSHOT_FIELDS:
-            data[f"history_{k}"] = np.asarray(h.profiles[k]).reshape(len(h.t), -1)
-        for k in DIAGNOSTICS:
-            data[f"history_d_{k}"] = np.asarray(h.diagnostics[k], dtype=float)
         atomic_write_bytes(self.settings.checkpoint, npz_bytes(data))
         self.checkpoints_written += 1
         self.last_checkpoint = (str(self.settings.checkpoint), float(state.t))
@@ -472,14 +499,7 @@ class Run:
             # a new interval counts from the checkpoint's time
             run.next_checkpoint = float(run.state.t) + checkpoint_every
         run.last_checkpoint = (str(path), float(run.state.t))   # continues it until a newer one
-        h = run.history
-        h._next = int(data["history_next"])
-        h.t = list(map(float, data["history_t"]))
-        for k in SNAPSHOT_FIELDS:
-            h.profiles[k] = list(data[f"history_{k}"])
-        for k in DIAGNOSTICS:
-            # (checkpoints from before the base had options lack its flux: zero there)
-            h.diagnostics[k] = list(data.get(f"history_d_{k}", np.zeros(len(h.t))))
+        run.history = History.from_checkpoint(run.problem, settings.output_times, data)
         if run.problem.case.control.schedule is not None:
             run.problem.set_time(run.state.t)
         return run
@@ -573,37 +593,66 @@ def start_state(problem: PhysicalTimeProblem, result):
     same_grid = len(result.m) == problem.N + 2
     if same_grid or result.solver == "physical":
         return problem.from_profile(result)
-    case = problem.case.with_overrides(**{"case.inclination_deg": float(result.theta_deg),
-                                          "case.wall_spacing": float(result.W)})
+    case = problem.case.with_control(theta=float(result.theta_deg), W=float(result.W))
     # a state near the solution: start near Newton (a long first pseudo-step); where that
     # fails or jams, the interpolated profile, as before
     relaxed = SteadySolve(case, problem.N, deposition=False).from_neighbour(result, START_DTAU0)
     return problem.from_profile(result if relaxed is None else relaxed)
 
 
-def run_history(case: Case | None = None, t_end: float | None = None,
-                snapshots: int | None = None, every: float | None = None,
+@dataclass(frozen=True)
+class RunOptions:
+    """How a physical-time run writes and reports, beside what it computes: the options of
+    :func:`run_history` and :func:`resume_history` other than the case, the end, the
+    snapshot count, the grid, the start and the protocol.
+
+    Attributes
+    ----------
+    every : float, optional
+        Snapshot interval instead of a count.  With :func:`resume_history`: the snapshot
+        interval of an extension.
+    log_snapshots : bool
+        Space the snapshots evenly in ln t (from t_end / 10^4), where a run that settles
+        changes fastest (not with :func:`resume_history`).
+    steep_deg : float
+        The steep angle of ``protocol="dem"`` (default 70).
+    checkpoint : path, optional
+        Checkpoint file, written atomically every ``checkpoint_every`` and at the end.
+        With :func:`resume_history`: default beside the restart file, named by the run's
+        end (:func:`restart_checkpoint`); never the restart file itself.
+    checkpoint_every : float, optional
+        Checkpoint interval (needs ``checkpoint``, but not with :func:`resume_history`);
+        None: only the end (:func:`resume_history`: the checkpoint's interval).
+    progress : callable, optional
+        ``progress.Progress.physical`` or any callable with that signature.
+    on_start : callable, optional
+        Called with the :class:`Run` once it is set up, before it integrates (``ekt run``
+        labels its progress there).
+    """
+    every: float | None = None
+    log_snapshots: bool = False
+    steep_deg: float = DEM_STEEP_DEG
+    checkpoint: StrPath | None = None
+    checkpoint_every: float | None = None
+    progress: Progress | None = None
+    on_start: Callable[[Run], object] | None = None
+
+
+def run_history(case: Case, t_end: float, snapshots: int | None = None,
                 cells: int | None = None, start: Profile | None = None,
-                protocol: str | None = None, progress: Progress | None = None, *,
-                steep_deg: float = DEM_STEEP_DEG, checkpoint: StrPath | None = None,
-                checkpoint_every: float | None = None, restart: StrPath | None = None,
-                on_start: Callable[[Run], object] | None = None,
-                log_snapshots: bool = False) -> History:
+                protocol: str | None = None, *, options: RunOptions | None = None) -> History:
     """Run physical time and return its :class:`~ekt_transient.history.History`.
 
     Parameters
     ----------
     case : Case
-        The case (a slope schedule in it is followed); not with ``restart``.
+        The case (a slope schedule in it is followed).
     t_end : float
-        End time, units (d/g)^1/2.  With ``restart``: optional, a time after the
-        checkpointed run's end extends it (:func:`extended_times`).
+        End time, units (d/g)^1/2.
     snapshots : int, optional
         Number of snapshots from t = 0 to t_end (default 50; DEM_SNAPSHOTS = 200 with
-        ``protocol="dem"``), unless ``every`` is given;
-        every corner of the case's slope schedule is a snapshot too.
-    every : float, optional
-        Snapshot interval instead of a count.
+        ``protocol="dem"``), unless ``options.every`` is given; every corner of the
+        case's slope schedule is a snapshot too.
     cells : int, optional
         Number of mass cells (default: the case's).
     start : Profile, optional
@@ -611,28 +660,9 @@ def run_history(case: Case | None = None, t_end: float | None = None,
         material (:func:`check_start`), any theta, W and N (:func:`start_state`).
     protocol : {"dem"}, optional
         "dem": the DEM preparation (:func:`dem_protocol`) before the case's slope.
-    progress : callable, optional
-        ``progress.Progress.physical`` or any callable with that signature.
-    steep_deg : float, optional
-        The steep angle of ``protocol="dem"`` (default 70).
-    checkpoint : path, optional
-        Checkpoint file, written atomically every ``checkpoint_every`` and at the end.
-        With ``restart``: default beside the restart file, named by the run's end
-        (:func:`restart_checkpoint`); never the restart file itself.
-    checkpoint_every : float, optional
-        Checkpoint interval (needs ``checkpoint``); None: only the end.  With
-        ``restart``: default the checkpoint's interval.
-    restart : path, optional
-        Continue the run checkpointed there (:meth:`Run.restart`): the case, the grid,
-        the protocol, the output times and the checkpoint interval are the checkpoint's
-        (``every`` sets the snapshot interval of an extension, ``checkpoint_every`` a
-        new checkpoint interval).
-    on_start : callable, optional
-        Called with the :class:`Run` once it is set up, before it integrates (``ekt run``
-        labels its progress there).
-    log_snapshots : bool
-        Space the snapshots evenly in ln t (from t_end / 10^4), where a run that settles
-        changes fastest.
+    options : RunOptions, optional
+        Snapshot interval, log spacing, the DEM protocol's steep angle, checkpoints,
+        progress and the start hook.
 
     Returns
     -------
@@ -640,52 +670,46 @@ def run_history(case: Case | None = None, t_end: float | None = None,
         Snapshots (``.t``, ``.profiles``, ``.diagnostics``), ``.final`` (the last state
         as a :class:`~ekt_transient.io.Profile`), ``.write(path)``, ``.to_xarray()``.
     """
-    if restart is not None:
-        given = [name for name, value in (("case", case), ("snapshots", snapshots),
-                                          ("cells", cells), ("start", start),
-                                          ("protocol", protocol),
-                                          ("log_snapshots", log_snapshots or None))
-                 if value is not None]
-        if given:
-            raise ValueError(f"run_history(restart=...) takes {given[0]} from the checkpoint;"
-                             " give only t_end (to extend the run), checkpoint, and every or"
-                             " checkpoint_every to change the cadence")
-        run = Run.restart(restart, checkpoint=None if checkpoint is None else str(checkpoint),
-                          t_end=t_end, every=every, checkpoint_every=checkpoint_every)
-    else:
-        if case is None or t_end is None:
-            raise ValueError("run_history needs a case and t_end, or restart=CHECKPOINT")
-        if checkpoint_every is not None and checkpoint is None:
-            raise ValueError("checkpoint_every needs a checkpoint file (checkpoint=...)")
-        if protocol == "dem":
-            case = dem_protocol(case, steep_deg=steep_deg)
-            if snapshots is None and every is None and not log_snapshots:
-                snapshots = DEM_SNAPSHOTS
-        elif protocol is not None:
-            raise ValueError(f"protocol = {protocol!r}; allowed: 'dem' or None")
-        if start is not None:
-            check_start(case, start)
-        corners = [tk for tk, _ in case.control.schedule or ()]
-        spacing = None if log_snapshots else (every or t_end / ((snapshots or 50) - 1))
-        settings = RunSettings(t_end, output_times(t_end, snapshots, every, corners=corners,
-                                                   log=log_snapshots),
-                               checkpoint=None if checkpoint is None else str(checkpoint),
-                               checkpoint_every=checkpoint_every, spacing=spacing)
-        run = Run(case, settings, cells=cells)
-    if on_start is not None:
-        on_start(run)
-    y0 = None if start is None else start_state(run.problem, start)
-    history = run.run(y0, progress=progress)
-    y, t, stats = run.final
-    if math.isfinite(history.t_stop):
-        history.final = run.rest_result()
-    elif math.isfinite(history.t_no_state):
-        history.final = run.no_state_result()
-    else:
-        history.final = run.problem.to_result(y, t, stats, label=run.case.name)
-        if math.isfinite(history.t_expanding):
-            mark_expanding(history.final, history)
-    return history
+    o = options or RunOptions()
+    if o.checkpoint_every is not None and o.checkpoint is None:
+        raise ValueError("checkpoint_every needs a checkpoint file (checkpoint=...)")
+    if protocol == "dem":
+        case = dem_protocol(case, steep_deg=o.steep_deg)
+        if snapshots is None and o.every is None and not o.log_snapshots:
+            snapshots = DEM_SNAPSHOTS
+    elif protocol is not None:
+        raise ValueError(f"protocol = {protocol!r}; allowed: 'dem' or None")
+    if start is not None:
+        check_start(case, start)
+    corners = [tk for tk, _ in case.control.schedule or ()]
+    spacing = None if o.log_snapshots else (o.every or t_end / ((snapshots or 50) - 1))
+    times = output_times(t_end, snapshots, o.every, corners=corners, log=o.log_snapshots)
+    settings = RunSettings(t_end, times, checkpoint=None if o.checkpoint is None else str(o.checkpoint),
+                           checkpoint_every=o.checkpoint_every, spacing=spacing)
+    run = Run(case, settings, cells=cells)
+    if o.on_start is not None:
+        o.on_start(run)
+    return run.history_of(None if start is None else start_state(run.problem, start), o.progress)
+
+
+def resume_history(checkpoint: StrPath, t_end: float | None = None, *,
+                   options: RunOptions | None = None) -> History:
+    """Continue the run checkpointed in ``checkpoint`` (:meth:`Run.restart`) and return its
+    whole :class:`~ekt_transient.history.History`: the case, the grid, the protocol, the
+    output times and the checkpoint interval are the checkpoint's.  ``t_end`` after the
+    checkpointed run's end extends it (:func:`extended_times`); ``options.every`` sets
+    the snapshot interval of an extension, ``options.checkpoint_every`` a new checkpoint
+    interval, ``options.checkpoint`` where the checkpoints go."""
+    o = options or RunOptions()
+    if o.log_snapshots or o.steep_deg != DEM_STEEP_DEG:
+        raise ValueError("resume_history takes the snapshot spacing and the protocol from the"
+                         " checkpoint; give only t_end (to extend the run), checkpoint, and"
+                         " every or checkpoint_every to change the cadence")
+    run = Run.restart(checkpoint, checkpoint=None if o.checkpoint is None else str(o.checkpoint),
+                      t_end=t_end, every=o.every, checkpoint_every=o.checkpoint_every)
+    if o.on_start is not None:
+        o.on_start(run)
+    return run.history_of(None, o.progress)
 
 
 def mark_expanding(result: Profile, history: History) -> None:

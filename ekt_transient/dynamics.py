@@ -13,7 +13,6 @@ import math
 import numpy as np
 
 from . import jacobian, kernels
-from .bdf2 import BDF2, TimeOptions
 from .case import Case
 from .column import PHYSICAL, Column
 from .io import Profile
@@ -170,6 +169,10 @@ class PhysicalTimeProblem(ColumnProblem):
         v_centre = 0.5 * (v + np.concatenate([[0.0], v[:-1]]))
         return float(np.sum(self.dm * 0.5 * (u ** 2 + v_centre ** 2)))
 
+    def energy_budget(self, y) -> dict[str, float]:
+        """The energy budget of the state y (:meth:`ColumnProblem.budget`)."""
+        return self.budget(self.cell_states(y)[2], *self.state_terms(y))
+
     def to_result(self, y, t, stats, label="") -> Profile:
         nu, T, u, _ = self.cell_states(y)
         cell, face, top = self.state_terms(y)
@@ -185,33 +188,3 @@ class PhysicalTimeProblem(ColumnProblem):
         return self.make_profile(prof, h, delta, top[kernels.TOP_PH],
                                  st["steady_residual"] < self.case.numerics.tolerance, st,
                                  solver="physical", route="bdf2", label=label)
-
-
-def run_physical(case: Case, t_end: float, cells: int | None = None, start=None,
-                 options: TimeOptions | None = None, progress=None):
-    """March the unsteady balances from ``start`` to ``t_end``.
-
-    Parameters
-    ----------
-    case : Case
-        The case (a slope schedule in it is followed).
-    t_end : float
-        End time, units (d/g)^1/2.
-    cells : int, optional
-        Number of mass cells (default: the case's).
-    start : Profile, optional
-        A steady profile to start from; default the loose packing released at rest.
-    options : bdf2.TimeOptions, optional
-    progress : callable, optional
-        Passed to :meth:`~ekt_transient.bdf2.BDF2.advance_to`.
-
-    Returns
-    -------
-    (Profile, PhysicalTimeProblem, numpy.ndarray)
-        The final state as a profile, the problem and the final state vector.
-        :func:`~ekt_transient.controller.run_history` returns the snapshots as well.
-    """
-    problem = PhysicalTimeProblem.for_case(case, cells)
-    y0 = problem.loose_packing() if start is None else problem.from_profile(start)
-    state = BDF2.start(problem, y0, 0.0, options).advance_to(t_end, progress)
-    return problem.to_result(state.y, state.t, state.stats, label=case.name), problem, state.y

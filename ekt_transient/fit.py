@@ -163,12 +163,6 @@ def with_parameters(case: Case, names, values) -> Case:
                                   for n, v in zip(names, values)})
 
 
-def state_of(profile: Profile) -> np.ndarray:
-    """The steady state vector of a steady profile (its cells, and T_h)."""
-    from .column import pack
-    return pack(profile.p[1:-1], profile.T[1:-1], profile.u[1:-1], float(profile.T[-1]))
-
-
 def compared(profile: Profile, z, key: str) -> np.ndarray:
     """A profile's ``key`` at heights ``z`` as the fit compares it: linear interpolation,
     T in ln T (it spans decades through a bed)."""
@@ -196,7 +190,7 @@ def sample(result: Profile, z, fields_=("u", "nu", "T"), noise: float = 0.0, rng
 
 
 @dataclass
-class Run:
+class FitTarget:
     """One data file: its case, the data to compare, the current steady state."""
     data: MeasuredProfile
     case: Case
@@ -217,8 +211,8 @@ class Run:
         return np.concatenate(list(self.observe_fields(profile).values()))
 
 
-def prepare(case: Case, data: list[MeasuredProfile], fields_: list[str]) -> tuple[list[Run], str]:
-    """A Run per file: its control parameters from the header, the fields' finite points
+def prepare(case: Case, data: list[MeasuredProfile], fields_: list[str]) -> tuple[list[FitTarget], str]:
+    """A FitTarget per file: its control parameters from the header, the fields' finite points
     and their sigmas; the sigma mode ("measured" when every fitted field has an _sd)."""
     for key in fields_:
         if key not in FIELDS:
@@ -260,7 +254,7 @@ def prepare(case: Case, data: list[MeasuredProfile], fields_: list[str]) -> tupl
                 rms = 1.0 if key == "T" else float(np.sqrt(np.mean(obs ** 2)))
                 sigma = np.full(obs.size, rms if rms > 0 else 1.0)
             weights[key] = (z[ok], obs, sigma)
-        runs.append(Run(d, run_case, weights))
+        runs.append(FitTarget(d, run_case, weights))
     if len(with_sd) > 1:
         raise FitError("--fields: give standard deviations (u_sd, ...) for every fitted field of"
                        " every file, or for none (measured and r.m.s. weights do not mix)")
@@ -294,7 +288,7 @@ class _Fit:
             if run.problem is None:
                 profile = solve_steady(run_case, cells=self.cells)
                 problem = SteadyProblem.for_case(run_case, self.cells)
-                x = state_of(profile)
+                x = problem.state_from_profile(profile)
             else:
                 problem = SteadyProblem(run_case, run.problem.column, run.problem.temperature_lag)
                 x = relax_from(problem, run.x, self.options)
@@ -441,7 +435,7 @@ def check_inside(runs, when: str) -> None:
                                f" {float(np.max(z)):g} lies above the column (h = {h:.4g} {when})")
 
 
-def sensitivities(run: Run, params, p, lo, hi) -> np.ndarray:
+def sensitivities(run: FitTarget, params, p, lo, hi) -> np.ndarray:
     """d(weighted residuals of ``run``)/dp at its steady state x.  The state moves by
     dx/dp = -J^-1 dR/dp (the banded Jacobian, and a difference of R in p at fixed x), and
     the profiles depend on p also directly (nu from the equation of state, heights,

@@ -47,14 +47,13 @@ DIAGNOSTICS = ("delta", "h", "flux", "mass", "kinetic", "fluctuation", "producti
 
 
 def snapshot(problem: PhysicalTimeProblem, y: np.ndarray) -> tuple[dict, dict]:
-    """Profiles and diagnostics of one state of a PhysicalTimeProblem."""
-    N = problem.N
+    """Profiles and diagnostics of one state of a PhysicalTimeProblem (its energy budget:
+    ``ColumnProblem.budget``, the terms ``energy_budget`` gives)."""
     nu, T, u, _ = problem.cell_states(y)
     cell, face, top = problem.state_terms(y)
     dz = cell[:, kernels.DZ]
     z = np.cumsum(dz) - 0.5 * dz
     s_cell = 0.5 * (face[1:, kernels.SFACE] + face[:-1, kernels.SFACE])
-    u_h = top[kernels.TOP_UH]
     prof = dict(z=z, nu=nu, u=u, T=T, p=cell[:, kernels.PCELL], s=s_cell)
     delta = interface_height(z, nu, problem.prm[kernels.NUC])
     diag = dict(
@@ -62,15 +61,12 @@ def snapshot(problem: PhysicalTimeProblem, y: np.ndarray) -> tuple[dict, dict]:
         mass=float(np.sum(nu * dz)),
         kinetic=problem.kinetic_energy(y),
         fluctuation=float(np.sum(1.5 * problem.dm * T)),
-        production=float(np.sum(cell[:, kernels.PROD])),
-        dissipation=float(np.sum(cell[:, kernels.GAMMA])),
-        wall_work=float(np.sum(cell[:, kernels.WALLF] * u)),
-        top_energy_flux=float(-face[N, kernels.QFACE]),
-        top_work=float(face[N, kernels.SFACE] * u_h),
-        base_energy_flux=float(face[0, kernels.QFACE]),
         theta_deg=problem.theta_deg,
         steady_residual=problem.steady_residual(y),
     )
+    budget = problem.budget(u, cell, face, top)
+    diag.update({k: budget[k] for k in ("production", "dissipation", "wall_work",
+                                        "top_energy_flux", "top_work", "base_energy_flux")})
     at_rest = problem.in_bed(y) and diag["kinetic"] / problem.M < REST_KINETIC
     regime = "rest" if at_rest else (
         "bed" if math.isfinite(delta) else "no bed")
@@ -115,6 +111,31 @@ class History:
         history._stored = dict(arrays)
         history.t = np.asarray(arrays["t"], dtype=float)
         history._next = len(history.t)
+        return history
+
+    def to_checkpoint(self) -> dict[str, np.ndarray]:
+        """The history recorded so far as a checkpoint's ``history_*`` arrays
+        (:meth:`from_checkpoint` continues from them)."""
+        data = {"history_next": np.asarray(self._next), "history_t": np.asarray(self.t)}
+        for k in SNAPSHOT_FIELDS:
+            data[f"history_{k}"] = np.asarray(self.profiles[k]).reshape(len(self.t), -1)
+        for k in DIAGNOSTICS:
+            data[f"history_d_{k}"] = np.asarray(self.diagnostics[k], dtype=float)
+        return data
+
+    @classmethod
+    def from_checkpoint(cls, problem: PhysicalTimeProblem, times: Iterable[float],
+                        data: Any) -> History:
+        """The history of a run to ``times`` as its checkpoint ``data`` holds it
+        (:meth:`to_checkpoint`), recording on from there."""
+        history = cls(problem, times)
+        history._next = int(data["history_next"])
+        history.t = list(map(float, data["history_t"]))
+        for k in SNAPSHOT_FIELDS:
+            history.profiles[k] = list(data[f"history_{k}"])
+        for k in DIAGNOSTICS:
+            # (checkpoints from before the base had options lack its flux: zero there)
+            history.diagnostics[k] = list(data.get(f"history_d_{k}", np.zeros(len(history.t))))
         return history
 
     # ---------------------------------------------------------- mapping access
@@ -166,7 +187,8 @@ class History:
                 "failure": np.asarray(self.failure)}
 
     def observe(self, t: float, y: np.ndarray, *rest: object) -> float | None:
-        """bdf2 observer: record when an output time is reached; return the next one."""
+        """At a stopping point of the run (``controller.Run.observe``): record the snapshots
+        due by ``t``; return the next output time (None: none left)."""
         while self._next < len(self.times) and t >= self.times[self._next] * (1 - 1e-12) - 1e-300:
             self.record(t, y)
             self._next += 1

@@ -170,11 +170,10 @@ def top_extrapolation(lnT1, lnT2, dz1, dz2):
     and dz1 + dz2/2): second order for a smooth T, positive by construction.
 
     The top condition of both problems.  T is continuous at h as in the BVP, and the
-    energy flux through the top face is (3.14) at this T_h: a Neumann condition.  The
-    earlier condition (the face flux of the constitutive law (2.7), one-sided through
-    T_h and the two top cells, set equal to (3.14)) had a second, grid-independent root
-    with T_h ~ 2000 T_N, on which physical time settled below theta_stop: an artefact of
-    the discretisation (docs/low_slopes.md, sections 5 and 11)."""
+    energy flux through the top face is (3.14) at this T_h: a Neumann condition.  (Setting
+    the face flux of the constitutive law (2.7), one-sided through T_h and the two top
+    cells, equal to (3.14) instead has a second, grid-independent root with T_h ~ 2000
+    T_N, an artefact of the discretisation: docs/low_slopes.md, sections 5 and 11.)"""
     return lnT1 + (lnT1 - lnT2) * (dz1 / (dz1 + dz2))
 
 

@@ -11,13 +11,9 @@ import numpy as np
 
 from . import kernels
 from .banded import BandedLinearAlgebra
-from .case import Case, dump_toml
+from .case import CONTROLS, Case, dump_toml
 from .column import STEADY, Column
 from .io import Profile
-
-# the control parameters a problem can change, and their fields of the case
-CONTROL_FIELDS = {"theta": "case.inclination_deg", "M": "case.mass_holdup",
-                  "W": "case.wall_spacing"}
 
 
 class ColumnProblem(BandedLinearAlgebra):
@@ -65,7 +61,7 @@ class ColumnProblem(BandedLinearAlgebra):
             return float(self.prm[kernels.WALL])
         if name == "M":
             return float(self.M)
-        raise ValueError(f"parameter = {name!r}; allowed: {', '.join(CONTROL_FIELDS)}")
+        raise ValueError(f"parameter = {name!r}; allowed: {', '.join(CONTROLS)}")
 
     def set_parameter(self, name: str, value: float) -> None:
         """Set the control parameter ``name`` ("theta" in degrees, or "W") in the kernels'
@@ -87,7 +83,7 @@ class ColumnProblem(BandedLinearAlgebra):
         current = self.case.theta_deg if name == "theta" else self.case.W
         if value == self.parameter(name) and value == current:
             return
-        self.case = self.case.with_overrides(**{CONTROL_FIELDS[name]: value})  # validates
+        self.case = self.case.with_control(**{name: value})  # validates
         if name == "theta":
             self.set_inclination(value)
         else:
@@ -159,6 +155,24 @@ class ColumnProblem(BandedLinearAlgebra):
             m=np.concatenate([[0.0], self.mc, [self.M]]),
         )
         return prof, h, interface_height(prof["z"], prof["nu"], self.prm[kernels.NUC])
+
+    def budget(self, u, cell, face, top) -> dict[str, float]:
+        """The energy budget of a state from its terms (cell, face, top: as the kernels
+        give them, ``kernels.column_terms``) and the cell velocities u: the power of
+        gravity, the sidewall friction's work, the shear work on the faces below the top,
+        production and dissipation of fluctuation energy, the energy flux into the column
+        at the top (-Q_h) and at the base, the top traction's work s_h u_h.  Both
+        problems' ``energy_budget`` and the history's snapshots read it."""
+        N = self.N
+        return dict(
+            gravity=float(self.prm[kernels.SIN] * np.sum(self.dm * u)),
+            wall_work=float(np.sum(cell[:, kernels.WALLF] * u)),
+            shear_work=float(np.sum(face[:N, kernels.WORK])),
+            production=float(np.sum(cell[:, kernels.PROD])),
+            dissipation=float(np.sum(cell[:, kernels.GAMMA])),
+            top_energy_flux=float(-face[N, kernels.QFACE]),
+            top_work=float(face[N, kernels.SFACE] * top[kernels.TOP_UH]),
+            base_energy_flux=float(face[0, kernels.QFACE]))
 
     def make_profile(self, prof, h, delta, p_h, converged, stats, solver, route="",
                      label="") -> Profile:

@@ -74,7 +74,7 @@ class StallError(ConvergenceError):
 class PseudoTimeOptions:
     tolerance: float = 1e-8          # max |R| / scale over all rows
     dtau0: float = 0.1               # first pseudo-step from a fresh start (the loose packing:
-                                     # 1e-3 only spent ~20 steps climbing to it)
+                                     # 1e-3 spends ~20 steps climbing to it)
     dtau_refined: float = 1.0        # first step after grid refinement (grid sequencing)
     dtau_max: float = 1e30
     growth: float = 4.0              # max growth of dtau per step

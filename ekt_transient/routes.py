@@ -327,7 +327,7 @@ _ARMS: dict = {}
 
 def _arm_key(case: Case, cells: int) -> str:
     from .case import dump_toml
-    return dump_toml(case.with_overrides(**{"case.inclination_deg": 45.0})) + f"\ncells={cells}"
+    return dump_toml(case.with_control(theta=45.0)) + f"\ncells={cells}"
 
 
 FOLD_BISECTIONS = 8      # halvings of the bracket of a fold at a kink
@@ -373,10 +373,10 @@ def fast_arm(case: Case, cells: int) -> FastArm | None:
     key = _arm_key(case, cells)
     if key in _ARMS:
         return _ARMS[key]
-    from .branch import state_of, trace
+    from .branch import TraceOptions, trace
     arm = None
     for theta in ARM_REFERENCE:
-        start_case = case.with_overrides(**{"case.inclination_deg": theta})
+        start_case = case.with_control(theta=theta)
         try:
             start = SteadySolve(start_case, cells, arms=False).solve()
         except ConvergenceError:
@@ -391,7 +391,8 @@ def fast_arm(case: Case, cells: int) -> FastArm | None:
             return bool(turns) and len(thetas) - turns[0] > ARM_EXTRA
         try:
             branch = trace(start_case, "theta", theta, 0.5, cells=cells, stability=False,
-                           profiles=True, max_points=400, stop=past_fold, start_profile=start)
+                           options=TraceOptions(profiles=True, max_points=400, stop=past_fold,
+                                                start_profile=start))
         except (ConvergenceError, ValueError):
             break
         folds = [f for f in branch.fold_details if f["kind"] == "fold"]
@@ -401,12 +402,13 @@ def fast_arm(case: Case, cells: int) -> FastArm | None:
         if folds:
             theta_stop = folds[0]["value"]
             if theta_stop == thetas[end]:        # a fold at a kink: its turning point
-                theta_stop = _bisect_fold(start_case, cells, state_of(branch.profiles[end]),
-                                          float(thetas[end]),
+                x_end = SteadyProblem.state_from_profile(branch.profiles[end])
+                theta_stop = _bisect_fold(start_case, cells, x_end, float(thetas[end]),
                                           float(min(thetas[end - 1], thetas[end + 1])))
         arm = FastArm(start=theta, theta_stop=theta_stop,
                       thetas=thetas[:end + 1],
-                      states=[state_of(p) for p in branch.profiles[:end + 1]],
+                      states=[SteadyProblem.state_from_profile(p)
+                              for p in branch.profiles[:end + 1]],
                       fluxes=branch.column("flux")[:end + 1],
                       others=[(float(t), float(f)) for t, f in
                               zip(thetas[end:], branch.column("flux")[end:])],
@@ -672,13 +674,14 @@ class SteadySolve:
         without bound (controller.ExpansionCriterion) is the answer, regime "expanding"
         (no steady state); one that settles starts a relaxation on this solve's column.
         Returns (result or None, what happened)."""
-        from .controller import RunFailed, run_history  # controller imports this module
+        from .controller import RunFailed, RunOptions, run_history  # controller imports this module
 
         cells = min(self.cells, PHYSICAL_CELLS)
         # at the slope the steady state is sought at (a schedule's final angle)
-        case = self.case.with_overrides(**{"case.inclination_deg": self.case.theta_deg})
+        case = self.case.with_control(theta=self.case.theta_deg)
         try:
-            history = run_history(case, PHYSICAL_TIME, every=PHYSICAL_EVERY, cells=cells)
+            history = run_history(case, PHYSICAL_TIME, cells=cells,
+                                  options=RunOptions(every=PHYSICAL_EVERY))
         except RunFailed as exc:
             h = exc.history.diagnostics["h"]
             return None, (f"physical time (N = {cells}) from the loose packing failed at t ="
@@ -712,7 +715,7 @@ class SteadySolve:
         theta_stop).  None when this route does not work (it is tried once per solve)."""
         if self._deep_failed:
             return None
-        shallow_case = self.case.with_overrides(**{"case.mass_holdup": SHALLOW_HOLDUP})
+        shallow_case = self.case.with_control(M=SHALLOW_HOLDUP)
         try:
             shallow = SteadySolve(shallow_case, self.cells, self.progress, self.options,
                                   self.temperature_lag, self.sequencing, deposition=False).solve()

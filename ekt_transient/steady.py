@@ -85,11 +85,24 @@ class SteadyProblem(ColumnProblem):
     def with_mass(self, M: float) -> SteadyProblem:
         """The problem of hold-up ``M`` on the graded column of as many cells
         (:meth:`for_case`), with this problem's kernel parameters."""
-        case = self.case.with_overrides(**{"case.mass_holdup": float(M)})
+        case = self.case.with_control(M=float(M))
         fresh = SteadyProblem.for_case(case, self.N, self.temperature_lag)
         fresh.prm[:] = self.prm
         fresh._theta_deg = self._theta_deg
         return fresh
+
+    def energy_budget(self, x) -> dict[str, float]:
+        """The energy budget of the state x (:meth:`ColumnProblem.budget`)."""
+        d = self.diagnostics(x)
+        return self.budget(unpack(x)[2], d.cell, d.face, d.top)
+
+    @staticmethod
+    def state_from_profile(profile: Profile) -> np.ndarray:
+        """The state vector of a steady profile on this problem's column (its interior
+        points p, T, u and the top point's T_h): exactly the state the solver ended at.
+        The inverse of :meth:`to_result` (static: the map needs no more of the problem);
+        a profile of another grid is carried over by :func:`prolong_profile`."""
+        return pack(profile.p[1:-1], profile.T[1:-1], profile.u[1:-1], float(profile.T[-1]))
 
     def residual(self, x):
         """(R, scale).  A trial state outside the closures' domain
@@ -132,10 +145,10 @@ class SteadyProblem(ColumnProblem):
 
     def diagnostics(self, x) -> Diagnostics:
         """:class:`Diagnostics` (R, scale, cell, face, top), as :meth:`residual` computes
-        them.  From the fused residual and Jacobian call, whose Jacobian is dropped: a
-        relaxation then compiles that call alone (``kernels.evaluate`` is a second
-        compiled copy of the column's terms, ~1 s of a cold start), for ~0.2 ms more per
-        call at N = 200."""
+        them, from the fused residual and Jacobian call (its Jacobian dropped), so that a
+        relaxation compiles that one call: ``kernels.evaluate`` would be a second compiled
+        copy of the column's terms (~1 s of a cold start); ~0.2 ms more per call at
+        N = 200."""
         return Diagnostics(*self._residual_and_jacobian(x)[:5])
 
     def jacobian(self, x, R):

@@ -145,9 +145,7 @@ def solve_line(case_toml: str, line: Line, cells: int) -> list[dict]:
     previous: Profile | None = None
     rest: Profile | None = None
     for theta in line.thetas:
-        case = base.with_overrides(**{"case.mass_holdup": line.M,
-                                      "case.inclination_deg": theta,
-                                      "case.wall_spacing": line.W})
+        case = base.with_control(M=line.M, theta=theta, W=line.W)
         start = time.perf_counter()
         result: Profile | None
         try:

@@ -11,10 +11,6 @@ SMOKE = {
     "bench_steady": [("--smoke",), ("--smoke", "--jacobian", "fd")],
     "bench_physical": [("--smoke",)],
     "bench_sweep": [("--smoke",)],
-    "low_slopes_study": [("--smoke",)],
-    "stopping_study": [("--smoke",)],
-    "modes_agree": [("--smoke",)],
-    "steep_slopes": [("--smoke",)],
 }
 
 
@@ -38,16 +34,4 @@ def test_benchmark_smoke_run(name, args, tmp_path):
         assert len(rows) == 5, out
     elif name == "bench_sweep":
         assert "theta line of 3 angles" in out and "one `ekt sweep` process" in out, out
-    elif name == "low_slopes_study":
-        assert re.search(r"^\| dense \| 26 \| 200 \|", out, re.M), out
-        assert re.search(r"^\| hot \| 26 \| 200 \|", out, re.M), out
-    elif name == "stopping_study":
-        assert re.search(r"^\| paper \| 37 \| 30 \| 50 \|", out, re.M), out
-        assert "## Fits of tan" in out, out
-    elif name == "steep_slopes":
-        (row,) = re.findall(r"^\| 25 \| 30 \| 70 \| 2\.75 \|.*$", out, re.M)
-        assert row.count("expanding (h = ") == 3, row       # steady, run and sweep agree
-    elif name == "modes_agree":
-        rows = re.findall(r"^\| \(15, 25, 10\) \|", out, re.M)
-        assert len(rows) == 2, out                          # one per top condition
     assert not list(tmp_path.iterdir()), "a smoke run writes nothing into its folder"

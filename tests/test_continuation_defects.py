@@ -7,7 +7,7 @@ import math
 import pytest
 
 from ekt_transient import paper_case
-from ekt_transient.branch import trace
+from ekt_transient.branch import TraceOptions, trace
 
 
 def test_a_badly_scaled_bordered_system_does_not_end_the_trace():
@@ -16,7 +16,8 @@ def test_a_badly_scaled_bordered_system_does_not_end_the_trace():
     point, and the trace oscillated between 30 and 29.96 deg before that).  Equilibrated,
     the trace goes down the branch."""
     case = paper_case(60, 30, 30).with_model(top="mean_free_path")
-    branch = trace(case, "theta", 30.0, 10.0, cells=200, stability=False, max_points=8)
+    branch = trace(case, "theta", 30.0, 10.0, cells=200, stability=False,
+                   options=TraceOptions(max_points=8))
     thetas = branch.values
     assert len(thetas) == 8 and thetas[-1] < 28.0, thetas
     assert all(b < a for a, b in zip(thetas[:-1], thetas[1:])), thetas
@@ -28,7 +29,7 @@ def test_every_turn_in_theta_is_a_fold():
     never passes 0): the trace said "no fold".  The turn is a fold, with the flux there and
     both arms."""
     branch = trace(paper_case(25, 26, 30), "theta", 26.0, 18.0, cells=100, stability=False,
-                   max_points=40)
+                   options=TraceOptions(max_points=40))
     assert branch.folds, branch.summary()
     first = branch.fold_details[0]
     assert first["kind"] == "fold" and abs(first["value"] - 23.04) < 0.05, first
@@ -84,12 +85,12 @@ def test_the_creeping_arm_is_stable_in_physical_time():
 
     import numpy as np
 
-    from ekt_transient.branch import rightmost_eigenvalue, state_of
+    from ekt_transient.branch import rightmost_eigenvalue
     from ekt_transient.controller import run_history
     from ekt_transient.steady import SteadyProblem
 
     branch = trace(paper_case(25, 26, 30), "theta", 26.0, 18.0, cells=100, stability=False,
-                   max_points=40, profiles=True)
+                   options=TraceOptions(max_points=40, profiles=True))
     fold = branch.fold_details[0]["index"]
     k = fold + 2                                     # on the creeping arm
     profile = branch.profiles[k]
@@ -98,7 +99,7 @@ def test_the_creeping_arm_is_stable_in_physical_time():
     assert profile.flux < 0.2 and theta > branch.folds[0]
     problem = SteadyProblem.for_case(paper_case(25, 26, 30), 100)   # the branch's column
     problem.set_parameter("theta", theta)
-    assert rightmost_eigenvalue(case, problem, state_of(profile)) < -0.01
+    assert rightmost_eigenvalue(case, problem, SteadyProblem.state_from_profile(profile)) < -0.01
 
     def final_flux(factor):
         start = replace(profile, u=profile.u * factor)

@@ -62,7 +62,7 @@ def test_the_jacobian_is_the_derivative_of_resolved_steady_states(data, name, va
     own dependence on p at fixed state) equals a central difference of the residuals of
     steady states solved at p +- h, for parameters that enter only the residual (C, eps)
     and ones that also set nu, z and the stresses of a given state (nu_c, a_el, e_n)."""
-    from ekt_transient.fit import state_of, with_parameters
+    from ekt_transient.fit import with_parameters
     from ekt_transient.steady import SteadyProblem
 
     case = paper_case(25, 30, 30)
@@ -75,7 +75,7 @@ def test_the_jacobian_is_the_derivative_of_resolved_steady_states(data, name, va
     base = solved(value)
     run.problem = SteadyProblem.for_case(with_parameters(run.case, [name], [value]),
                                          run.case.numerics.cells)
-    run.x = state_of(base)
+    run.x = SteadyProblem.state_from_profile(base)
     lo, hi = bounds_of([name], case)
     exact = sensitivities(run, [name], np.array([value]), lo, hi)[:, 0]
     h = 1e-4 * value
@@ -88,10 +88,9 @@ def test_a_parameter_at_its_bound_is_differentiated_inside_its_range(data):
     case = paper_case(25, 30, 30).with_model(wall_friction="jenkins1992")
     runs, _ = prepare(case, data[:1], ["u"])
     run = runs[0]
-    from ekt_transient.fit import state_of
     from ekt_transient.steady import SteadyProblem
     run.problem = SteadyProblem.for_case(run.case, run.case.numerics.cells)
-    run.x = state_of(solve_steady(run.case))
+    run.x = SteadyProblem.state_from_profile(solve_steady(run.case))
     lo, hi = bounds_of(["restitution_tangential"], case)
     column = sensitivities(run, ["restitution_tangential"], np.array([1.0]), lo, hi)[:, 0]
     assert np.all(np.isfinite(column)) and np.any(column != 0.0)

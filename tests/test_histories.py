@@ -268,24 +268,24 @@ def test_checkpoint_carries_the_step_control_and_older_ones_still_resume(tmp_pat
 
 
 def test_run_history_checkpoints_and_restarts_to_the_uninterrupted_run(tmp_path):
-    """The Python API of ``ekt run``: run_history(checkpoint=...) writes the end state,
-    run_history(restart=..., t_end=later) extends it to the run to the later end, with
-    its step counts, and refuses what the checkpoint already fixes."""
-    from ekt_transient.controller import run_history
+    """The Python API of ``ekt run``: run_history(..., checkpoint=...) writes the end
+    state, resume_history(checkpoint, t_end=later) extends it to the run to the later end,
+    with its step counts, and refuses what the checkpoint already fixes."""
+    from ekt_transient.controller import RunOptions, resume_history, run_history
     case = paper_case(25.0, 30.0, 30.0)
     ckpt = tmp_path / "c.ckpt.npz"
-    run_history(case, 1.0, snapshots=3, cells=20, checkpoint=ckpt)
-    extended = run_history(restart=ckpt, t_end=2.0)
+    run_history(case, 1.0, snapshots=3, cells=20, options=RunOptions(checkpoint=ckpt))
+    extended = resume_history(ckpt, t_end=2.0)
     full = run_history(case, 2.0, snapshots=5, cells=20)
     a, b = extended.arrays(), full.arrays()
     for key in ("t", "nu", "u", "T", "delta", "mass"):
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
     for key in ("steps", "rejected_steps", "newton_iterations", "jacobians"):
         assert extended.final.stats[key] == full.final.stats[key], key
-    with pytest.raises(ValueError, match="takes case from the checkpoint"):
-        run_history(case, restart=ckpt)
-    with pytest.raises(ValueError, match="needs a case and t_end"):
-        run_history(t_end=1.0)
+    with pytest.raises(ValueError, match="takes the snapshot spacing and the protocol from"):
+        resume_history(ckpt, options=RunOptions(log_snapshots=True))
+    with pytest.raises(ValueError, match="checkpoint_every needs a checkpoint file"):
+        run_history(case, 1.0, options=RunOptions(checkpoint_every=0.5))
 
 
 def test_schedule_validation_through_the_cli(tmp_path, ekt):

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from ekt_transient import kernels, paper_case
-from ekt_transient.branch import stability, state_of
+from ekt_transient.branch import stability
 from ekt_transient.controller import RestCriterion, run_history
 from ekt_transient.io import REGIME_CODES
 from ekt_transient.steady import SteadyProblem, solve_steady
@@ -109,7 +109,7 @@ def test_every_mode_gives_the_same_flowing_state_and_it_is_stable(theta, top):
     assert abs(final.flux / steady.flux - 1.0) < 0.01
     assert abs(final.delta - steady.delta) < 1.0
     problem = SteadyProblem.for_case(case, N)
-    lam, note = stability(case, problem, state_of(steady))
+    lam, note = stability(case, problem, SteadyProblem.state_from_profile(steady))
     assert note == "" and lam < 0.0, (lam, note)
 
 

@@ -8,10 +8,19 @@ import pytest
 
 from ekt_transient import paper_case
 from ekt_transient.banded import BandedLinearAlgebra
-from ekt_transient.bdf2 import BDF2, BDF2State, TimeOptions, bdf2
-from ekt_transient.dynamics import run_physical
+from ekt_transient.bdf2 import BDF2, BDF2State, TimeOptions
+from ekt_transient.dynamics import PhysicalTimeProblem
 from ekt_transient.pseudotime import ConvergenceError
 from ekt_transient.steady import solve_steady
+
+
+def run_physical(case, t_end, cells=None, start=None, options=None):
+    """BDF2 (the stepper alone, no output cadence) from the loose packing or ``start`` to
+    ``t_end``: (final Profile, problem, final state)."""
+    problem = PhysicalTimeProblem.for_case(case, cells)
+    y0 = problem.loose_packing() if start is None else problem.from_profile(start)
+    state = BDF2.start(problem, y0, 0.0, options).advance_to(t_end)
+    return problem.to_result(state.y, state.t, state.stats, label=case.name), problem, state.y
 
 
 class StiffLinear(BandedLinearAlgebra):
@@ -78,8 +87,8 @@ def test_bdf2_solves_an_index_1_dae_at_second_order():
     out = []
     for rtol in (1e-3, 1e-4, 1e-5, 1e-6):
         y0 = np.array([0.0, 1.0, 1.0])
-        end = bdf2(StiffLinearDAE(-1.0), y0, 0.0, 3.0,
-                   TimeOptions(rtol=rtol, atol=1e-12, dt0=1e-3, newton_tol=1e-8))
+        end = BDF2.start(StiffLinearDAE(-1.0), y0, 0.0, TimeOptions(
+            rtol=rtol, atol=1e-12, dt0=1e-3, newton_tol=1e-8)).advance_to(3.0)
         y, t, st = end.y, end.t, end.stats
         assert t == pytest.approx(3.0)
         assert abs(y[2] - math.cos(3.0)) < 1e-7      # newton_tol 1e-8, relative
@@ -91,8 +100,8 @@ def test_bdf2_solves_an_index_1_dae_at_second_order():
 
 
 def run_linear(lam, rtol):
-    end = bdf2(StiffLinear(lam), np.array([0.0, 1.0]), 0.0, 3.0,
-               TimeOptions(rtol=rtol, atol=1e-12, dt0=1e-3))
+    end = BDF2.start(StiffLinear(lam), np.array([0.0, 1.0]), 0.0,
+                     TimeOptions(rtol=rtol, atol=1e-12, dt0=1e-3)).advance_to(3.0)
     assert end.t == pytest.approx(3.0)
     return abs(end.y[1] - math.cos(3.0)), end.stats.steps
 

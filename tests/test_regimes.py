@@ -7,7 +7,7 @@ import pytest
 from limits import LIMITS, differences
 
 from ekt_transient import paper_case, read_result
-from ekt_transient.continuation import ArclengthSystem, trace_branch
+from ekt_transient.continuation import ArclengthSteps, ArclengthSystem, trace_branch
 from ekt_transient.routes import SteadySolve, deposition_branch
 from ekt_transient.steady import SteadyProblem, solve_steady
 
@@ -15,18 +15,22 @@ from ekt_transient.steady import SteadyProblem, solve_steady
 def test_pseudo_arclength_passes_a_fold_and_locates_it():
     """x^2 + lam - 1 = 0 (a fold at lam = 1, x = 0) with a second, slaved unknown: the
     trace starts on the lower half, turns at the fold and comes back on the upper half."""
-    def residual(x, lam):
-        R = np.array([x[0] ** 2 + lam - 1.0, x[1] - 2.0 * lam])
-        return R, np.abs(R) + 1.0
+    class Fold:
+        """The problem as ArclengthSystem takes it (no df_dlambda: a forward difference)."""
+        bands = (1, 1)
 
-    def jacobian(x, lam, R):
-        ab = np.zeros((3, 2))
-        ab[1, 0], ab[1, 1] = 2.0 * x[0], 1.0
-        return ab
+        def residual(self, x, lam):
+            R = np.array([x[0] ** 2 + lam - 1.0, x[1] - 2.0 * lam])
+            return R, np.abs(R) + 1.0
 
-    system = ArclengthSystem(residual, jacobian, (1, 1), np.ones(2), lam_step=1e-7)
-    branch = trace_branch(system, np.array([-math.sqrt(0.75), 0.5]), 0.25, 3.0, ds=0.3,
-                          ds_max=0.3, lam_bounds=(-1.0, 3.0))
+        def jacobian(self, x, lam, R):
+            ab = np.zeros((3, 2))
+            ab[1, 0], ab[1, 1] = 2.0 * x[0], 1.0
+            return ab
+
+    system = ArclengthSystem(Fold(), np.ones(2), lam_step=1e-7)
+    branch = trace_branch(system, np.array([-math.sqrt(0.75), 0.5]), 0.25, 3.0,
+                          ArclengthSteps(ds=0.3, ds_max=0.3, lam_bounds=(-1.0, 3.0)))
     assert len(branch.folds) == 1
     assert branch.folds[0] == pytest.approx(1.0, abs=1e-6)
     x_last = branch.points[-1].x
@@ -127,13 +131,14 @@ def test_stability_is_computed_about_the_steady_state_itself():
     """The physical-time linearisation behind `stable` is taken about the steady state
     (T_h is an unknown of both problems: the steady one is carried over): there the
     physical-time right-hand side vanishes, and the dilute-top flow at 30 deg is stable."""
-    from ekt_transient.branch import rightmost_eigenvalue, state_of
+    from ekt_transient.branch import rightmost_eigenvalue
     from ekt_transient.dynamics import PhysicalTimeProblem
+    from ekt_transient.steady import SteadyProblem
     for theta in (30.0, 24.0):          # 24: a dense top, above the branch end (23.06)
         case = paper_case(25.0, theta, 30.0)
         r = solve_steady(case, cells=60)
         problem = SteadyProblem(case, direct_column(case, 60), temperature_lag=100.0)
-        x = state_of(r)
+        x = SteadyProblem.state_from_profile(r)
         tp = PhysicalTimeProblem(case, problem.column)
         f = tp.rhs(tp.from_profile(r))     # T_h is the steady state's (an unknown of both)
         assert np.max(np.abs(f)) < 1e-5, theta            # an equilibrium of physical time

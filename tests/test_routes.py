@@ -22,8 +22,7 @@ def steady_state():
     case = paper_case(25.0, 30.0, 30.0)
     r = solve_steady(case, cells=60)
     problem = SteadyProblem.for_case(case, 60)
-    from ekt_transient.branch import state_of
-    return problem, state_of(r)
+    return problem, SteadyProblem.state_from_profile(r)
 
 
 def rows(problem, R, name):
@@ -97,9 +96,9 @@ def test_set_parameter_moves_the_case_with_the_kernels(steady_state):
 def test_a_branch_in_W_labels_every_profile_with_its_W(tmp_path):
     """A branch in W: each point's profile, written and read back, says the W of the point
     (its W and its case_toml), and so does the point's record."""
-    from ekt_transient.branch import trace
+    from ekt_transient.branch import TraceOptions, trace
     result = trace(paper_case(25.0, 30.0, 30.0), "W", 30.0, 36.0, cells=40, stability=False,
-                   ds=1.0, max_points=6, profiles=True)
+                   options=TraceOptions(ds=1.0, max_points=6, profiles=True))
     assert len(result.profiles) == len(result.points) >= 3
     Ws = result.column("W")
     assert Ws.max() > 31.0                  # the trace moved

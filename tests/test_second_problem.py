@@ -8,7 +8,7 @@ import math
 import numpy as np
 import scipy.sparse as sp
 
-from ekt_transient.bdf2 import TimeOptions, bdf2
+from ekt_transient.bdf2 import BDF2, TimeOptions
 from ekt_transient.linalg import SparseLinearAlgebra, SparseLU, chord_update, step_error_norm
 from ekt_transient.pseudotime import PseudoTimeOptions, pseudo_time
 
@@ -150,8 +150,8 @@ def test_bdf2_marches_a_sparse_problem_at_the_exact_decay_rate():
     exact = prob.exact * math.exp(-(lam + 1.0) * t_end)
     errs = []
     for rtol in (1e-4, 1e-6):
-        end = bdf2(prob, prob.exact.copy(), 0.0, t_end, TimeOptions(rtol=rtol, atol=1e-10,
-                                                                       dt0=1e-5))
+        end = BDF2.start(prob, prob.exact.copy(), 0.0, TimeOptions(rtol=rtol, atol=1e-10,
+                                                                       dt0=1e-5)).advance_to(t_end)
         assert end.t == t_end
         errs.append(float(np.max(np.abs(end.y - exact)) / np.max(np.abs(exact))))
     # BDF2's global error ~ rtol^(2/3) with step control on the local error
@@ -164,6 +164,7 @@ def test_bdf2_and_pseudo_time_agree_on_the_steady_state():
     n = 11
     prob = Steady(n)
     u_steady, _ = pseudo_time(prob, np.zeros(n * n), PseudoTimeOptions(tolerance=1e-12))
-    end = bdf2(Transient(n), np.zeros(n * n), 0.0, 2.0, TimeOptions(rtol=1e-6, atol=1e-10))
+    end = BDF2.start(Transient(n), np.zeros(n * n), 0.0,
+                     TimeOptions(rtol=1e-6, atol=1e-10)).advance_to(2.0)
     np.testing.assert_allclose(end.y, u_steady, rtol=0, atol=1e-6)
     assert end.stats.factorizations > 0

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from ekt_transient import paper_case
-from ekt_transient.branch import trace
+from ekt_transient.branch import TraceOptions, trace
 from ekt_transient.controller import RunFailed, run_history
 
 N = 60
@@ -20,7 +20,8 @@ N = 60
 
 @pytest.fixture(scope="module")
 def branch():
-    return trace(paper_case(25, 26, 30), "theta", 26.0, 21.9, cells=N, profiles=True)
+    return trace(paper_case(25, 26, 30), "theta", 26.0, 21.9, cells=N,
+                 options=TraceOptions(profiles=True))
 
 
 def distance_after(profile, t_end: float) -> float:

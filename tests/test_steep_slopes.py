@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from ekt_transient import paper_case
-from ekt_transient.controller import ExpansionCriterion, run_history
+from ekt_transient.controller import ExpansionCriterion, RunOptions, run_history
 from ekt_transient.history import read_history
 from ekt_transient.io import EXPANDING_DENSITY, read_result
 
@@ -39,7 +39,7 @@ def test_steady_and_run_answer_expanding_at_70_degrees(tmp_path, ekt):
 
 def test_the_criterion_does_not_fire_on_a_settling_run():
     case = paper_case(25, 40, 30)
-    history = run_history(case, 300.0, every=20.0, cells=30)
+    history = run_history(case, 300.0, cells=30, options=RunOptions(every=20.0))
     assert not math.isfinite(history.t_expanding)
     assert history.final.regime in ("bed", "no bed")
     assert not ExpansionCriterion().expanding(history)

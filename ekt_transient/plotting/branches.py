@@ -38,11 +38,11 @@ def branch_figure(result: BranchResult, *, title: str | None = None) -> Figure:
     (a line, and the turning point with its value and flux);
     the stability entries of the legend only where eigenvalues were computed.  Returns the
     Figure."""
-    from ..branch import PARAMETERS
+    from ..case import CONTROLS
 
     plt = _plt()
 
-    key = PARAMETERS[result.parameter][1]
+    key = CONTROLS[result.parameter][1]
     x = result.column(key)
     stable = result.column("stable")
     known = np.isfinite(stable)

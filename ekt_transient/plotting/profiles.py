@@ -146,8 +146,8 @@ def _bed_range(results, data, nu_cs):
 
 def profile_figure(results: Iterable[Profile], *, styles: Sequence[str] | None = None,
                    labels: Sequence[str] | None = None,
-                   data: Iterable[MeasuredProfile] | None = None, title: str | None = None,
-                   markers: Sequence[bool] | None = None) -> Figure:
+                   data: Iterable[MeasuredProfile] | None = None,
+                   title: str | None = None) -> Figure:
     """The profile figure: p, s, T (log), u (log), nu and nu zoomed on the bed against z.
 
     Parameters
@@ -165,8 +165,6 @@ def profile_figure(results: Iterable[Profile], *, styles: Sequence[str] | None =
         Measured profiles, drawn as filled symbols.
     title : str, optional
         Figure title (default :func:`figure_title`).
-    markers : list of bool, optional
-        The former way of choosing styles (True = markers); ignored if ``styles`` is given.
 
     Returns
     -------
@@ -178,8 +176,6 @@ def profile_figure(results: Iterable[Profile], *, styles: Sequence[str] | None =
     data = list(data or [])
     if not results and not data:
         raise ValueError("nothing to plot: give at least one result")
-    if styles is None and markers is not None:
-        styles = ["markers" if m else "line" for m in markers]
     _check_count("styles", styles, len(results))
     _check_count("labels", labels, len(results))
     styles = list(styles) if styles is not None else [default_style(r) for r in results]

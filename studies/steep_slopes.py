@@ -7,7 +7,7 @@ of these angles, solved from the steepest down as a sweep does).  Each cell is t
 regime with h and the flux, "expanding" (no steady state: the column's top rises ever
 faster, with M/h below 1e-3 when it is called so), or "failed" with where.
 
-    python benchmarks/steep_slopes.py [--cells 200] [--thetas 40 50 60 70 80 89] [--smoke]
+    python studies/steep_slopes.py [--cells 200] [--thetas 40 50 60 70 80 89] [--smoke]
 
 The Markdown table is printed (docs/steady.md, "Steep slopes", quotes it), then the
 expanding rows of (25, 30) with the fixed-load top, and then the evidence behind
@@ -24,7 +24,7 @@ import numpy as np
 
 from ekt_transient import paper_case
 from ekt_transient.case import dump_toml
-from ekt_transient.controller import RunFailed, run_history
+from ekt_transient.controller import RunFailed, RunOptions, run_history
 from ekt_transient.pseudotime import ConvergenceError
 from ekt_transient.steady import solve_steady
 from ekt_transient.sweep import Line, solve_line
@@ -61,7 +61,7 @@ def steady_answer(M, theta, W, cells, model=None) -> str:
 def run_answer(M, theta, W, cells, model=None) -> str:
     try:
         h = run_history(paper_case(M, theta, W).with_model(**(model or {})), RUN_TIME,
-                        every=RUN_EVERY, cells=cells)
+                        cells=cells, options=RunOptions(every=RUN_EVERY))
     except RunFailed as exc:
         return (f"failed at t = {exc.history.t[-1]:.3g} (h = {exc.history.diagnostics['h'][-1]:.3g}):"
                 f" {str(exc).split(':')[0][:60]}")

@@ -14,15 +14,15 @@ linear least squares (a) to the stop points over W and (b) to every point of eve
 the part of the branch above the stop (the states a slowly lowered slope passes through),
 and (c) to all points with a bed.
 
-    python benchmarks/stopping_study.py [--W 10 20 30 40 50] [--M 37] [--cells 200]
+    python studies/stopping_study.py [--W 10 20 30 40 50] [--M 37] [--cells 200]
         [--tops fixed_load mean_free_path] [--grid 100 400] [--grid-W 30] [--M-check 25 60]
-        [--out benchmarks/results/stopping] [--figure docs/stopping_taberlet.png] [--smoke]
+        [--out studies/results/stopping] [--figure docs/stopping_taberlet.png] [--smoke]
 
 Each trace is cached as one JSON file in ``--out`` (written atomically), so a second call
 only reprints the tables and redraws; delete a file to recompute it.  About 2.5 min on one
 core, ``nice``d.  No timings are asserted.  ``--smoke`` is the smallest run (W = 30, N = 50,
 the paper's top, no checks; the cache and the figure in a temporary folder unless --out
-and --figure are given), seconds long: CI runs it (tests/test_benchmarks.py) so that the
+and --figure are given), seconds long: CI runs it (tests/test_studies.py) so that the
 study cannot silently break.
 """
 from __future__ import annotations
@@ -45,7 +45,7 @@ import matplotlib  # noqa: E402
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from ekt_transient.branch import trace  # noqa: E402
+from ekt_transient.branch import TraceOptions, trace  # noqa: E402
 from ekt_transient.case import paper_case  # noqa: E402
 from ekt_transient.io import atomic_write_bytes  # noqa: E402
 from ekt_transient.plotting import save_figure  # noqa: E402
@@ -67,8 +67,8 @@ def run_trace(top, M, W, cells, theta_from, theta_to, ds_max):
 
     t0 = time.perf_counter()
     try:
-        branch = trace(case, "theta", theta_from, theta_to, cells=cells, ds=0.5 * ds_max,
-                       ds_max=ds_max, stability=False, progress=keep)
+        branch = trace(case, "theta", theta_from, theta_to, cells=cells, stability=False,
+                       options=TraceOptions(ds=0.5 * ds_max, ds_max=ds_max, progress=keep))
         stopped, folds = branch.stopped, branch.folds
     except Exception as err:   # noqa: BLE001 - a failed solve ends the branch; keep its points
         stopped, folds = f"failed: {type(err).__name__}: {err}", []
@@ -313,7 +313,7 @@ def main(argv=None):
     ap.add_argument("--split-thetas", type=float, nargs="*", default=[26.0, 28.0, 30.0],
                     help="the split also at these slopes (deg), up the branch")
     ap.add_argument("--out", help="cache folder, one JSON per trace (default"
-                    " benchmarks/results/stopping)")
+                    " studies/results/stopping)")
     ap.add_argument("--figure", help="the figure (default docs/stopping_taberlet.png)")
     ap.add_argument("--smoke", action="store_true", help="the smallest run, for CI: W = 30,"
                     " N = 50, the paper's top, no checks, into a temporary folder")
@@ -325,7 +325,7 @@ def main(argv=None):
             args.out = args.out or scratch
             args.figure = args.figure or str(Path(scratch) / "stopping_taberlet.png")
             return study(args)
-    args.out = args.out or str(ROOT / "benchmarks" / "results" / "stopping")
+    args.out = args.out or str(ROOT / "studies" / "results" / "stopping")
     args.figure = args.figure or str(ROOT / "docs" / "stopping_taberlet.png")
     return study(args)
 

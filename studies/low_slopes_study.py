@@ -10,25 +10,28 @@ Families:
   (``ekt run --protocol dem --t-end 3000``); below ~22.5 deg a hot, dilute top point over a
   dense top cell.
 
-For every (family, theta, N) it records the energy budget of the steady state from the
-kernels' diagnostics (``kernels.column_terms``: shear work per face, production, dissipation,
-sidewall friction, the top supply (3.14), the top traction's work, the base flux), the top
+For every (family, theta, N) it records the energy budget of the steady state
+(``SteadyProblem.energy_budget``, the terms the histories record: shear work, production,
+dissipation, sidewall friction, the top supply -Q_h (3.14; ``top_supply`` here is that
+flux, not its ratio to production as in a Profile's headline), the top traction's work,
+the base flux), the top
 face (T_h, nu_h, p_h, the top cell's T and nu, the T jump, p_h / (M cos theta), and the
-two parts of the one-sided conducted flux at the top face), and the steady residual of the
+two parts of the one-sided conducted flux at the top face, by the retired top face this
+study examined: a record of it, not the package's condition), and the steady residual of the
 state in ``ekt steady``'s own equations.  ``--bvp`` also tries the paper's two-region BVP
 (``ekt bvp``) seeded from each family.
 
-    python benchmarks/low_slopes_study.py [--bvp] [--roots] [--tables] [--figures]
+    python studies/low_slopes_study.py [--bvp] [--roots] [--tables] [--figures]
         [--thetas 10 15 18 20 21 22 23 24 26] [--grid-thetas 10 18 20 22 24]
         [--cells 100 200 400 800 1600] [--out DIR] [--smoke]
 
-Results go to DIR/low_slopes.json (default benchmarks/results/; resumable: cached entries
+Results go to DIR/low_slopes.json (default studies/results/; resumable: cached entries
 are not recomputed, delete the file to redo them); ``--figures`` draws docs/low_slopes_*.png
 (recomputing the profiles it draws) and ``--tables`` prints the markdown tables of
 docs/low_slopes.md.  A full run takes ~10 min on one core, the figures ~3 min more.
 No timings are asserted.  ``--smoke`` is the smallest run (one slope, 26 deg, both
 families at N = 200, the tables; into a temporary folder unless --out is given), seconds
-long: CI runs it (tests/test_benchmarks.py) so that the study cannot silently break.
+long: CI runs it (tests/test_studies.py) so that the study cannot silently break.
 """
 from __future__ import annotations
 
@@ -50,7 +53,7 @@ sys.path.insert(0, str(ROOT))
 from ekt_transient import closures as cl  # noqa: E402
 from ekt_transient import kernels  # noqa: E402
 from ekt_transient.case import paper_case  # noqa: E402
-from ekt_transient.column import pack, unpack  # noqa: E402
+from ekt_transient.column import unpack  # noqa: E402
 from ekt_transient.controller import run_history  # noqa: E402
 from ekt_transient.pseudotime import ConvergenceError  # noqa: E402
 from ekt_transient.steady import SteadyProblem, solve_steady  # noqa: E402
@@ -62,11 +65,12 @@ T_END = 3000.0
 NOT_STEADY = 1e-6
 
 
-# ------------------------------------------------------------------ the earlier top face
-# The top condition this study examined (until issue 21, item 2): the face flux of (2.7),
-# one-sided second order through T_h and the two top cells with the top point's
-# coefficients, set equal to (3.14).  Kept here, in plain Python over the kernels'
-# closures, to show its two roots; the package now uses kernels.top_extrapolation.
+# ------------------------------------------------------------------ the retired top face
+# A record of the retired top face, not the package's: the top condition this study
+# examined (until issue 21, item 2), the face flux of (2.7), one-sided second order through
+# T_h and the two top cells with the top point's coefficients, set equal to (3.14).  Kept
+# here, in plain Python over the kernels' closures, to show its two roots (``--roots``) and
+# the split of its flux in the tables; the package uses kernels.top_extrapolation.
 def one_sided_slope(v0, v1, v2, d1, d2):
     """Derivative at the boundary of the quadratic through (0, v0), (-d1, v1), (-d2, v2)."""
     return v0 * (1.0 / d1 + 1.0 / d2) - v1 * d2 / (d1 * (d2 - d1)) + v2 * d1 / (d2 * (d2 - d1))
@@ -91,12 +95,6 @@ def earlier_top_flux_mismatch(lnTh, T1, T2, lnG1, lnG2, d1, d2, prm):
 
 
 # ------------------------------------------------------------------ diagnostics
-def state_of(profile, problem: SteadyProblem):
-    """The steady state vector of a profile of the same N (cell values are the profile's
-    interior points; T_h its top point): exactly the state the solver ended at."""
-    return pack(profile.p[1:-1], profile.T[1:-1], profile.u[1:-1], float(profile.T[-1]))
-
-
 def top_face_split(problem: SteadyProblem, nu, T, T_h):
     """The conducted flux at the top face, as the earlier top condition computed it,
     split into its T' part -kappa_h dT/dz and its nu' part -K_h d(ln G)/dz (the
@@ -123,17 +121,14 @@ def describe(problem: SteadyProblem, x) -> dict:
     _, T, u, _ = unpack(x)
     nu = cell[:, kernels.NUCELL]
     dz = cell[:, kernels.DZ]
-    sin_t, cos_t = prm[kernels.SIN], prm[kernels.COS]
+    cos_t = prm[kernels.COS]
     T_h, nu_h, p_h, u_h = (float(top[k]) for k in (kernels.TOP_TH, kernels.TOP_NUH,
                                                     kernels.TOP_PH, kernels.TOP_UH))
     s_h = float(face[N, kernels.SFACE])
-    gravity = float(sin_t * np.sum(problem.dm * u))
-    shear_work = float(np.sum(face[:N, kernels.WORK]))
-    production = float(np.sum(cell[:, kernels.PROD]))
-    dissipation = float(np.sum(cell[:, kernels.GAMMA]))
-    wall = float(np.sum(cell[:, kernels.WALLF] * u))
-    top_supply = float(-face[N, kernels.QFACE])
-    base = float(face[0, kernels.QFACE])
+    budget = problem.energy_budget(x)          # the package's budget, as the histories'
+    gravity, shear_work, wall = budget["gravity"], budget["shear_work"], budget["wall_work"]
+    production, dissipation = budget["production"], budget["dissipation"]
+    top_supply, base = budget["top_energy_flux"], budget["base_energy_flux"]
     split = top_face_split(problem, nu, T, T_h)
     bed = nu >= prm[kernels.NUC]
     z = np.cumsum(dz) - 0.5 * dz
@@ -147,7 +142,7 @@ def describe(problem: SteadyProblem, x) -> dict:
         residual=float(np.max(np.abs(R) / np.maximum(scale, 1e-300))),
         # mechanical energy: gravity + s_h u_N = wall + shear work (discretely exact);
         # the history's top_work is s_h u_h (u at the top point)
-        gravity=gravity, top_work=s_h * u_h, top_work_cell=s_h * float(u[-1]),
+        gravity=gravity, top_work=budget["top_work"], top_work_cell=s_h * float(u[-1]),
         wall_work=wall, shear_work=shear_work, production=production,
         bed_shear_work=shear_work - production, dissipation=dissipation,
         top_supply=top_supply, base_flux=base,
@@ -169,7 +164,7 @@ def dense(theta: float, N: int) -> dict:
         return dict(N=N, regime="rest", theta_stop=prof.stats.get("theta_stop"), wall=wall,
                     route=prof.route)
     problem = SteadyProblem.for_case(case, N)
-    out = describe(problem, state_of(prof, problem))
+    out = describe(problem, problem.state_from_profile(prof))
     out.update(regime=prof.regime, route=prof.route, wall=wall)
     return out
 
@@ -184,7 +179,7 @@ def hot(theta: float, N: int) -> dict:
     prof = hist.final
     problem = SteadyProblem.for_case(case, N)
     assert np.allclose(problem.mc, prof.m[1:-1]), "the steady and physical columns differ"
-    out = describe(problem, state_of(prof, problem))
+    out = describe(problem, problem.state_from_profile(prof))
     d = hist.arrays()
     # the history's own budget of the last snapshot (the same terms, for the record)
     out["history"] = {k: float(d[k][-1]) for k in ("production", "dissipation", "wall_work",
@@ -655,7 +650,7 @@ def main(argv=None):
                     help="also scan the roots of the top condition of a few states")
     ap.add_argument("--figures", action="store_true")
     ap.add_argument("--tables", action="store_true")
-    ap.add_argument("--out", help="results folder (default benchmarks/results)")
+    ap.add_argument("--out", help="results folder (default studies/results)")
     ap.add_argument("--smoke", action="store_true", help="the smallest run, for CI: theta = 26,"
                     " N = 200, the tables, into a temporary folder unless --out is given")
     args = ap.parse_args(argv)
@@ -665,7 +660,7 @@ def main(argv=None):
         if args.out is None:
             with tempfile.TemporaryDirectory() as scratch:
                 return run(args, Path(scratch))
-    return run(args, Path(args.out or ROOT / "benchmarks" / "results"))
+    return run(args, Path(args.out or ROOT / "studies" / "results"))
 
 
 def run(args, out: Path) -> None:

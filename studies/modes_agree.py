@@ -10,11 +10,11 @@ whether they agree: the same regime and, when flowing, the flux within 1 % and d
 within 1 d (the branch: its regime).  Where a steady flow exists that physical time does
 not reach, the run's summary names it (``steady_flux``), and the row says so.
 
-    python benchmarks/modes_agree.py [--cells 200] [--tops fixed_load mean_free_path] [--out DIR] [--smoke]
+    python studies/modes_agree.py [--cells 200] [--tops fixed_load mean_free_path] [--out DIR] [--smoke]
 
-Results are cached in ``benchmarks/results/modes_agree/`` (delete to recompute); the table
+Results are cached in ``studies/results/modes_agree/`` (delete to recompute); the table
 is printed as Markdown.  Several minutes per top condition on one core.  ``--smoke`` (one
-case, 50 cells, nothing written), seconds long: CI runs it (tests/test_benchmarks.py).
+case, 50 cells, nothing written), seconds long: CI runs it (tests/test_studies.py).
 """
 from __future__ import annotations
 
