@@ -313,3 +313,23 @@ def test_netcdf_history_has_named_dimensions_and_units(tmp_path, ekt):
         np.testing.assert_allclose(f.variables["nu"][:], read_history(out)["nu"])
     proc = ekt("run", CASE30, "--t-end", 1, "--netcdf", tmp_path / "x.cdf", "-o", tmp_path / "y.npz")
     assert proc.returncode == 2 and "must end in .nc" in proc.stderr
+
+
+def test_a_checkpoint_written_before_run_options_still_resumes(tmp_path):
+    """tests/data/checkpoint_a32edc1.npz was written by main a32edc1 (before RunOptions,
+    resume_history and History.to_checkpoint): run_history(paper_case(25, 30, 30), 1.0,
+    snapshots=3, cells=20, checkpoint=...).  Resumed to t = 2 it is the uninterrupted run
+    of today's code, snapshot for snapshot and step for step."""
+    import shutil
+    from pathlib import Path
+
+    from ekt_transient.controller import resume_history, run_history
+    start = tmp_path / "old.ckpt.npz"
+    shutil.copy(Path(__file__).parent / "data" / "checkpoint_a32edc1.npz", start)
+    extended = resume_history(start, t_end=2.0)
+    full = run_history(paper_case(25.0, 30.0, 30.0), 2.0, snapshots=5, cells=20)
+    a, b = extended.arrays(), full.arrays()
+    for key in ("t", "nu", "u", "T", "delta", "mass", "production", "top_work"):
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    for key in ("steps", "rejected_steps", "newton_iterations", "jacobians"):
+        assert extended.final.stats[key] == full.final.stats[key], key
