@@ -72,3 +72,16 @@ def bvp_solution(steady_solution):
         return cache[key]
 
     return get
+
+
+GOOD = "[case]\nmass_holdup = 25.0\ninclination_deg = 30.0\nwall_spacing = 30.0\n"
+
+
+def refused(proc, *fragments):
+    """Exit 2, one line naming the problem, no traceback."""
+    assert proc.returncode == 2, (proc.returncode, proc.stderr)
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), proc.stderr
+    assert "Traceback" not in proc.stderr
+    for fragment in fragments:
+        assert fragment in lines[0], lines[0]
