@@ -335,7 +335,14 @@ def cmd_sweep(args) -> int:
 
     from .case import load_case
     from .progress import Progress
-    from .sweep import SweepError, parse_values, remove_parts, run_sweep, write_sweep
+    from .sweep import (
+        SweepError,
+        SweepOptions,
+        parse_values,
+        remove_parts,
+        run_sweep,
+        write_sweep,
+    )
 
     table = {}
     if args.case:
@@ -396,8 +403,8 @@ def cmd_sweep(args) -> int:
 
     try:
         records = run_sweep(case, lists["M"], lists["theta"], lists["W"], path, cells=cells,
-                            workers=workers, scheduler=args.scheduler, progress=count,
-                            overwrite=args.overwrite)
+                            options=SweepOptions(workers=workers, scheduler=args.scheduler,
+                                                 progress=count, overwrite=args.overwrite))
         write_sweep(path, records, case, cells)
     except KeyboardInterrupt:
         interrupt_handled()

@@ -283,18 +283,33 @@ def remove_parts(output: StrPath) -> None:
 
 
 # ------------------------------------------------------------------ running
+@dataclass(frozen=True)
+class SweepOptions:
+    """How a sweep runs, beside its grid: ``workers`` lines solved in parallel on a local
+    process pool, or the address of a Dask distributed ``scheduler``
+    (``tcp://host:8786``) instead; ``progress(done_cases, total_cases)``; ``overwrite``:
+    discard parts of another sweep in ``OUTPUT.parts/`` instead of refusing;
+    ``keep_parts``: keep ``OUTPUT.parts/`` after the table is written (:func:`sweep`)."""
+    workers: int = 1
+    scheduler: str | None = None
+    progress: Callable[[int, int], object] | None = None
+    overwrite: bool = False
+    keep_parts: bool = False
+
+
 def run_sweep(case: Case, Ms: Collection[float], thetas: Collection[float], Ws: Collection[float],
-              output: StrPath, cells: int | None = None, workers: int = 1,
-              scheduler: str | None = None, progress: Callable[[int, int], object] | None = None,
-              overwrite: bool = False) -> list[dict]:
+              output: StrPath, cells: int | None = None,
+              options: SweepOptions | None = None) -> list[dict]:
     """Solve every (M, theta, W) of the grid; returns one record per case (sorted by M,
     theta, W).  Finished lines are kept in ``OUTPUT.parts/``: a restart skips them (parts
-    of another sweep there are refused, or discarded with ``overwrite``)."""
+    of another sweep there are refused, or discarded with ``options.overwrite``)."""
+    o = options or SweepOptions()
+    workers, scheduler, progress = o.workers, o.scheduler, o.progress
     cells = cells or case.numerics.cells
     lines = [Line(float(M), float(W), tuple(sorted(map(float, thetas), reverse=True)))
              for M in Ms for W in Ws]
     store = PartStore(Path(output), fingerprint(case, Ms, thetas, Ws, cells))
-    store.open(overwrite)
+    store.open(o.overwrite)
     todo = [line for line in lines if not store.done(line)]
     done_cases = sum(len(line.thetas) for line in lines) - sum(len(line.thetas) for line in todo)
     if progress is not None:
@@ -451,9 +466,8 @@ def write_sweep(path: StrPath, records: list[dict], case: Case, cells: int) -> N
 
 
 def sweep(case: Case, M: Collection[float], theta: Collection[float], W: Collection[float],
-          cells: int | None = None, workers: int = 1, scheduler: str | None = None,
-          output: StrPath | None = None, progress: Callable[[int, int], object] | None = None,
-          keep_parts: bool = False, overwrite: bool = False) -> xr.Dataset:
+          cells: int | None = None, output: StrPath | None = None,
+          options: SweepOptions | None = None) -> xr.Dataset:
     """Solve the grid M x theta x W of ``case`` and return an ``xarray.Dataset``.
 
     Parameters
@@ -464,20 +478,12 @@ def sweep(case: Case, M: Collection[float], theta: Collection[float], W: Collect
         The grid (theta in degrees).
     cells : int, optional
         N (default the case's).
-    workers : int
-        Lines solved in parallel on a local process pool.
-    scheduler : str, optional
-        Address of a Dask distributed scheduler (``tcp://host:8786``) instead of the pool.
     output : str or Path, optional
         Where the finished lines are kept (``OUTPUT.parts/``, removed once the Dataset is
-        written) and the Dataset written (.nc or .csv); default None: nothing is
-        written, the parts go to a temporary folder.
-    progress : callable, optional
-        ``progress(done_cases, total_cases)``.
-    keep_parts : bool
-        Keep ``OUTPUT.parts/`` after the table is written.
-    overwrite : bool
-        Discard parts of another sweep in ``OUTPUT.parts/`` instead of refusing.
+        written unless ``options.keep_parts``) and the Dataset written (.nc or .csv);
+        default None: nothing is written, the parts go to a temporary folder.
+    options : SweepOptions, optional
+        Workers or a Dask scheduler, progress, overwrite, keep_parts.
 
     Returns
     -------
@@ -495,10 +501,9 @@ def sweep(case: Case, M: Collection[float], theta: Collection[float], W: Collect
     with tempfile.TemporaryDirectory() as scratch:
         target = Path(output) if output is not None else Path(scratch) / "sweep.nc"
         records = run_sweep(case, list(M), list(theta), list(W), target, cells=cells,
-                            workers=workers, scheduler=scheduler, progress=progress,
-                            overwrite=overwrite)
+                            options=options)
         if output is not None:
             write_sweep(target, records, case, cells)
-            if not keep_parts:
+            if not (options and options.keep_parts):
                 remove_parts(target)
         return to_dataset(records, case, cells)

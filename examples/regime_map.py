@@ -25,7 +25,7 @@ import numpy as np
 
 from ekt_transient import paper_case
 from ekt_transient.plotting import save_figure, sweep_figure
-from ekt_transient.sweep import sweep
+from ekt_transient.sweep import SweepOptions, sweep
 
 M = [10, 15, 20, 25, 30, 37, 45, 60]
 THETA = list(range(20, 51, 2))
@@ -71,7 +71,7 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     ds = sweep(paper_case(25.0, 30.0, 30.0), *grid, cells=args.cells,
-               workers=args.workers, output=out / "regime_map.nc")
+               output=out / "regime_map.nc", options=SweepOptions(workers=args.workers))
     wall = time.perf_counter() - start
     counts = {str(k): int((ds.regime == k).sum()) for k in ("bed", "no bed", "rest", "")}
     print(f"{ds.regime.size} cases in {wall:.1f} s on {args.workers} workers: {counts}"
