@@ -641,34 +641,19 @@ class RunOptions:
 def run_history(case: Case, t_end: float, snapshots: int | None = None,
                 cells: int | None = None, start: Profile | None = None,
                 protocol: str | None = None, *, options: RunOptions | None = None) -> History:
-    """Run physical time and return its :class:`~ekt_transient.history.History`.
+    """Run physical time and return its :class:`~ekt_transient.history.History`:
+    snapshots (``.t``, ``.profiles``, ``.diagnostics``), ``.final`` (the last state as a
+    :class:`~ekt_transient.io.Profile`), ``.write(path)``, ``.to_xarray()``.
 
-    Parameters
-    ----------
-    case : Case
-        The case (a slope schedule in it is followed).
-    t_end : float
-        End time, units (d/g)^1/2.
-    snapshots : int, optional
-        Number of snapshots from t = 0 to t_end (default 50; DEM_SNAPSHOTS = 200 with
-        ``protocol="dem"``), unless ``options.every`` is given; every corner of the
-        case's slope schedule is a snapshot too.
-    cells : int, optional
-        Number of mass cells (default: the case's).
-    start : Profile, optional
-        Start from a steady profile instead of the loose packing: of the same M and
-        material (:func:`check_start`), any theta, W and N (:func:`start_state`).
-    protocol : {"dem"}, optional
-        "dem": the DEM preparation (:func:`dem_protocol`) before the case's slope.
-    options : RunOptions, optional
-        Snapshot interval, log spacing, the DEM protocol's steep angle, checkpoints,
-        progress and the start hook.
-
-    Returns
-    -------
-    History
-        Snapshots (``.t``, ``.profiles``, ``.diagnostics``), ``.final`` (the last state
-        as a :class:`~ekt_transient.io.Profile`), ``.write(path)``, ``.to_xarray()``.
+    ``case`` (a slope schedule in it is followed) to ``t_end`` (units (d/g)^1/2), with
+    ``snapshots`` from t = 0 to t_end (default 50; DEM_SNAPSHOTS = 200 with
+    ``protocol="dem"``) unless ``options.every`` is given (every corner of the case's
+    slope schedule is a snapshot too), on ``cells`` mass cells (default the case's), from
+    the loose packing or from the steady profile ``start`` (of the same M and material,
+    :func:`check_start`; any theta, W and N, :func:`start_state`).  ``protocol="dem"``:
+    the DEM preparation (:func:`dem_protocol`) before the case's slope.  ``options``
+    (:class:`RunOptions`): snapshot interval, log spacing, the DEM protocol's steep angle,
+    checkpoints, progress and the start hook.
     """
     o = options or RunOptions()
     if o.checkpoint_every is not None and o.checkpoint is None:
