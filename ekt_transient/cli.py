@@ -376,10 +376,9 @@ def cmd_sweep(args) -> int:
     if args.model:
         case = case.with_overrides(**model_overrides(args.model))
     warn_small_angle(lists["theta"][0], "--theta")
-    for name, field in (("M", "case.mass_holdup"), ("theta", "case.inclination_deg"),
-                        ("W", "case.wall_spacing")):
+    for name in ("M", "theta", "W"):
         for value in (lists[name][0], lists[name][-1]):   # validate the grid's ends
-            case.with_overrides(**{field: value})
+            case.with_control(**{name: value})
     cells = parse_positive(args.cells, "--cells", int) if args.cells else case.numerics.cells
     if cells < 10:
         raise UsageError(f"--cells = {cells} is outside [10, inf)")
