@@ -26,7 +26,7 @@ def run_ekt(*args, cwd=None, env=None):
 
 
 def run_script(path, *args, cwd=None):
-    """Run a script of examples/ or benchmarks/ as a user would, with this checkout's
+    """Run a script of examples/, benchmarks/ or studies/ as a user would, with this checkout's
     package."""
     return subprocess.run([sys.executable, str(path), *map(str, args)], capture_output=True,
                           text=True, cwd=cwd, env=repo_env())

@@ -30,7 +30,7 @@ def test_study_smoke_run(name, args, tmp_path):
         assert re.search(r"^\| dense \| 26 \| 200 \|", out, re.M), out
         assert re.search(r"^\| hot \| 26 \| 200 \|", out, re.M), out
     elif name == "stopping_study":
-        assert re.search(r"^\| paper \| 37 \| 30 \| 50 \|", out, re.M), out
+        assert re.search(r"^\| fixed_load \| 37 \| 30 \| 50 \|", out, re.M), out
         assert "## Fits of tan" in out, out
     elif name == "steep_slopes":
         (row,) = re.findall(r"^\| 25 \| 30 \| 70 \| 2\.75 \|.*$", out, re.M)
