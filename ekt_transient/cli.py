@@ -84,7 +84,15 @@ def cmd_plot(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from .controller import RunFailed, RunInterrupted, StartError, check_start, run_history
+    from .controller import (
+        RunFailed,
+        RunInterrupted,
+        RunOptions,
+        StartError,
+        check_start,
+        resume_history,
+        run_history,
+    )
     from .io import read_result, shielded, write_result
     from .progress import Progress
     from .pseudotime import ConvergenceError
@@ -122,8 +130,8 @@ def cmd_run(args) -> int:
             checked_output(args.checkpoint, (".npz",), "--checkpoint")
         # the checkpoints go beside the restart file (controller.restart_checkpoint) unless
         # --checkpoint names one; the checkpoint's cadence goes on unless told otherwise
-        job = dict(restart=args.restart, t_end=t_end, checkpoint=args.checkpoint, every=every,
-                   checkpoint_every=every_ckpt)
+        job: dict = dict(t_end=t_end)
+        options = dict(checkpoint=args.checkpoint, every=every, checkpoint_every=every_ckpt)
         checkpoint = None
     else:
         checkpoint = args.checkpoint or (str(path.with_suffix("")) + ".ckpt.npz" if every_ckpt else None)
@@ -150,11 +158,12 @@ def cmd_run(args) -> int:
                 check_start(case, start, f"--start {args.start}")
             except StartError as exc:
                 raise UsageError(str(exc)) from None
-        job = dict(case=case, t_end=t_end, snapshots=snapshots, every=every, start=start,
-                   protocol=args.protocol, checkpoint=checkpoint, checkpoint_every=every_ckpt,
-                   log_snapshots=args.log_snapshots)
+        job = dict(case=case, t_end=t_end, snapshots=snapshots, start=start,
+                   protocol=args.protocol)
+        options = dict(every=every, checkpoint=checkpoint, checkpoint_every=every_ckpt,
+                       log_snapshots=args.log_snapshots)
         if steep is not None:
-            job["steep_deg"] = steep
+            options["steep_deg"] = steep
     progress = Progress("run", quiet=args.quiet)
 
     started = []
@@ -165,7 +174,9 @@ def cmd_run(args) -> int:
         progress.label = f"run {run.case.name} N={run.problem.N}"
 
     try:
-        history = run_history(**job, progress=progress.physical, on_start=on_start)
+        cadence = RunOptions(**options, progress=progress.physical, on_start=on_start)
+        history = (resume_history(args.restart, **job, options=cadence) if args.restart
+                   else run_history(**job, options=cadence))
     except RunInterrupted as exc:
         progress.close(interrupted=True)
         with shielded():     # a second Ctrl-C does not cut the history short
@@ -276,7 +287,7 @@ BRANCH_RANGES = {"theta": ("theta_from", "theta_to"), "M": ("M_from", "M_to"),
 
 
 def cmd_branch(args) -> int:
-    from .branch import PARAMETERS, trace
+    from .branch import TraceOptions, trace
     from .pseudotime import ConvergenceError
 
     given = [name for name, (a, b) in BRANCH_RANGES.items()
@@ -297,7 +308,7 @@ def cmd_branch(args) -> int:
     if getattr(args, flag) is None:
         setattr(args, flag, str(start))
     case = case_from_args(args)
-    case.with_overrides(**{PARAMETERS[parameter][0]: end})   # validates the end value
+    case.with_control(**{parameter: end})   # validates the end value
     if parameter == "theta":
         warn_small_angle(end, "--theta-to")
     path = checked_output(args.output, (".csv", ".nc"))
@@ -314,7 +325,7 @@ def cmd_branch(args) -> int:
     compile_notice("branch", quiet=quiet)
     try:
         result = trace(case, parameter, start, end, cells=args.cells and int(args.cells),
-                       stability=not args.no_stability, progress=progress)
+                       stability=not args.no_stability, options=TraceOptions(progress=progress))
     except (ConvergenceError, ValueError) as exc:
         print(f"error: branch not traced: {exc}", file=sys.stderr)
         return EXIT_FAILED
@@ -333,7 +344,14 @@ def cmd_sweep(args) -> int:
 
     from .case import load_case
     from .progress import Progress
-    from .sweep import SweepError, parse_values, remove_parts, run_sweep, write_sweep
+    from .sweep import (
+        SweepError,
+        SweepOptions,
+        parse_values,
+        remove_parts,
+        run_sweep,
+        write_sweep,
+    )
 
     table = {}
     if args.case:
@@ -367,10 +385,9 @@ def cmd_sweep(args) -> int:
     if args.model:
         case = case.with_overrides(**model_overrides(args.model))
     warn_small_angle(lists["theta"][0], "--theta")
-    for name, field in (("M", "case.mass_holdup"), ("theta", "case.inclination_deg"),
-                        ("W", "case.wall_spacing")):
+    for name in ("M", "theta", "W"):
         for value in (lists[name][0], lists[name][-1]):   # validate the grid's ends
-            case.with_overrides(**{field: value})
+            case.with_control(**{name: value})
     cells = parse_positive(args.cells, "--cells", int) if args.cells else case.numerics.cells
     if cells < 10:
         raise UsageError(f"--cells = {cells} is outside [10, inf)")
@@ -394,8 +411,8 @@ def cmd_sweep(args) -> int:
 
     try:
         records = run_sweep(case, lists["M"], lists["theta"], lists["W"], path, cells=cells,
-                            workers=workers, scheduler=args.scheduler, progress=count,
-                            overwrite=args.overwrite)
+                            options=SweepOptions(workers=workers, scheduler=args.scheduler,
+                                                 progress=count, overwrite=args.overwrite))
         write_sweep(path, records, case, cells)
     except KeyboardInterrupt:
         interrupt_handled()
