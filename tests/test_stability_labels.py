@@ -1,9 +1,11 @@
-"""The branch's stability labels against what physical time does (issue 21, item 3): the
-linearisation is that of the system ``ekt run`` integrates, so a state labelled stable
-attracts a perturbed start and a state labelled unstable repels it.
+"""The branch's stability labels against what physical time does: the linearisation is
+that of the system ``ekt run`` integrates, so a state labelled stable attracts a perturbed
+start and a state labelled unstable repels it.
 
-The paper's branch of (25, theta, 30) on 60 cells, traced from 26 deg down past its fold
-near 22 deg, where the states turn unstable (rightmost eigenvalues of 0.03-7)."""
+The mean-free-path branch of (25, theta, 30) on 60 cells, traced from 26 deg down past its
+fold near 22 deg, where the states turn unstable (rightmost eigenvalues of 0.03-7).  (The
+default top's branch, with its creeping arm past a fold at a kink, is checked the same way
+in tests/test_continuation_defects.py.)"""
 from __future__ import annotations
 
 from dataclasses import replace
@@ -16,11 +18,12 @@ from ekt_transient.branch import TraceOptions, trace
 from ekt_transient.controller import RunFailed, run_history
 
 N = 60
+CASE = paper_case(25, 26, 30).with_model(top="mean_free_path")
 
 
 @pytest.fixture(scope="module")
 def branch():
-    return trace(paper_case(25, 26, 30), "theta", 26.0, 21.9, cells=N,
+    return trace(CASE.with_control(theta=26.0), "theta", 26.0, 21.9, cells=N,
                  options=TraceOptions(profiles=True))
 
 
@@ -29,7 +32,7 @@ def distance_after(profile, t_end: float) -> float:
     by 1 + 1e-6, the state otherwise the steady one) after ``t_end``: at the last state
     reached, if the run ends early."""
     start = replace(profile, u=profile.u * (1.0 + 1e-6))
-    case = paper_case(25, float(profile.theta_deg), 30)
+    case = CASE.with_control(theta=float(profile.theta_deg))
     try:
         final = run_history(case, t_end, snapshots=3, cells=N, start=start).final
     except RunFailed as exc:
