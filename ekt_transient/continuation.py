@@ -192,22 +192,25 @@ class ArclengthSystem:
             t_x, t_lam = -t_x, -t_lam
         return t_x, t_lam
 
-    def correct(self, x, lam, t, ds):
+    def correct(self, x, lam, t, ds, fix_lam=False):
         """Newton on the bordered system from the predictor x + ds t_x, lam + ds t_lam.
+        With ``fix_lam`` the border holds lam at the predictor's (the last step, landing
+        on the end of the range: the arclength corrector would move lam off it).
         Returns (x, lam, iterations) or None."""
         t_x, t_lam = t
         x_pred, lam_pred = x + ds * t_x, lam + ds * t_lam
         xc, lc = x_pred.copy(), lam_pred
         n = x.size
         w2 = self.weight ** 2
+        border_x, border_lam = (np.zeros_like(t_x), 1.0) if fix_lam else (t_x * w2, t_lam)
         for it in range(self.newton_max):
             try:
-                R, scale, lu = self._bordered(xc, lc, t_x * w2, t_lam)
+                R, scale, lu = self._bordered(xc, lc, border_x, border_lam)
             except SingularSystem:
                 return None
             if not np.all(np.isfinite(R)):
                 return None
-            g = float(np.sum(t_x * w2 * (xc - x_pred)) + t_lam * (lc - lam_pred))
+            g = float(np.sum(border_x * (xc - x_pred)) + border_lam * (lc - lam_pred))
             if (float(np.max(np.abs(R) / np.maximum(scale, 1e-300))) < self.tol
                     and abs(g) < 1e-10):
                 return (xc, lc, it) if self.admissible(xc, lc) else None
@@ -325,6 +328,10 @@ def trace_branch(system: ArclengthSystem, x0: np.ndarray, lam0: float, lam_end: 
         if t[1] * direction > 0 and abs(t[1]) > 1e-12:   # do not overshoot lam_end
             step = min(ds, abs((lam_end - lam) / t[1]) * (1 + 1e-9))
         res = system.correct(point.x, lam, t, step)
+        if res is not None and (lam_end - res[1]) * direction < 0:
+            # the corrector moved lam past the end: land on it at fixed lam if it can
+            landed = system.correct(point.x, lam, t, abs((lam_end - lam) / t[1]), fix_lam=True)
+            res = landed if landed is not None else res
         if res is None:
             ds *= 0.5
             if ds < ds_min:
