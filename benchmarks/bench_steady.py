@@ -36,8 +36,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from ekt_transient import paper_case  # noqa: E402
-from ekt_transient.steady import solve_steady  # noqa: E402
+from ekt_transient import paper_case, solve_steady  # noqa: E402
 
 
 def bvp_time(case, repeat):

@@ -18,8 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from ekt_transient import paper_case
-from ekt_transient.steady import solve_steady
+from ekt_transient import paper_case, solve_steady
 from ekt_transient.sweep import run_sweep
 
 THETAS = [20.0 + k for k in range(31)]

@@ -48,12 +48,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from ekt_transient import closures as cl  # noqa: E402
-from ekt_transient import kernels  # noqa: E402
+from ekt_transient import kernels, solve_steady  # noqa: E402
 from ekt_transient.case import paper_case  # noqa: E402
 from ekt_transient.column import pack, unpack  # noqa: E402
 from ekt_transient.controller import run_history  # noqa: E402
 from ekt_transient.pseudotime import ConvergenceError  # noqa: E402
-from ekt_transient.steady import SteadyProblem, solve_steady  # noqa: E402
+from ekt_transient.steady import SteadyProblem  # noqa: E402
 
 M, W = 25.0, 30.0
 T_END = 3000.0

@@ -27,11 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ekt_transient import paper_case
+from ekt_transient import paper_case, solve_steady
 from ekt_transient.branch import trace
 from ekt_transient.controller import run_history
 from ekt_transient.pseudotime import ConvergenceError
-from ekt_transient.steady import solve_steady
 from ekt_transient.sweep import run_sweep
 
 CASES = ([(25, th, 30) for th in (18, 20, 21, 21.5, 22, 22.5, 23, 24)]

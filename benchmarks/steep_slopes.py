@@ -22,11 +22,10 @@ import math
 
 import numpy as np
 
-from ekt_transient import paper_case
+from ekt_transient import paper_case, solve_steady
 from ekt_transient.case import dump_toml
 from ekt_transient.controller import RunFailed, run_history
 from ekt_transient.pseudotime import ConvergenceError
-from ekt_transient.steady import solve_steady
 from ekt_transient.sweep import Line, solve_line
 
 LINES = [(25.0, 30.0), (37.0, 20.0)]

@@ -45,11 +45,11 @@ import matplotlib  # noqa: E402
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from ekt_transient import solve_steady  # noqa: E402
 from ekt_transient.branch import trace  # noqa: E402
 from ekt_transient.case import paper_case  # noqa: E402
 from ekt_transient.io import atomic_write_bytes  # noqa: E402
 from ekt_transient.plotting import save_figure  # noqa: E402
-from ekt_transient.steady import solve_steady  # noqa: E402
 
 TOPS = ("fixed_load", "mean_free_path")
 TOP_LABELS = {"paper": "paper's top (3.12)-(3.14)", "fixed_load": "fixed load p_h = 2^½/36"}

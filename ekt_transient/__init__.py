@@ -6,7 +6,17 @@ The equations are stated in ``docs/model.md``; the command line is ``ekt``.
 """
 from ._version import __version__
 from .case import Case, CaseError, load_case, paper_case
-from .io import Profile, SteadyResult, read_result, write_result
+from .io import read_result, write_result
+from .results import Profile
 
-__all__ = ["Case", "CaseError", "load_case", "paper_case", "Profile", "SteadyResult",
-           "read_result", "write_result", "__version__"]
+__all__ = ["Case", "CaseError", "load_case", "paper_case", "Profile", "read_result",
+           "write_result", "solve_steady", "__version__"]
+
+
+def __getattr__(name: str):
+    # solve_steady imports the solvers (and Numba): only when it is asked for, so that
+    # ``import ekt_transient`` stays light
+    if name == "solve_steady":
+        from .routes import solve_steady
+        return solve_steady
+    raise AttributeError(f"module 'ekt_transient' has no attribute {name!r}")

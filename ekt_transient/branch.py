@@ -276,7 +276,7 @@ def trace(case: Case, parameter: str, start: float, end: float, cells: int | Non
           profiles: bool = False, stop: Callable[[list], bool] | None = None,
           start_profile=None) -> BranchResult:
     """Trace the steady branch of ``case`` in ``parameter`` ("theta" in degrees, "M" or
-    "W") from ``start`` (solved by :func:`~ekt_transient.steady.solve_steady`) towards ``end``.
+    "W") from ``start`` (solved by :func:`~ekt_transient.routes.solve_steady`) towards ``end``.
 
     Parameters
     ----------

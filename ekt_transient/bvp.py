@@ -29,7 +29,7 @@ from . import closures as cl
 from ._numba import jit, subroutine
 from ._typing import Progress
 from .case import Case, dump_toml
-from .io import Profile
+from .errors import BVPError, ConvergenceError  # noqa: F401  (re-exported)
 from .kernels import (
     AEL,
     BASE,
@@ -50,14 +50,11 @@ from .kernels import (
     E,
     make_params,
 )
-from .steady import solve_steady
+from .results import Profile
+from .routes import solve_steady
 
 NV = 6
 NU, S, U, QT, LNT, MASS = range(NV)
-
-
-class BVPError(RuntimeError):
-    """solve_bvp did not converge; the message says why."""
 
 
 @jit
@@ -370,7 +367,6 @@ def solve_bvp_stepped(case: Case, step_deg: float = 1.0, max_raise_deg: float = 
     BVP there, then step it down to the case's slope in steps of ``step_deg``, each
     solve seeded by the last.  Raises BVPError with the reason when that fails too.
     ``progress`` (``progress.Progress.pseudo``) follows the pseudo-time guesses."""
-    from .pseudotime import ConvergenceError
 
     theta0 = case.theta_deg
     try:

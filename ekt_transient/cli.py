@@ -454,7 +454,7 @@ def cmd_steady(args) -> int:
     from .io import write_result
     from .progress import Progress
     from .pseudotime import ConvergenceError
-    from .steady import solve_steady
+    from .routes import solve_steady
 
     case = case_from_args(args)
     path = output_path(args)
@@ -548,7 +548,7 @@ def fit_sample(args) -> int:
     from .fit import sample
     from .io import write_measured
     from .pseudotime import ConvergenceError
-    from .steady import solve_steady
+    from .routes import solve_steady
 
     if args.data or args.params:
         raise UsageError("--sample makes a data file from the case: give it -o data.csv, not"

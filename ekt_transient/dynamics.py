@@ -16,8 +16,8 @@ from . import jacobian, kernels
 from .bdf2 import BDF2, TimeOptions
 from .case import Case
 from .column import PHYSICAL, Column
-from .io import Profile
 from .problem import ColumnProblem
+from .results import Profile
 
 #: kinetic energy per unit hold-up below which a column with every cell in the bed is at
 #: rest (controller.RestCriterion; the regime of each snapshot of a history)

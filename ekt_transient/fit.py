@@ -36,8 +36,8 @@ from scipy.optimize import least_squares
 from .case import Case, CaseError, Material, Model
 from .io import CONTROL_META, DATA_FIELDS, MeasuredProfile, Profile
 from .pseudotime import ConvergenceError, PseudoTimeOptions, PseudoTimeStats
-from .routes import relax_from
-from .steady import SteadyProblem, solve_steady
+from .routes import relax_from, solve_steady
+from .steady import SteadyProblem
 
 _SPECS = {f.name: (section, f.metadata) for section, cls in (("material", Material), ("model", Model))
           for f in fields(cls) if f.metadata.get("kind") == "float"}

@@ -13,7 +13,7 @@ from . import kernels
 from .banded import BandedLinearAlgebra
 from .case import Case, dump_toml
 from .column import STEADY, Column
-from .io import Profile
+from .results import Profile
 
 # the control parameters a problem can change, and their fields of the case
 CONTROL_FIELDS = {"theta": "case.inclination_deg", "M": "case.mass_holdup",

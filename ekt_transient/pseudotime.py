@@ -19,6 +19,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from ._numba import jit
+from .errors import ConvergenceError, StallError  # noqa: F401  (re-exported)
 from .linalg import Factors
 
 
@@ -55,19 +56,6 @@ class PseudoTimeProblem(Protocol):
 
     def per_equation(self, scaled: np.ndarray) -> dict:
         """Largest scaled residual of each equation."""
-
-
-class ConvergenceError(RuntimeError):
-    """The solver gave up; the message says when, where and why."""
-
-    def __init__(self, message: str, report: dict | None = None):
-        super().__init__(message)
-        self.report = report or {}
-
-
-class StallError(ConvergenceError):
-    """The residual stopped falling (``PseudoTimeOptions.stall_steps``): reported early,
-    with the state, so that the caller can try another route."""
 
 
 @dataclass

@@ -10,7 +10,7 @@ where that flowing branch ends above the target slope, the column at rest
 top near the end of the flowing branch, or no direct relaxation), the answer is the state
 on the fast arm (:meth:`SteadySolve.on_fast_arm`: the branch followed down in theta from a
 steep flow by continuation, :func:`fast_arm`, once per process), and theta_stop that
-branch's first fold.  :func:`~ekt_transient.steady.solve_steady` is
+branch's first fold.  :func:`~ekt_transient.routes.solve_steady` is
 ``SteadySolve(case, ...).solve()``.
 
 Public API (what ``sweep``, ``branch``, ``controller`` and ``fit`` use):
@@ -39,14 +39,15 @@ from ._typing import Progress
 from .bdf2 import TimeStats
 from .case import Case
 from .column import STEADY, Column, pack, unpack
-from .io import Profile
+from .errors import BranchEnd, ConvergenceError, RoutesExhausted, StallError  # noqa: F401  (re-exported)
 from .problem import ColumnProblem
-from .pseudotime import ConvergenceError, PseudoTimeOptions, PseudoTimeStats, StallError, pseudo_time
+from .pseudotime import PseudoTimeOptions, PseudoTimeStats, pseudo_time
+from .results import Profile
 from .steady import SteadyProblem, coarse_levels, prolong, prolong_profile
 
 __all__ = ["SteadySolve", "relax", "relax_from", "trial_options", "deposition_branch", "jammed",
            "rest_result", "no_state_result", "default_options", "RoutesExhausted", "BranchEnd",
-           "FastArm", "fast_arm", "ARM_NU"]
+           "FastArm", "fast_arm", "ARM_NU", "solve_steady"]
 
 SHALLOW_HOLDUP = 30.0    # deep beds start from this hold-up's state, its bed extended
 PHYSICAL_TIME = 3000.0   # the last route: physical time from the loose packing to this
@@ -73,20 +74,6 @@ ARM_REFERENCE = tuple(30.0 + 3.0 * k for k in range(11))   # slopes the fast arm
 ARM_DILUTE = 0.3         # ... with a top this dilute (a single steady state there)
 ARM_EXTRA = 12           # points traced past the fast arm's first fold (the other arm)
 ARM_JUMP = 1.5           # a relaxed state whose top velocity is off the arm's by more
-
-
-class RoutesExhausted(ConvergenceError):
-    """Every route of :class:`SteadySolve` was tried (the message says how each failed)."""
-
-
-class BranchEnd(ConvergenceError):
-    """Stepping in theta from a steeper slope could not follow the flowing branch down
-    to the target: the branch ends above it (``theta_stop``, the last angle reached)."""
-
-    def __init__(self, message, theta_stop, state, report=None):
-        super().__init__(message, report)
-        self.theta_stop = theta_stop
-        self.state = state
 
 
 # ------------------------------------------------------------------ one relaxation
@@ -421,7 +408,7 @@ class SteadySolve:
     """One steady solve of ``case``: its grid levels, step options, statistics, clock,
     progress and flags, with one method per route.
 
-    Parameters are those of :func:`~ekt_transient.steady.solve_steady`.
+    Parameters are those of :func:`~ekt_transient.routes.solve_steady`.
 
     Attributes
     ----------
@@ -477,7 +464,7 @@ class SteadySolve:
 
     # -------------------------------------------------------------- the routes
     def solve(self) -> Profile:
-        """The steady state of the case (see :func:`~ekt_transient.steady.solve_steady`):
+        """The steady state of the case (see :func:`~ekt_transient.routes.solve_steady`):
         the direct route on the coarsest level and grid sequencing, with the other routes
         where the direct relaxation fails.  Raises ConvergenceError (RoutesExhausted when
         every route was tried)."""
@@ -771,3 +758,55 @@ class SteadySolve:
         self._clock()
         return problem.to_result(x, True, self.stats, label=self.case.name,
                                  route=f"relaxed from theta = {neighbour.theta_deg:g} deg")
+
+
+def solve_steady(case: Case, cells: int | None = None, progress: Progress | None = None,
+                 options: PseudoTimeOptions | None = None,
+                 temperature_lag: float = 100.0, sequencing: bool = True,
+                 deposition: bool = True, routes: bool = True) -> Profile:
+    """Relax the loose packing of ``case`` to its flowing steady state: the routes of
+    :class:`SteadySolve`, ``SteadySolve(case, ...).solve()``.
+
+    Parameters
+    ----------
+    case : Case
+        The case (a slope schedule: its final angle).
+    cells : int, optional
+        Number of mass cells N (default ``case.numerics.cells``).
+    progress : callable, optional
+        Called after every pseudo-step, e.g. ``progress.Progress(...).pseudo``.
+    options : pseudotime.PseudoTimeOptions, optional
+        Step control (default: the case's tolerance and max_steps).
+    temperature_lag : float
+        Pseudo-time mass of the energy equation relative to the momentum equations: T is
+        relaxed this much more slowly, so shear builds up before the column cools (the
+        steady state does not depend on it).
+    sequencing : bool
+        Relax on a coarse column (<= 100 cells) first and carry the state up through
+        columns of doubling N, each relaxed again: the same equations, a close start.
+    deposition : bool
+        Where the discrete equations have two steady states one cell apart, return the
+        lower one (:func:`deposition_branch`): the one the DEM
+        protocol of ``ekt run`` ends at.
+    routes : bool
+        When the relaxation from the loose packing stalls or jams, step in theta from
+        a steeper slope (:meth:`SteadySolve.step_in_theta`, the
+        steady analogue of the DEM preparation); where that branch ends above theta,
+        return the column at rest (``regime = "rest"``, ``stats["theta_stop"]``).  False:
+        the direct relaxation only.
+
+    Returns
+    -------
+    Profile
+        Converged profiles, headline numbers and statistics (``solver = "steady"``;
+        ``route`` says how it was reached; ``regime`` is "bed", "no bed" or "rest").
+
+    Raises
+    ------
+    pseudotime.ConvergenceError
+        The relaxation did not converge; the message says where and why.
+    """
+    return SteadySolve(case, cells, progress=progress, options=options,
+                       temperature_lag=temperature_lag, sequencing=sequencing,
+                       deposition=deposition, routes=routes).solve()
+

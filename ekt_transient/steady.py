@@ -13,12 +13,10 @@ from typing import NamedTuple
 import numpy as np
 
 from . import jacobian, kernels
-from ._typing import Progress
 from .case import Case
 from .column import STEADY, Column, pack, unpack
-from .io import Profile
 from .problem import ColumnProblem
-from .pseudotime import PseudoTimeOptions
+from .results import Profile
 
 T_FLOOR = 1e-250   # deep cold beds reach T ~ 1e-30 and below (T falls e-fold per ~1.4 d)
 LN_T_FLOOR = math.log(T_FLOOR)
@@ -259,57 +257,3 @@ def prolong_profile(profile: Profile, problem: SteadyProblem):
     u = np.interp(problem.mc, profile.m, profile.u)
     p = profile.p_h + problem.prm[kernels.COS] * (problem.M - problem.mc)
     return pack(p, np.exp(lnT), u, float(profile.T[-1]))
-
-
-def solve_steady(case: Case, cells: int | None = None, progress: Progress | None = None,
-                 options: PseudoTimeOptions | None = None,
-                 temperature_lag: float = 100.0, sequencing: bool = True,
-                 deposition: bool = True, routes: bool = True) -> Profile:
-    """Relax the loose packing of ``case`` to its flowing steady state: the routes of
-    :class:`~ekt_transient.routes.SteadySolve`, ``SteadySolve(case, ...).solve()``.
-
-    Parameters
-    ----------
-    case : Case
-        The case (a slope schedule: its final angle).
-    cells : int, optional
-        Number of mass cells N (default ``case.numerics.cells``).
-    progress : callable, optional
-        Called after every pseudo-step, e.g. ``progress.Progress(...).pseudo``.
-    options : pseudotime.PseudoTimeOptions, optional
-        Step control (default: the case's tolerance and max_steps).
-    temperature_lag : float
-        Pseudo-time mass of the energy equation relative to the momentum equations: T is
-        relaxed this much more slowly, so shear builds up before the column cools (the
-        steady state does not depend on it).
-    sequencing : bool
-        Relax on a coarse column (<= 100 cells) first and carry the state up through
-        columns of doubling N, each relaxed again: the same equations, a close start.
-    deposition : bool
-        Where the discrete equations have two steady states one cell apart, return the
-        lower one (:func:`~ekt_transient.routes.deposition_branch`): the one the DEM
-        protocol of ``ekt run`` ends at.
-    routes : bool
-        When the relaxation from the loose packing stalls or jams, step in theta from
-        a steeper slope (:meth:`~ekt_transient.routes.SteadySolve.step_in_theta`, the
-        steady analogue of the DEM preparation); where that branch ends above theta,
-        return the column at rest (``regime = "rest"``, ``stats["theta_stop"]``).  False:
-        the direct relaxation only.
-
-    Returns
-    -------
-    Profile
-        Converged profiles, headline numbers and statistics (``solver = "steady"``;
-        ``route`` says how it was reached; ``regime`` is "bed", "no bed" or "rest").
-
-    Raises
-    ------
-    pseudotime.ConvergenceError
-        The relaxation did not converge; the message says where and why.
-    """
-    from .routes import SteadySolve  # the routes sit above the problem they solve
-
-    return SteadySolve(case, cells, progress=progress, options=options,
-                       temperature_lag=temperature_lag, sequencing=sequencing,
-                       deposition=deposition, routes=routes).solve()
-

@@ -88,7 +88,7 @@ def compile_kernels() -> float:
     from .bvp import solve_bvp_case
     from .case import paper_case
     from .controller import run_history
-    from .steady import solve_steady
+    from .routes import solve_steady
 
     start = time.perf_counter()
     case = paper_case(25.0, 30.0, 30.0)

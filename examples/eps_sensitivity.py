@@ -24,9 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ekt_transient import load_case
+from ekt_transient import load_case, solve_steady
 from ekt_transient.bvp import BVPError, solve_bvp_case
-from ekt_transient.steady import solve_steady
 
 # the case files, next to this folder (the package itself is the installed one)
 # (sphinx-gallery runs an example without __file__, with sys.argv[0] set to it)

@@ -27,7 +27,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ekt_transient import load_case  # noqa: E402
+from ekt_transient import (
+    load_case,  # noqa: E402
+    solve_steady,  # noqa: E402
+)
 from ekt_transient.bvp import solve_bvp_case  # noqa: E402
 from ekt_transient.plotting import (  # noqa: E402
     NU_C,
@@ -37,7 +40,6 @@ from ekt_transient.plotting import (  # noqa: E402
     save_figure,
     u_axis_floor,
 )
-from ekt_transient.steady import solve_steady  # noqa: E402
 
 # (sphinx-gallery runs an example without __file__, with sys.argv[0] set to it)
 RUNS = Path(globals().get("__file__", sys.argv[0])).resolve().parents[1] / "runs"

@@ -36,12 +36,14 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from ekt_transient import paper_case  # noqa: E402
+from ekt_transient import (
+    paper_case,  # noqa: E402
+    solve_steady,  # noqa: E402
+)
 from ekt_transient.branch import trace  # noqa: E402
 from ekt_transient.controller import RunFailed, run_history  # noqa: E402
 from ekt_transient.plotting import save_figure  # noqa: E402
 from ekt_transient.pseudotime import ConvergenceError  # noqa: E402
-from ekt_transient.steady import solve_steady  # noqa: E402
 
 FIXED = dict(top="fixed_load")            # the default, named for the reader
 MFP = dict(top="mean_free_path")

@@ -20,11 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ekt_transient import load_case
+from ekt_transient import load_case, solve_steady
 from ekt_transient.controller import Run, RunSettings
 from ekt_transient.history import output_times
 from ekt_transient.plotting import save_figure, spacetime_figure
-from ekt_transient.steady import solve_steady
 
 # the case files, next to this folder (the package itself is the installed one)
 # (sphinx-gallery runs an example without __file__, with sys.argv[0] set to it)

@@ -35,12 +35,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ekt_transient import load_case, write_result
+from ekt_transient import load_case, solve_steady, write_result
 from ekt_transient.bvp import solve_bvp_case
 from ekt_transient.controller import Run, RunSettings, dem_protocol
 from ekt_transient.plotting import profile_figure, save_figure, spacetime_figure
 from ekt_transient.progress import Progress
-from ekt_transient.steady import solve_steady
 
 # The three cases of the paper's figures 2-5, (M, theta, W) = (25, 30 deg, 30),
 # (25, 25 deg, 30) and (37, 35 deg, 20).  The case files sit in runs/ at the root of the

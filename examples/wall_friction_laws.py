@@ -36,10 +36,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ekt_transient import closures, paper_case  # noqa: E402
+from ekt_transient import (  # noqa: E402
+    closures,
+    paper_case,
+    solve_steady,  # noqa: E402
+)
 from ekt_transient.fit import fit, sample  # noqa: E402
 from ekt_transient.plotting import fit_figure, save_figure  # noqa: E402
-from ekt_transient.steady import solve_steady  # noqa: E402
 
 CASES = [(25, 30, 30), (25, 25, 30), (37, 35, 20)]
 LAWS = {"louge": "Louge (A 2), C = 0.14 (default)", "jenkins1992": "Jenkins (1992) (A 1)",

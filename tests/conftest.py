@@ -41,8 +41,7 @@ def ekt():
 def steady_solution():
     """Steady states shared by the whole session: ``steady_solution(M, theta, W, N,
     deposition=True)`` solves each case once."""
-    from ekt_transient import paper_case
-    from ekt_transient.steady import solve_steady
+    from ekt_transient import paper_case, solve_steady
 
     cache = {}
 

@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 from limits import LIMITS, differences
 
-from ekt_transient import closures, paper_case
-from ekt_transient.steady import solve_steady
+from ekt_transient import closures, paper_case, solve_steady
 
 PAPER = [(25.0, 30.0, 30.0), (25.0, 25.0, 30.0), (37.0, 35.0, 20.0)]
 EXTRA = [(30.0, 32.0, 40.0), (20.0, 28.0, 25.0)]

@@ -48,8 +48,8 @@ def test_steady_and_sweep_give_the_same_state_near_the_end_of_the_branch():
     (flux 2.44 and 2.19).  The sweep (relaxed from 23 deg) gave 2.444 and ekt steady (from
     the loose packing) 2.1988.  Both now give the state on the fast arm, and say the other
     exists."""
+    from ekt_transient import solve_steady
     from ekt_transient.case import dump_toml
-    from ekt_transient.steady import solve_steady
     from ekt_transient.sweep import Line, solve_line
     steady = solve_steady(mean_free_path(22.0), cells=200)
     rows = solve_line(dump_toml(mean_free_path(22.0)), Line(25.0, 30.0, (23.0, 22.0)), 200)
@@ -66,7 +66,7 @@ def test_theta_stop_is_one_number_whatever_the_slope():
     """theta_stop of (25, theta, 30), mean-free-path top, N = 200, asked at 21, 20 and 1
     deg: 22.00, 22.01 and 21.97 when it came from stepping down from theta + 3 on the
     coarsest grid; now the first fold of the fast arm on the grid asked for, one number."""
-    from ekt_transient.steady import solve_steady
+    from ekt_transient import solve_steady
     stops = [solve_steady(mean_free_path(theta), cells=200).stats["theta_stop"]
              for theta in (21.0, 20.0, 1.0)]
     assert stops[0] == stops[1] == stops[2], stops
@@ -119,8 +119,8 @@ def test_an_overflowing_bvp_seed_ends_in_one_clear_error():
     """(25, 22 deg, 30) with the mean-free-path top seeded from the steady state of
     another case, (37, 40 deg, 50): the collocation's iterates overflow (math range error),
     which escaped solve_bvp_case as an OverflowError."""
+    from ekt_transient import solve_steady
     from ekt_transient.bvp import BVPError, solve_bvp_case
-    from ekt_transient.steady import solve_steady
     seed = solve_steady(paper_case(37, 40, 50), cells=100)
     with pytest.raises(BVPError, match="overflowed"):
         solve_bvp_case(mean_free_path(22.0), guess=seed, max_nodes=5000)

@@ -13,8 +13,7 @@ import numpy as np
 import pytest
 from conftest import ROOT, run_script
 
-from ekt_transient import paper_case
-from ekt_transient.steady import solve_steady
+from ekt_transient import paper_case, solve_steady
 
 EXAMPLES = ROOT / "examples"
 FLOAT = r"[-+]?\d+\.?\d*(?:[eE][-+]?\d+)?"

@@ -7,10 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from ekt_transient import paper_case
+from ekt_transient import paper_case, solve_steady
 from ekt_transient.fit import FitError, bounds_of, fit, prepare, sample, sensitivities
 from ekt_transient.io import MeasuredProfile, read_measured, write_measured
-from ekt_transient.steady import solve_steady
 
 CASES = [(25, 30, 30), (37, 35, 20)]
 

@@ -10,11 +10,10 @@ import pytest
 from conftest import RUNS
 from limits import LIMITS, differences
 
-from ekt_transient import paper_case
+from ekt_transient import paper_case, solve_steady
 from ekt_transient.case import load_case
 from ekt_transient.controller import DEM_SNAPSHOTS, Run, RunSettings, dem_protocol
 from ekt_transient.history import DIAGNOSTICS, output_times, read_history
-from ekt_transient.steady import solve_steady
 
 CASE30 = RUNS / "paper_M25_theta30_W30.toml"
 

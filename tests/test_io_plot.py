@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from ekt_transient.io import PROFILE_FIELDS, ResultFileError, SteadyResult, read_result, write_result
+from ekt_transient.io import PROFILE_FIELDS, Profile, ResultFileError, read_result, write_result
 
 
 def synthetic_result(theta_deg=30.0, W=30.0, n=120, height=50.0, label="synthetic"):
@@ -19,7 +19,7 @@ def synthetic_result(theta_deg=30.0, W=30.0, n=120, height=50.0, label="syntheti
     T = 1e-6 * np.exp(np.minimum(z, delta) / 1.4) + 0.02 * np.maximum(z - delta, 0)
     u = 1e-5 * np.exp(z / 2.5) / (1 + np.exp((z - delta) / 2.5)) + np.maximum(z - delta, 0)
     Q = -np.gradient(T, z)
-    return SteadyResult(z=z, nu=nu, u=u, T=T, p=p, s=s, Q=Q, m=m, delta=delta, h=z[-1],
+    return Profile(z=z, nu=nu, u=u, T=T, p=p, s=s, Q=Q, m=m, delta=delta, h=z[-1],
                         p_h=p_h, M=M, theta_deg=theta_deg, W=W, converged=True,
                         stats={"steps": 17, "wall_time": 0.25}, label=label)
 

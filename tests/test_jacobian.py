@@ -336,8 +336,7 @@ OPTION_CASES = {"base = bumpy, no bed": (10, 40, 30), "top = fixed_load, low slo
 
 @pytest.fixture(scope="module")
 def option_states():
-    from ekt_transient import paper_case
-    from ekt_transient.steady import solve_steady
+    from ekt_transient import paper_case, solve_steady
 
     out = {}
     rng = np.random.default_rng(11)

@@ -12,11 +12,11 @@ import math
 import numpy as np
 import pytest
 
-from ekt_transient import kernels, paper_case
+from ekt_transient import kernels, paper_case, solve_steady
 from ekt_transient.branch import stability, state_of
 from ekt_transient.controller import RestCriterion, run_history
 from ekt_transient.io import REGIME_CODES
-from ekt_transient.steady import SteadyProblem, solve_steady
+from ekt_transient.steady import SteadyProblem
 
 N = 100
 

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from limits import LIMITS, differences
 
-from ekt_transient import closures, kernels, paper_case
+from ekt_transient import closures, kernels, paper_case, solve_steady
 from ekt_transient.column import pack
 from ekt_transient.io import Profile
-from ekt_transient.steady import SteadyProblem, solve_steady
+from ekt_transient.steady import SteadyProblem
 
 LAWS = ("louge", "jenkins1992", "constant")
 

@@ -6,12 +6,11 @@ import numba
 import numpy as np
 import pytest
 
-from ekt_transient import paper_case
+from ekt_transient import paper_case, solve_steady
 from ekt_transient.banded import BandedLinearAlgebra
 from ekt_transient.bdf2 import BDF2, BDF2State, TimeOptions, bdf2
 from ekt_transient.dynamics import run_physical
 from ekt_transient.pseudotime import ConvergenceError
-from ekt_transient.steady import solve_steady
 
 
 class StiffLinear(BandedLinearAlgebra):

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from limits import LIMITS, differences
 
-from ekt_transient import paper_case, read_result
+from ekt_transient import paper_case, read_result, solve_steady
 from ekt_transient.continuation import ArclengthSystem, trace_branch
 from ekt_transient.routes import SteadySolve, deposition_branch
-from ekt_transient.steady import SteadyProblem, solve_steady
+from ekt_transient.steady import SteadyProblem
 
 
 def test_pseudo_arclength_passes_a_fold_and_locates_it():
@@ -65,8 +65,8 @@ def test_low_slopes_are_reached_and_match_the_bvp(case3, top, steady_solution):
     BVP's, within the steady-vs-BVP tolerances at the N of that test (400), with either
     reading of (3.12).  The mean-free-path top is dense there (nu_h > 0.4); the fixed load
     keeps it looser (nu_h 0.47 and 0.25)."""
+    from ekt_transient import solve_steady
     from ekt_transient.bvp import solve_bvp_case
-    from ekt_transient.steady import solve_steady
     case = paper_case(*case3).with_model(top=top)
     r = steady_solution(*case3, 400) if top == "fixed_load" else solve_steady(case, cells=400)
     assert r.regime == "bed" and r.u_top > 0.5

@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ekt_transient import kernels, paper_case, read_result, write_result
+from ekt_transient import kernels, paper_case, read_result, solve_steady, write_result
 from ekt_transient.case import CaseError, dump_toml, load_case
 from ekt_transient.column import STEADY
 from ekt_transient.pseudotime import PseudoTimeStats
-from ekt_transient.steady import SteadyProblem, solve_steady
+from ekt_transient.steady import SteadyProblem
 
 PACKAGE = Path(__file__).resolve().parent.parent / "ekt_transient"
 

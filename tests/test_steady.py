@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 from ekt_transient import closures as cl
-from ekt_transient import paper_case
-from ekt_transient.steady import solve_steady
+from ekt_transient import paper_case, solve_steady
 
 PAPER = [(25.0, 30.0, 30.0), (25.0, 25.0, 30.0), (37.0, 35.0, 20.0)]
 NU_C = 0.587

@@ -9,8 +9,7 @@ import sys
 
 import pytest
 
-from ekt_transient import paper_case
-from ekt_transient.steady import solve_steady
+from ekt_transient import paper_case, solve_steady
 from ekt_transient.sweep import KILL_AFTER_LINES, SweepError, parse_values, run_sweep
 
 GRID = dict(M="15,25", theta="22:30:4", W="20,30")

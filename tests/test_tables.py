@@ -34,7 +34,7 @@ def optional(name):
 
 @pytest.fixture(scope="module")
 def solved():
-    from ekt_transient.steady import solve_steady
+    from ekt_transient import solve_steady
 
     return solve_steady(paper_case(25, 30, 30), cells=40)
 
