@@ -1,13 +1,13 @@
 """The package's floors, lowest first: a module imports names only from its own floor and
 the floors below it (``tests/test_layers.py`` parses every import and enforces this; the
-README's layer table is this one, and the test checks that too).  ``plotting`` stands for
-the ``plotting/`` package."""
+README's layer table is this one, and the test checks that too).  ``plotting`` and ``fileio``
+stand for their packages."""
 from __future__ import annotations
 
 #: (floor, modules), lowest first
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("base", ("_version", "_typing", "_numba", "_layers", "filekinds", "case", "closures",
-              "errors", "files")),
+              "errors", "files", "fileio")),
     ("results", ("results",)),
     ("column, kernels", ("column", "kernels", "jacobian", "banded", "linalg")),
     ("steppers", ("pseudotime", "bdf2")),
@@ -31,7 +31,7 @@ UPWARD: dict[tuple[str, str], str] = {
 
 def floor_of(module: str) -> int:
     """The floor (0 = lowest) of a module of the package, by its name without the package
-    (``"io"``, ``"plotting"`` for any module of ``plotting/``)."""
+    (``"io"``; ``"plotting"``, ``"fileio"`` for any module of those packages)."""
     for k, (_, modules) in enumerate(LAYERS):
         if module in modules:
             return k

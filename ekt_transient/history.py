@@ -25,6 +25,7 @@ from ._typing import StrPath
 from ._version import __version__
 from .case import dump_toml
 from .dynamics import REST_KINETIC, PhysicalTimeProblem
+from .fileio.netcdf import global_attributes
 from .io import (
     REGIME_CODES,
     UNITS,
@@ -224,7 +225,7 @@ def _read_history_netcdf(path) -> dict:
                 raise ResultFileError(f"{path} is not a history (no time dimension 't'; a steady"
                                       " result? use ekt plot)")
             data = {k: np.array(v[:], dtype=float) for k, v in nc.variables.items()}
-            attrs = dict(nc._attributes)
+            attrs = global_attributes(nc)
     except ResultFileError:
         raise
     except Exception as exc:   # not NetCDF 3, truncated ...
@@ -264,11 +265,11 @@ def read_history(path: StrPath) -> History:
     else:
         data = load_npz(path, "history")
     kind = str(data.get("kind", ""))
+    if kind == "result" or (not kind and "t" not in data and "z" in data):
+        raise ResultFileError(f"{path} is a steady result, not a history (use ekt plot)")
     if kind and kind != "history":
         raise ResultFileError(f"{path} is a {kind} file, not a history (ekt run -o h.npz"
                               " writes one)")
-    if not kind and "t" not in data and "z" in data:
-        raise ResultFileError(f"{path} is a steady result, not a history (use ekt plot)")
     if "base_energy_flux" not in data and "t" in data:
         # written before the base had options: the paper's adiabatic base fed nothing
         data["base_energy_flux"] = np.zeros(np.shape(data["t"]))

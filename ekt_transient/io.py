@@ -13,10 +13,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
+from . import fileio
 from ._typing import StrPath
 from .files import (  # noqa: F401  (re-exported: the package's writers import them from io)
     ResultFileError,
@@ -183,9 +183,10 @@ def write_measured(path: StrPath, data: MeasuredProfile) -> Path:
 
 
 def write_result(path: StrPath, result: Profile) -> Path:
-    """Write a result: ``.npz`` (the contract), ``.csv`` (profiles with a header, scalars
-    as ``# key = value`` lines, the case as ``# case_toml | ...`` lines) or ``.nc``
-    (NetCDF 3 via scipy, readable without xarray).
+    """Write a result through the file layer (:func:`ekt_transient.fileio.write`):
+    ``.npz`` (the contract), ``.csv`` (the profiles as a plain table, the scalars, the
+    case and the units in the JSON sidecar ``x.csv.json``) or ``.nc`` (NetCDF 3 via scipy,
+    readable without xarray).
 
     Parameters
     ----------
@@ -198,75 +199,12 @@ def write_result(path: StrPath, result: Profile) -> Path:
     -------
     pathlib.Path
     """
-    path = Path(path)
-    suffix = path.suffix.lower()
-    check_output_folder(path)
-    if suffix == ".npz":
-        arrays = result.profiles()
-        for key, value in result.scalars().items():
-            arrays[key] = np.asarray(value)
-        arrays["label"] = np.asarray(result.label)
-        atomic_write_bytes(path, npz_bytes(arrays))
-    elif suffix == ".csv":
-        meta = {"kind": "result", "label": result.label, **result.scalars()}
-        write_csv(path, result.profiles(), meta, units=UNITS)
-    elif suffix == ".nc":
-        write_netcdf_result(path, result)
-    else:
-        raise ResultFileError(f"output {path}: unknown format {suffix!r}; use .npz, .csv or .nc")
-    return path
-
-
-def write_netcdf_result(path: StrPath, result: Profile) -> None:
-    profiles = result.profiles()
-    # "coordinates": xarray.open_dataset makes z the coordinate of the profiles (CF)
-    write_netcdf(path, {"point": len(result.z)},
-                 {k: (("point",), v, UNITS[k], {} if k == "z" else {"coordinates": "z"})
-                  for k, v in profiles.items()},
-                 attributes(result))
-
-
-# ------------------------------------------------------------------ reading
-def _scalar(value):
-    value = np.asarray(value)
-    if value.size == 1 and value.ndim == 1:
-        value = value.reshape(())
-    if value.dtype.kind == "b":
-        return bool(value)
-    if value.dtype.kind in "iu":
-        return int(value)
-    if value.dtype.kind == "f":
-        return float(value)
-    if value.dtype.kind == "S":
-        return value.tobytes().decode()
-    return str(value)
-
-
-def _profile_from(path, profiles: dict, scalars: dict, label: str) -> Profile:
-    missing = [k for k in SCALAR_FIELDS if k not in scalars]
-    if missing:
-        raise ResultFileError(f"result file {path} lacks {', '.join(missing)}")
-    if len({np.shape(v) for v in profiles.values()}) != 1 or np.ndim(profiles["z"]) != 1:
-        raise ResultFileError(f"result file {path}: profiles must be 1-D arrays of one length")
-    core = {k: scalars.pop(k) for k in SCALAR_FIELDS}
-    core["converged"] = bool(core["converged"])
-    # Any: a keyword dict's values are checked against every parameter of Profile
-    provenance: dict[str, Any] = {k: str(scalars.pop(k)) for k in PROVENANCE_FIELDS if k in scalars}
-    for k in DERIVED_FIELDS + ("label", "title"):
-        scalars.pop(k, None)   # derived from the profiles on reading
-    return Profile(**profiles, **core, **provenance, stats=scalars, label=label)
-
-
-def _kind_of(contents: dict) -> str:
-    if "kind" in contents:
-        return str(contents["kind"])
-    if "t" in contents and np.ndim(contents.get("z", 0)) == 2:
-        return "history"
-    return "result"
+    return fileio.write(result, path)
 
 
 def read_result(path: StrPath) -> Profile:
-    """Read a result written by :func:`write_result` (.npz, .csv or .nc).
+    """Read a result written by :func:`write_result` (.npz, .csv or .nc), also in the
+    layouts of earlier versions (no ``kind`` in an .npz, ``# key = value`` CSV headers).
 
     Parameters
     ----------
@@ -283,53 +221,25 @@ def read_result(path: StrPath) -> Profile:
     """
     path = Path(path)
     suffix = path.suffix.lower()
-    if suffix not in (".npz", ".csv", ".nc") and path.is_file():
+    if suffix not in fileio.FORMATS and path.is_file():
         raise ResultFileError(not_a(path, "a result file"))
-    if suffix in (".csv", ".nc"):
-        if not path.exists():
-            raise ResultFileError(f"result file {path} does not exist")
-        try:
-            return _read_csv(path) if suffix == ".csv" else _read_netcdf(path)
-        except ResultFileError:
-            raise
-        except Exception as exc:
-            raise ResultFileError(f"result file {path} cannot be read: {exc}") from None
-    contents = load_npz(path, "result file")
-    kind = _kind_of(contents)
-    if kind != "result":
-        raise ResultFileError(f"{path} is a {kind} file, not a steady result"
-                              + (" (use ekt animate or ekt spacetime)" if kind == "history" else ""))
-    missing = [k for k in PROFILE_FIELDS if k not in contents]
-    if missing:
-        raise ResultFileError(f"result file {path} lacks {', '.join(missing)}")
-    profiles = {k: np.asarray(contents.pop(k), dtype=float) for k in PROFILE_FIELDS}
-    label = str(contents.pop("label", path.stem)) or path.stem
-    scalars = {k: _scalar(v) for k, v in contents.items() if np.asarray(v).ndim == 0}
-    return _profile_from(path, profiles, scalars, label)
-
-
-def _read_csv(path: Path) -> Profile:
-    header, rows, meta = read_table(path, "result file")
-    if tuple(header) != PROFILE_FIELDS:
+    if suffix in (".csv", ".nc") and not path.exists():
+        raise ResultFileError(f"result file {path} does not exist")
+    try:
+        ds = fileio.read(path, "result file")
+    except ResultFileError:
+        raise
+    except Exception as exc:
+        raise ResultFileError(f"result file {path} cannot be read: {exc}") from None
+    if suffix == ".csv" and tuple(ds.variables) != PROFILE_FIELDS:
         raise ResultFileError(f"result file {path}: header must be {','.join(PROFILE_FIELDS)}")
-    table = np.array([cells for _, cells in rows], dtype=float).reshape(-1, len(PROFILE_FIELDS))
-    profiles = {k: table[:, i] for i, k in enumerate(PROFILE_FIELDS)}
-    for key in ("format", "kind", "columns", "units"):
-        meta.pop(key, None)
-    label = str(meta.pop("label", "") or path.stem)
-    for key in ("solver", "route", "version"):
-        if key in meta:
-            meta[key] = str(meta[key])
-    return _profile_from(path, profiles, meta, label)
-
-
-def _read_netcdf(path: Path) -> Profile:
-    from scipy.io import netcdf_file
-
-    with netcdf_file(path, "r", mmap=False) as nc:
-        if "z" not in nc.variables or "point" not in nc.dimensions:
-            raise ResultFileError(f"{path} is not a steady result (no profiles along 'point')")
-        profiles = {k: np.array(nc.variables[k][:], dtype=float) for k in PROFILE_FIELDS}
-        scalars = {k: _scalar(v) for k, v in nc._attributes.items()}
-    label = str(scalars.pop("label", path.stem)) or path.stem
-    return _profile_from(path, profiles, scalars, label)
+    if suffix == ".nc" and ("z" not in ds or "point" not in ds.dims):
+        raise ResultFileError(f"{path} is not a steady result (no profiles along 'point')")
+    if ds.kind != "result":
+        raise ResultFileError(f"{path} is a {ds.kind} file, not a steady result"
+                              + (" (use ekt animate or ekt spacetime)" if ds.kind == "history" else ""))
+    if suffix == ".npz":
+        missing = [k for k in PROFILE_FIELDS if k not in ds]
+        if missing:
+            raise ResultFileError(f"result file {path} lacks {', '.join(missing)}")
+    return Profile.from_dataset(ds, path, path.stem)

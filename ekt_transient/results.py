@@ -29,6 +29,10 @@ if TYPE_CHECKING:
     import xarray as xr
 from ._version import __version__
 from .case import Material, Model, upgrade_written
+from .files import ResultFileError
+
+if TYPE_CHECKING:
+    from .fileio import Dataset
 
 PROFILE_FIELDS = ("z", "nu", "u", "T", "p", "s", "Q", "m")
 SCALAR_FIELDS = ("delta", "h", "p_h", "M", "theta_deg", "W", "converged")
@@ -370,6 +374,40 @@ class Profile:
         return (f"Profile({self.label or 'result'}: M={self.M:g}, theta={self.theta_deg:g} deg, "
                 f"W={self.W:g}, {self.solver or 'solver?'}, {len(self.z)} points, "
                 f"{self.summary()}, converged={self.converged})")
+
+    def to_dataset(self) -> Dataset:
+        """The profile as the file layer's :class:`~ekt_transient.fileio.Dataset` (kind
+        ``"result"``): the profiles along ``point``, ``z`` their coordinate, the label and
+        :meth:`scalars` as attributes."""
+        from .fileio import Dataset
+
+        ds = Dataset("result", attrs={"label": self.label, **self.scalars()})
+        for k, v in self.profiles().items():
+            ds.add(k, ("point",), v, UNITS[k], **({} if k == "z" else {"coordinates": "z"}))
+        return ds
+
+    @classmethod
+    def from_dataset(cls, ds: Dataset, path="", label: str = "") -> Profile:
+        """The profile a :class:`~ekt_transient.fileio.Dataset` holds (read from
+        ``path``); ResultFileError if it lacks profiles or scalars.  The derived numbers
+        are recomputed from the profiles; what is not a field goes to ``stats``."""
+        missing = [k for k in PROFILE_FIELDS if k not in ds]
+        scalars = dict(ds.attrs)
+        missing += [k for k in SCALAR_FIELDS if k not in scalars]
+        if missing:
+            raise ResultFileError(f"result file {path} lacks {', '.join(missing)}")
+        profiles = {k: np.asarray(ds[k], dtype=float) for k in PROFILE_FIELDS}
+        if len({v.shape for v in profiles.values()}) != 1 or profiles["z"].ndim != 1:
+            raise ResultFileError(f"result file {path}: profiles must be 1-D arrays of one length")
+        label = str(scalars.pop("label", "") or label)
+        core = {k: scalars.pop(k) for k in SCALAR_FIELDS}
+        core["converged"] = bool(core["converged"])
+        # Any: a keyword dict's values are checked against every parameter of Profile
+        provenance: dict[str, Any] = {k: str(scalars.pop(k)) for k in PROVENANCE_FIELDS
+                                      if k in scalars}
+        for k in DERIVED_FIELDS + ("title",):
+            scalars.pop(k, None)   # derived from the profiles on reading
+        return cls(**profiles, **core, **provenance, stats=scalars, label=label)
 
     def to_xarray(self) -> xr.Dataset:
         """The profile as an ``xarray.Dataset``: the profiles along the dimension

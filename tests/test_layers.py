@@ -11,16 +11,17 @@ from ekt_transient._layers import LAYERS, UPWARD, floor_of
 
 PACKAGE = Path(__file__).resolve().parents[1] / "ekt_transient"
 README = PACKAGE.parent / "README.md"
+SUBPACKAGES = ("plotting", "fileio")
 
 
 def module_name(path: Path) -> str:
     rel = path.relative_to(PACKAGE)
-    return "plotting" if rel.parts[0] == "plotting" else path.stem
+    return rel.parts[0] if rel.parts[0] in SUBPACKAGES else path.stem
 
 
 def imported_modules(path: Path):
     """(line, module of the package) for every import in the file, at any depth."""
-    in_plotting = path.parent.name == "plotting"
+    sub = path.parent.name if path.parent.name in SUBPACKAGES else None
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.ImportFrom):
             if node.level == 0:
@@ -29,8 +30,8 @@ def imported_modules(path: Path):
                     continue
                 parts = parts[1:]
             else:
-                # a relative import: from plotting/, one dot is plotting itself
-                base = ["plotting"] if in_plotting and node.level == 1 else []
+                # a relative import: from a subpackage, one dot is the subpackage itself
+                base = [sub] if sub and node.level == 1 else []
                 parts = base + ((node.module or "").split(".") if node.module else [])
             if parts:
                 yield node.lineno, parts[0]

@@ -167,3 +167,55 @@ def test_bdf2_and_pseudo_time_agree_on_the_steady_state():
     end = bdf2(Transient(n), np.zeros(n * n), 0.0, 2.0, TimeOptions(rtol=1e-6, atol=1e-10))
     np.testing.assert_allclose(end.y, u_steady, rtol=0, atol=1e-6)
     assert end.stats.factorizations > 0
+
+
+class SquareState:
+    """A steady state of the second problem as a result the file layer writes: u on the
+    n x n nodes (dimensions x, y), nothing of the column in it, and the
+    problem's numbers as attributes (the result protocol: ``to_dataset``)."""
+
+    def __init__(self, u, n, c, residual):
+        self.u, self.n, self.c, self.residual = u, n, c, residual
+
+    def to_dataset(self):
+        from ekt_transient.fileio import Dataset
+
+        ds = Dataset("reaction-diffusion steady state", attrs={"c": self.c,
+                                                                "residual": self.residual})
+        s = np.arange(1, self.n + 1) / (self.n + 1)
+        ds.add("x", ("x",), s, "1")
+        ds.add("y", ("y",), s, "1")
+        ds.add("u", ("x", "y"), self.u.reshape(self.n, self.n), "1")
+        return ds
+
+
+def test_the_file_layer_writes_and_reads_the_second_problem(tmp_path):
+    """The same file layer (``fileio``) writes the second problem's steady state (2-D, no
+    column in it) to .npz and .nc and reads it back exactly; a CSV table has one
+    dimension and says so."""
+    import pytest
+
+    from ekt_transient import fileio
+    from ekt_transient.files import ResultFileError
+
+    n = 7
+    prob = Steady(n)
+    u, stats = pseudo_time(prob, np.zeros(n * n), PseudoTimeOptions(tolerance=1e-12))
+    state = SquareState(u, n, prob.c, stats.residual)
+    for suffix in (".npz", ".nc"):
+        path = fileio.write(state, tmp_path / f"square{suffix}")
+        ds = fileio.read(path)
+        assert ds.kind == "reaction-diffusion steady state"
+        assert ds.dims == {"x": n, "y": n}
+        assert ds.variables["u"][0] == ("x", "y")
+        np.testing.assert_array_equal(ds["u"].ravel(), u)
+        assert ds.attrs["c"] == prob.c and ds.attrs["residual"] == stats.residual
+    with pytest.raises(ResultFileError, match="one dimension"):
+        fileio.write(state, tmp_path / "square.csv")
+    # a 1-D slice of it is a table
+    line = fileio.Dataset("reaction-diffusion line", attrs={"c": prob.c})
+    line.add("x", ("x",), state.to_dataset()["x"], "1")
+    line.add("u", ("x",), u.reshape(n, n)[:, n // 2], "1")
+    back = fileio.read(fileio.write(line, tmp_path / "line.csv"))
+    np.testing.assert_array_equal(back["u"], line["u"])
+    assert back.units() == {"x": "1", "u": "1"} and back.attrs == {"c": prob.c}
