@@ -29,6 +29,18 @@ def global_attributes(nc) -> dict:
     return dict(nc._attributes)
 
 
+def _variable(var, extra: dict):
+    """(dims, values, attributes) of a variable: numbers as float64, a char array (text
+    along its last dimension, as a sweep's regime) as strings."""
+    values = np.array(var[:])
+    dims = tuple(var.dimensions)
+    if values.dtype.kind == "S":
+        width = values.shape[-1] if values.ndim else 1
+        text = np.ascontiguousarray(values).view(f"S{width}").reshape(values.shape[:-1])
+        return dims[:-1], np.char.decode(text).astype(str), extra
+    return dims, values.astype(float), extra
+
+
 def read(path, what: str = "file") -> Dataset:
     from scipy.io import netcdf_file
 
@@ -43,7 +55,7 @@ def read(path, what: str = "file") -> Dataset:
                 extra = {k: getattr(var, k).decode() if isinstance(getattr(var, k), bytes)
                          else str(getattr(var, k)) for k in ("units", "coordinates")
                          if hasattr(var, k)}
-                ds.variables[name] = (tuple(var.dimensions), np.array(var[:], dtype=float), extra)
+                ds.variables[name] = _variable(var, extra)
             ds.dims = {k: int(v) for k, v in nc.dimensions.items() if v is not None}
     except (OSError, TypeError, ValueError) as exc:
         raise ResultFileError(f"{what} {path} cannot be read: {exc}") from None
