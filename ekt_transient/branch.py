@@ -23,6 +23,7 @@ from .case import Case, CaseError
 from .column import STEADY, pack
 from .continuation import ArclengthSystem, trace_branch
 from .dynamics import PhysicalTimeProblem
+from .fileio import read_rows
 from .io import (
     REGIME_CODES,
     UNITS,
@@ -33,15 +34,17 @@ from .io import (
     write_netcdf,
 )
 from .pseudotime import ConvergenceError, PseudoTimeStats
+from .results import HEADLINE_NUMBERS
 from .routes import SteadySolve, default_options, relax, trial_options
 from .steady import SteadyProblem
 
 PARAMETERS = {"theta": ("case.inclination_deg", "theta_deg", "degree"),
               "M": ("case.mass_holdup", "M", "rho_p d"),
               "W": ("case.wall_spacing", "W", "d")}
-COLUMNS = ("theta_deg", "M", "W", "delta", "h", "flux", "u_top", "s0", "p0", "nu_h", "p_h",
-           "T_base", "top_load", "top_supply", "top_jump", "regime", "stable",
-           "rightmost_eigenvalue", "stability_note")
+#: a branch's columns: the headline record's numbers (the stopping angle aside: a branch
+#: point flows), its regime, and the stability of the point
+COLUMNS = (("theta_deg", "M", "W") + tuple(k for k in HEADLINE_NUMBERS if k != "theta_stop")
+           + ("regime", "stable", "rightmost_eigenvalue", "stability_note"))
 TEXT_COLUMNS = ("regime", "stability_note")
 #: a step across a kink that changes the top velocity by more than this factor has left
 #: the arm (the relaxation found another steady state)
@@ -191,18 +194,10 @@ def read_branch(path: StrPath) -> BranchResult:
     if missing or meta.get("parameter") not in PARAMETERS:
         raise ResultFileError(f"{path} is not a branch table written by ekt branch (no"
                               f" {', '.join(missing) or 'parameter'})")
-    points = []
-    for number, cells in rows:
-        if len(cells) != len(header):
-            raise ResultFileError(f"branch file {path} line {number}: {len(cells)} values"
-                                  f" for {len(header)} columns")
-        try:
-            point = {k: v if k in TEXT_COLUMNS else float(v) for k, v in zip(header, cells)}
-            for k in LATER_COLUMNS:                      # written before these existed
-                point.setdefault(k, "" if k in TEXT_COLUMNS else math.nan)
-            points.append(point)
-        except ValueError:
-            raise ResultFileError(f"branch file {path} line {number} is not numbers") from None
+    points = read_rows(path, header, rows, "branch file", text=TEXT_COLUMNS)
+    for point in points:
+        for k in LATER_COLUMNS:                      # written before these existed
+            point.setdefault(k, "" if k in TEXT_COLUMNS else math.nan)
     folds = meta.get("folds", [])
     if isinstance(folds, str):    # a "# folds = a b" line
         folds = [float(f) for f in folds.split()]

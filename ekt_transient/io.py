@@ -10,7 +10,6 @@ plain table whose metadata is in the sidecar ``x.csv.json``
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -132,16 +131,7 @@ def read_measured(path: StrPath, label: str | None = None) -> MeasuredProfile:
     if "z" not in header:
         raise ResultFileError(f"data file {path}: no z column in the header {','.join(header)!r}"
                               f" (columns are z and any of {', '.join(DATA_COLUMNS[1:])})")
-    table = []
-    for number, cells in rows:
-        if len(cells) != len(header):
-            raise ResultFileError(f"data file {path} line {number}: {len(cells)} values for"
-                                  f" {len(header)} columns")
-        try:
-            table.append([float(c) if c else math.nan for c in cells])
-        except ValueError:
-            raise ResultFileError(f"data file {path} line {number}: {','.join(cells)!r} is"
-                                  " not numbers") from None
+    table = [[r[k] for k in header] for r in fileio.read_rows(path, header, rows, "data file")]
     if not table:
         raise ResultFileError(f"data file {path} has no data rows")
     if len(header) - len(unknown) < 2:

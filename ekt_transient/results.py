@@ -43,6 +43,13 @@ DERIVED_FIELDS = ("flux", "u_top", "s0", "p0", "nu_h", "T_base", "dense_top", "t
 HEADLINE_FIELDS = (("M", "theta_deg", "W", "delta", "h", "p_h") + DERIVED_FIELDS
                    + ("theta_stop", "regime", "route", "converged"))
 PROVENANCE_FIELDS = ("case_toml", "version", "solver", "route", "regime")
+#: the kinds of the headline fields (a table's columns are derived from them): the
+#: control parameters, the text and the flags; every other headline field is a number
+CONTROL_FIELDS = ("M", "theta_deg", "W")
+HEADLINE_TEXT = ("regime", "route")
+HEADLINE_FLAGS = ("dense_top", "outside_top_range", "converged")
+HEADLINE_NUMBERS = tuple(k for k in HEADLINE_FIELDS
+                         if k not in CONTROL_FIELDS + HEADLINE_TEXT + HEADLINE_FLAGS)
 #: the regimes of a state, each an answer (docs/steady.md), and their codes in files (a
 #: branch's NetCDF, a history's snapshots); the one list of them.  "expanding": no steady
 #: state, the column's top rising ever faster (steep slopes); "no state": the

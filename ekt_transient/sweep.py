@@ -35,6 +35,7 @@ import numpy as np
 from ._typing import StrPath
 from ._version import __version__
 from .case import Case, Control, case_from_dict, dump_toml, upgrade_written
+from .fileio import read_rows
 from .io import (
     UNITS,
     Profile,
@@ -45,15 +46,17 @@ from .io import (
     read_table,
     write_csv,
 )
+from .results import CONTROL_FIELDS, HEADLINE_FLAGS, HEADLINE_NUMBERS, HEADLINE_TEXT
 from .routes import ARM_NU, SteadySolve
 
 if TYPE_CHECKING:
     import xarray as xr
 
-FLOATS = ("delta", "h", "flux", "u_top", "s0", "p0", "nu_h", "p_h", "T_base", "theta_stop",
-          "top_load", "top_supply", "top_jump", "wall_time")
-FLAGS = ("dense_top", "outside_top_range", "converged")
-STRINGS = ("regime", "route", "error")
+#: a sweep's columns beside the control parameters: the headline record's, the wall time
+#: and the error of a case that failed
+FLOATS = HEADLINE_NUMBERS + ("wall_time",)
+FLAGS = HEADLINE_FLAGS
+STRINGS = HEADLINE_TEXT + ("error",)
 VARIABLES = FLOATS + FLAGS + STRINGS
 NEIGHBOUR_DTAU0 = 1e3     # first pseudo-step from a neighbouring state
 # fault injection for the restart test: SIGKILL the sweep after writing this many parts
@@ -385,7 +388,7 @@ def to_dataset(records: list[dict], case: Case, cells: int) -> xr.Dataset:
                       attrs=attributes(case, cells))
 
 
-COLUMNS = ("M", "theta_deg", "W") + VARIABLES
+COLUMNS = CONTROL_FIELDS + VARIABLES
 
 
 def attributes(case: Case, cells: int) -> dict:
@@ -408,22 +411,10 @@ def read_sweep_table(path: StrPath) -> tuple[list[dict], dict]:
     if missing:
         raise SweepError(f"{path} is not a sweep table written by ekt sweep (no column"
                          f" {', '.join(missing)})")
-    records = []
-    for number, cells in rows:
-        rec = {}
-        try:
-            if len(cells) != len(header):
-                raise ValueError(f"{len(cells)} values for {len(header)} columns")
-            for key, value in zip(header, cells):
-                if key in STRINGS:
-                    rec[key] = value
-                elif key in FLAGS:
-                    rec[key] = bool(int(float(value)))
-                else:
-                    rec[key] = float(value)
-        except ValueError as exc:
-            raise SweepError(f"sweep file {path}, line {number}: {exc}") from None
-        records.append(rec)
+    try:
+        records = read_rows(path, header, rows, "sweep file", text=STRINGS, flags=FLAGS)
+    except ResultFileError as exc:
+        raise SweepError(str(exc)) from None
     if not records:
         raise SweepError(f"sweep file {path} has no cases")
     for key in ("format", "kind", "columns", "units"):

@@ -163,8 +163,9 @@ def test_files_with_comment_headers_still_read(tmp_path):
     np.testing.assert_array_equal(back.u, result.u)
     old_branch = tmp_path / "branch.csv"
     old_branch.write_text("# parameter = M\n# case = c\n# folds = 21.5 23.0\n# stopped = end\n"
-                          + ",".join(c for c in branch.COLUMNS
-                                     if c not in branch.LATER_COLUMNS) + "\n"
+                          # the columns of a table written before the validity numbers
+                          + "theta_deg,M,W,delta,h,flux,u_top,s0,p0,nu_h,p_h,T_base,regime,"
+                          "stable,rightmost_eigenvalue\n"
                           + "30.0,25.0,30.0,10.0,40.0,5.0,2.0,8.0,16.0,0.1,0.03,0.01,bed,1.0,-0.2\n")
     traced = read_branch(old_branch)
     assert traced.parameter == "M" and traced.folds == [21.5, 23.0] and traced.stopped == "end"
