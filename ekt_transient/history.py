@@ -167,7 +167,8 @@ class History:
                 "failure": np.asarray(self.failure)}
 
     def observe(self, t: float, y: np.ndarray, *rest: object) -> float | None:
-        """bdf2 observer: record when an output time is reached; return the next one."""
+        """Record every output time ``t`` has reached (called by the run after each step);
+        return the next output time, None after the last."""
         while self._next < len(self.times) and t >= self.times[self._next] * (1 - 1e-12) - 1e-300:
             self.record(t, y)
             self._next += 1

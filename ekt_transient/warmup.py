@@ -43,6 +43,9 @@ def entry_points(*jobs: str) -> list:
 
 
 def _index_is_warm(dispatcher) -> bool:
+    # Numba has no public way to ask whether a dispatcher's cache holds a usable entry
+    # without compiling or loading it; its cache's own index check is the one private
+    # name read here (and nowhere else), with a fallback for a Numba that moved it
     try:   # Numba's own check: the index exists and matches the source and the version
         return bool(dispatcher._cache._cache_file._load_index())
     except AttributeError:   # another Numba: fall back to the index file being there

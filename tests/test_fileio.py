@@ -7,12 +7,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_io_plot import synthetic_result
 
 from ekt_transient import fileio
 from ekt_transient.branch import read_branch
 from ekt_transient.files import ResultFileError, read_table
 from ekt_transient.history import read_history
-from ekt_transient.io import read_measured, read_result
+from ekt_transient.io import PROFILE_FIELDS, read_measured, read_result, write_result
 from ekt_transient.sweep import read_sweep_table
 
 OLD = Path(__file__).parent / "data" / "a32edc1"
@@ -78,3 +79,55 @@ def test_unknown_suffix_is_named(tmp_path):
     old = read_result(OLD / "result.npz")
     with pytest.raises(ResultFileError, match="unknown format '.txt'"):
         fileio.write(old, tmp_path / "r.txt")
+
+
+# ---------------------------------------------- the result contract (from test_io_plot)
+@pytest.mark.parametrize("suffix", [".npz", ".csv"])
+def test_round_trip(tmp_path, suffix):
+    result = synthetic_result()
+    path = write_result(tmp_path / f"r{suffix}", result)
+    back = read_result(path)
+    for key in PROFILE_FIELDS:
+        np.testing.assert_array_equal(getattr(back, key), getattr(result, key))
+    for key in ("delta", "h", "p_h", "M", "theta_deg", "W", "converged"):
+        assert getattr(back, key) == getattr(result, key)
+    assert back.stats["steps"] == 17 and back.stats["wall_time"] == 0.25
+    assert back.label == "synthetic"
+    # nothing but the file (and a CSV's metadata sidecar) is left behind: no temporaries
+    sidecar = [f"r{suffix}.json"] if suffix == ".csv" else []
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f"r{suffix}"] + sidecar
+
+
+def test_npz_holds_the_contract_keys(tmp_path):
+    path = write_result(tmp_path / "r.npz", synthetic_result())
+    with np.load(path) as data:
+        for key in PROFILE_FIELDS:
+            assert data[key].ndim == 1
+        for key in ("delta", "h", "p_h", "M", "theta_deg", "W", "converged"):
+            assert data[key].ndim == 0
+
+
+def test_bad_result_files_are_refused(tmp_path):
+    with pytest.raises(ResultFileError, match="does not exist"):
+        read_result(tmp_path / "none.npz")
+    junk = tmp_path / "junk.npz"
+    junk.write_bytes(b"not a zip")
+    with pytest.raises(ResultFileError, match=r"junk.npz is not an .npz result file \(a text file\)"):
+        read_result(junk)
+    partial = tmp_path / "partial.npz"
+    np.savez(partial, z=np.zeros(3))
+    with pytest.raises(ResultFileError, match="lacks"):
+        read_result(partial)
+    with pytest.raises(ResultFileError, match="unknown format"):
+        write_result(tmp_path / "r.txt", synthetic_result())
+
+
+def test_failed_write_leaves_nothing(tmp_path, monkeypatch):
+    import ekt_transient.files as eio  # where io's atomic writer lives
+
+    def boom(*a, **k):
+        raise RuntimeError("disk full")
+    monkeypatch.setattr(eio.os, "fsync", boom)
+    with pytest.raises(RuntimeError):
+        write_result(tmp_path / "r.npz", synthetic_result())
+    assert list(tmp_path.iterdir()) == []
