@@ -131,8 +131,9 @@ class Profile:
 
     Every named number is an attribute: the headline numbers (``flux``, ``u_top``,
     ``s0``, ``p0``, ``nu_h``, ``T_base``, ``dense_top``) are computed from the profiles,
-    ``theta_stop`` and ``steps`` read ``stats``, and any other entry of ``stats`` reads as
-    an attribute too (``r.wall_time``, ``r.residual``, ``r.cells``, ``r.nodes`` ...).
+    and the statistics users read are typed properties of ``stats`` (``theta_stop``,
+    ``steps``, ``wall_time``, ``residual``, ``cells``, ``nodes``); every other entry is
+    read as ``r.stats[key]``.
     """
     z: np.ndarray
     nu: np.ndarray
@@ -161,12 +162,28 @@ class Profile:
         if not self.regime:
             self.regime = "bed" if math.isfinite(self.delta) else "no bed"
 
-    def __getattr__(self, name):
-        # only called when the normal lookup fails: the solver statistics as attributes
-        stats = self.__dict__.get("stats")
-        if stats is not None and not name.startswith("__") and name in stats:
-            return stats[name]
-        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+    # ------------------------------------------------------ solver statistics
+    @property
+    def wall_time(self) -> float:
+        """Seconds the solve took (``stats["wall_time"]``; NaN if not recorded)."""
+        return float(self.stats.get("wall_time", math.nan))
+
+    @property
+    def residual(self) -> float:
+        """The solver's last scaled residual (``stats["residual"]``; NaN if not recorded)."""
+        return float(self.stats.get("residual", math.nan))
+
+    @property
+    def cells(self) -> int | None:
+        """Mass cells N of the column solved (``stats["cells"]``); None for the BVP."""
+        cells = self.stats.get("cells")
+        return None if cells is None else int(cells)
+
+    @property
+    def nodes(self) -> int | None:
+        """Mesh nodes of the BVP (``stats["nodes"]``); None for the finite-volume solvers."""
+        nodes = self.stats.get("nodes")
+        return None if nodes is None else int(nodes)
 
     # ---------------------------------------------------------- headline numbers
     @property
@@ -403,7 +420,7 @@ class Profile:
         missing += [k for k in SCALAR_FIELDS if k not in scalars]
         if missing:
             raise ResultFileError(f"result file {path} lacks {', '.join(missing)}")
-        profiles = {k: np.asarray(ds[k], dtype=float) for k in PROFILE_FIELDS}
+        profiles: dict[str, Any] = {k: np.asarray(ds[k], dtype=float) for k in PROFILE_FIELDS}
         if len({v.shape for v in profiles.values()}) != 1 or profiles["z"].ndim != 1:
             raise ResultFileError(f"result file {path}: profiles must be 1-D arrays of one length")
         label = str(scalars.pop("label", "") or label)
