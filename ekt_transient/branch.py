@@ -14,10 +14,11 @@ import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
-from . import kernels
+from . import fileio, kernels
 from ._typing import StrPath
 from .case import Case, CaseError
 from .column import STEADY, pack
@@ -28,10 +29,7 @@ from .io import (
     REGIME_CODES,
     UNITS,
     ResultFileError,
-    check_output_folder,
     read_table,
-    write_csv,
-    write_netcdf,
 )
 from .pseudotime import ConvergenceError, PseudoTimeStats
 from .results import HEADLINE_NUMBERS
@@ -103,25 +101,35 @@ class BranchResult:
                 "stopped": self.stopped, "wall_time": float(self.wall_time)}
 
     def write(self, path: StrPath) -> None:
-        """CSV (one row per point, keys ``COLUMNS``; the rest in the sidecar
-        ``path.json``: :func:`~ekt_transient.files.write_csv`) or NetCDF (dimension
-        ``point``)."""
-        check_output_folder(path)
-        if str(path).lower().endswith(".csv"):
-            columns = {k: [p[k] for p in self.points] for k in COLUMNS}
-            write_csv(path, columns, self.metadata(), units=UNITS)
-        elif str(path).lower().endswith(".nc"):
-            numeric = [k for k in COLUMNS if k not in TEXT_COLUMNS]
-            variables = {k: (("point",), self.column(k).astype(float), UNITS[k]) for k in numeric}
-            variables["regime"] = (("point",), np.array([REGIME_CODES.get(r, np.nan)
-                                                          for r in self.column("regime")]),
-                                   ", ".join(f"{c:g} {r}" for r, c in REGIME_CODES.items()))
-            write_netcdf(path, {"point": len(self.points)}, variables,
-                         {"title": "ekt_transient branch", "parameter": self.parameter,
-                          "case": self.case_name, "stopped": self.stopped,
-                          "folds": " ".join(repr(float(f)) for f in self.folds)})
-        else:
+        """Write the branch through the file layer (:func:`ekt_transient.fileio.write`):
+        CSV (one row per point, keys ``COLUMNS``; the rest in the sidecar ``path.json``)
+        or NetCDF (dimension ``point``, the regime as its code ``REGIME_CODES``)."""
+        suffix = Path(path).suffix.lower()
+        if suffix not in (".csv", ".nc"):
             raise ResultFileError(f"branch output {path} must end in .csv or .nc")
+        fileio.write(self.to_dataset(netcdf=suffix == ".nc"), path)
+
+    def to_dataset(self, netcdf: bool = False) -> fileio.Dataset:
+        """The branch as the file layer's Dataset along ``point``: a CSV's columns and
+        metadata, or (``netcdf``) numbers only, the regime as its code."""
+        if not netcdf:
+            meta = {k: v for k, v in self.metadata().items() if k != "kind"}
+            ds = fileio.Dataset("branch", attrs=meta)
+            for k in COLUMNS:
+                values = [p[k] for p in self.points]
+                ds.add(k, ("point",), np.array(values, dtype=str if k in TEXT_COLUMNS else float),
+                       UNITS.get(k, ""))
+            return ds
+        ds = fileio.Dataset("branch", attrs={
+            "parameter": self.parameter, "case": self.case_name, "stopped": self.stopped,
+            "folds": " ".join(repr(float(f)) for f in self.folds)})
+        for k in COLUMNS:
+            if k not in TEXT_COLUMNS:
+                ds.add(k, ("point",), self.column(k).astype(float), UNITS[k])
+        ds.add("regime", ("point",), np.array([REGIME_CODES.get(r, np.nan)
+                                               for r in self.column("regime")]),
+               ", ".join(f"{c:g} {r}" for r, c in REGIME_CODES.items()))
+        return ds
 
 
 def _stable_word(value) -> str:

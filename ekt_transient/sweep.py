@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from . import fileio
 from ._typing import StrPath
 from ._version import __version__
 from .case import Case, Control, case_from_dict, dump_toml, upgrade_written
@@ -44,7 +45,6 @@ from .io import (
     check_output_folder,
     interrupt_handled,
     read_table,
-    write_csv,
 )
 from .results import CONTROL_FIELDS, HEADLINE_FLAGS, HEADLINE_NUMBERS, HEADLINE_TEXT
 from .routes import ARM_NU, SteadySolve
@@ -417,7 +417,7 @@ def read_sweep_table(path: StrPath) -> tuple[list[dict], dict]:
         raise SweepError(str(exc)) from None
     if not records:
         raise SweepError(f"sweep file {path} has no cases")
-    for key in ("format", "kind", "columns", "units"):
+    for key in fileio.csv.TABLE_META:
         meta.pop(key, None)
     return records, meta
 
@@ -427,12 +427,22 @@ def read_sweep_csv(path: StrPath) -> list[dict]:
     return read_sweep_table(path)[0]
 
 
+def table_dataset(records: list[dict], case: Case, cells: int) -> fileio.Dataset:
+    """The records as the file layer's Dataset along ``case``: the table's columns."""
+    ds = fileio.Dataset("sweep", attrs=attributes(case, cells))
+    for k in COLUMNS:
+        kind = str if k in STRINGS else bool if k in FLAGS else float
+        ds.add(k, ("case",), np.array([r[k] for r in records], dtype=kind), UNITS.get(k, ""))
+    return ds
+
+
 def write_sweep(path: StrPath, records: list[dict], case: Case, cells: int) -> None:
+    """Write a sweep's records through the file layer: a CSV table (with its sidecar) or,
+    with xarray, NetCDF of dimensions (M, theta_deg, W) (:func:`to_dataset`)."""
     path = Path(path)
     check_output_folder(path)
     if path.suffix.lower() == ".csv":
-        columns = {k: [r[k] for r in records] for k in COLUMNS}
-        write_csv(path, columns, {"kind": "sweep", **attributes(case, cells)}, units=UNITS)
+        fileio.write(table_dataset(records, case, cells), path)
     elif path.suffix.lower() == ".nc":
         from .io import atomic_output
 

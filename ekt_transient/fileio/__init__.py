@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Protocol
 
 from ..files import ResultFileError, check_output_folder
+from . import csv, netcdf, npz  # noqa: F401  (the formats, fileio.csv ...)
 from .dataset import Dataset
 from .rows import read_rows
 
