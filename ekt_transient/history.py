@@ -20,11 +20,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from . import kernels
+from . import fileio, kernels
 from ._typing import StrPath
 from ._version import __version__
 from .case import dump_toml
 from .dynamics import REST_KINETIC, PhysicalTimeProblem
+from .fileio import Dataset
 from .fileio.netcdf import global_attributes
 from .io import (
     REGIME_CODES,
@@ -34,7 +35,6 @@ from .io import (
     atomic_write_bytes,
     load_npz,
     npz_bytes,
-    write_netcdf,
 )
 from .problem import interface_height
 
@@ -324,19 +324,26 @@ def _history_attributes(arrays: dict) -> dict:
     return attrs
 
 
+def history_dataset(arrays: dict) -> Dataset:
+    """A history's arrays as the file layer's Dataset (what its NetCDF holds): dimensions
+    (t, cell) with ``t`` the coordinate variable of its dimension and ``z`` (t, cell) named
+    as the coordinate of the profiles (CF ``coordinates``), units per variable, theta(t)
+    as the variable ``theta_deg``, the case (``case_toml``), the material and the control
+    parameters as attributes."""
+    ds = Dataset("history", attrs=_history_attributes(arrays))
+    ds.add("t", ("t",), np.asarray(arrays["t"], dtype=float), UNITS["t"])
+    for k in SNAPSHOT_FIELDS:
+        ds.add(k, ("t", "cell"), np.asarray(arrays[k], dtype=float), UNITS[k],
+               **({} if k == "z" else {"coordinates": "z"}))
+    for k in DIAGNOSTICS:
+        ds.add(k, ("t",), np.asarray(arrays[k], dtype=float), UNITS[k])
+    return ds
+
+
 def write_history_netcdf(path: StrPath, arrays: dict) -> None:
-    """The history as NetCDF 3 (scipy.io): dimensions (t, cell) with ``t`` the coordinate
-    variable of its dimension and ``z`` (t, cell) named as the coordinate of the profiles
-    (CF ``coordinates``), units per variable, theta(t) as the variable ``theta_deg``, the
-    case (``case_toml``), the material and the control parameters as float64 attributes;
+    """The history as NetCDF 3 (scipy.io) through the file layer (:func:`history_dataset`),
     written atomically.  ``xarray.open_dataset`` gives the Dataset of :meth:`History.to_xarray`."""
-    snapshots, cells = arrays["z"].shape
-    # name -> (dims, array, units) or (dims, array, units, attributes)
-    variables: dict[str, tuple] = {"t": (("t",), arrays["t"], UNITS["t"])}
-    variables.update({k: (("t", "cell"), arrays[k], UNITS[k],
-                          {} if k == "z" else {"coordinates": "z"}) for k in SNAPSHOT_FIELDS})
-    variables.update({k: (("t",), arrays[k], UNITS[k]) for k in DIAGNOSTICS})
-    write_netcdf(path, {"t": snapshots, "cell": cells}, variables, _history_attributes(arrays))
+    fileio.write(history_dataset(arrays), path, "history output")
 
 
 def history_to_xarray(arrays: dict) -> xr.Dataset:
