@@ -28,9 +28,8 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from ekt_transient import paper_case  # noqa: E402
+from ekt_transient import paper_case, solve_steady  # noqa: E402
 from ekt_transient.linalg import SparseLU  # noqa: E402
-from ekt_transient.steady import solve_steady  # noqa: E402
 from ekt_transient.xsection.solve import solve_cross_section  # noqa: E402
 
 ORDERINGS = ("COLAMD", "MMD_AT_PLUS_A", "MMD_ATA", "NATURAL")

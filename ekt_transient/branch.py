@@ -14,10 +14,11 @@ import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
-from . import kernels
+from . import fileio, kernels
 from ._typing import StrPath
 from .case import CONTROLS, Case, CaseError
 from .column import STEADY
@@ -30,25 +31,25 @@ from .continuation import (
     trace_branch,
 )
 from .dynamics import PhysicalTimeProblem
+from .fileio import read_rows
 from .io import (
     REGIME_CODES,
     UNITS,
     Profile,
     ResultFileError,
-    check_output_folder,
     read_table,
-    write_csv,
-    write_netcdf,
 )
 from .pseudotime import ConvergenceError, PseudoTimeStats
+from .results import HEADLINE_NUMBERS
 from .routes import SteadySolve, default_options, relax, trial_options
 from .steady import SteadyProblem
 
 #: the control parameters (one table: case.CONTROLS), by the name the branch files use
 PARAMETERS = CONTROLS
-COLUMNS = ("theta_deg", "M", "W", "delta", "h", "flux", "u_top", "s0", "p0", "nu_h", "p_h",
-           "T_base", "top_load", "top_supply", "top_jump", "regime", "stable",
-           "rightmost_eigenvalue", "stability_note")
+#: a branch's columns: the headline record's numbers (the stopping angle aside: a branch
+#: point flows), its regime, and the stability of the point
+COLUMNS = (("theta_deg", "M", "W") + tuple(k for k in HEADLINE_NUMBERS if k != "theta_stop")
+           + ("regime", "stable", "rightmost_eigenvalue", "stability_note"))
 TEXT_COLUMNS = ("regime", "stability_note")
 #: a step across a kink that changes the top velocity by more than this factor has left
 #: the arm (the relaxation found another steady state)
@@ -107,25 +108,35 @@ class BranchResult:
                 "stopped": self.stopped, "wall_time": float(self.wall_time)}
 
     def write(self, path: StrPath) -> None:
-        """CSV (one row per point, keys ``COLUMNS``; the rest in the sidecar
-        ``path.json``: :func:`~ekt_transient.files.write_csv`) or NetCDF (dimension
-        ``point``)."""
-        check_output_folder(path)
-        if str(path).lower().endswith(".csv"):
-            columns = {k: [p[k] for p in self.points] for k in COLUMNS}
-            write_csv(path, columns, self.metadata(), units=UNITS)
-        elif str(path).lower().endswith(".nc"):
-            numeric = [k for k in COLUMNS if k not in TEXT_COLUMNS]
-            variables = {k: (("point",), self.column(k).astype(float), UNITS[k]) for k in numeric}
-            variables["regime"] = (("point",), np.array([REGIME_CODES.get(r, np.nan)
-                                                          for r in self.column("regime")]),
-                                   ", ".join(f"{c:g} {r}" for r, c in REGIME_CODES.items()))
-            write_netcdf(path, {"point": len(self.points)}, variables,
-                         {"title": "ekt_transient branch", "parameter": self.parameter,
-                          "case": self.case_name, "stopped": self.stopped,
-                          "folds": " ".join(repr(float(f)) for f in self.folds)})
-        else:
+        """Write the branch through the file layer (:func:`ekt_transient.fileio.write`):
+        CSV (one row per point, keys ``COLUMNS``; the rest in the sidecar ``path.json``)
+        or NetCDF (dimension ``point``, the regime as its code ``REGIME_CODES``)."""
+        suffix = Path(path).suffix.lower()
+        if suffix not in (".csv", ".nc"):
             raise ResultFileError(f"branch output {path} must end in .csv or .nc")
+        fileio.write(self.to_dataset(netcdf=suffix == ".nc"), path)
+
+    def to_dataset(self, netcdf: bool = False) -> fileio.Dataset:
+        """The branch as the file layer's Dataset along ``point``: a CSV's columns and
+        metadata, or (``netcdf``) numbers only, the regime as its code."""
+        if not netcdf:
+            meta = {k: v for k, v in self.metadata().items() if k != "kind"}
+            ds = fileio.Dataset("branch", attrs=meta)
+            for k in COLUMNS:
+                values = [p[k] for p in self.points]
+                ds.add(k, ("point",), np.array(values, dtype=str if k in TEXT_COLUMNS else float),
+                       UNITS.get(k, ""))
+            return ds
+        ds = fileio.Dataset("branch", attrs={
+            "parameter": self.parameter, "case": self.case_name, "stopped": self.stopped,
+            "folds": " ".join(repr(float(f)) for f in self.folds)})
+        for k in COLUMNS:
+            if k not in TEXT_COLUMNS:
+                ds.add(k, ("point",), self.column(k).astype(float), UNITS[k])
+        ds.add("regime", ("point",), np.array([REGIME_CODES.get(r, np.nan)
+                                               for r in self.column("regime")]),
+               ", ".join(f"{c:g} {r}" for r, c in REGIME_CODES.items()))
+        return ds
 
 
 def _stable_word(value) -> str:
@@ -198,18 +209,10 @@ def read_branch(path: StrPath) -> BranchResult:
     if missing or meta.get("parameter") not in PARAMETERS:
         raise ResultFileError(f"{path} is not a branch table written by ekt branch (no"
                               f" {', '.join(missing) or 'parameter'})")
-    points = []
-    for number, cells in rows:
-        if len(cells) != len(header):
-            raise ResultFileError(f"branch file {path} line {number}: {len(cells)} values"
-                                  f" for {len(header)} columns")
-        try:
-            point = {k: v if k in TEXT_COLUMNS else float(v) for k, v in zip(header, cells)}
-            for k in LATER_COLUMNS:                      # written before these existed
-                point.setdefault(k, "" if k in TEXT_COLUMNS else math.nan)
-            points.append(point)
-        except ValueError:
-            raise ResultFileError(f"branch file {path} line {number} is not numbers") from None
+    points = read_rows(path, header, rows, "branch file", text=TEXT_COLUMNS)
+    for point in points:
+        for k in LATER_COLUMNS:                      # written before these existed
+            point.setdefault(k, "" if k in TEXT_COLUMNS else math.nan)
     folds = meta.get("folds", [])
     if isinstance(folds, str):    # a "# folds = a b" line
         folds = [float(f) for f in folds.split()]

@@ -480,7 +480,7 @@ def cmd_steady(args) -> int:
     from .io import write_result
     from .progress import Progress
     from .pseudotime import ConvergenceError
-    from .steady import solve_steady
+    from .routes import solve_steady
 
     if getattr(args, "case", None):
         # a case file whose [geometry] is the cross-section (issue 31): its own command
@@ -583,7 +583,7 @@ def fit_sample(args) -> int:
     from .fit import sample
     from .io import write_measured
     from .pseudotime import ConvergenceError
-    from .steady import solve_steady
+    from .routes import solve_steady
 
     if args.data or args.params:
         raise UsageError("--sample makes a data file from the case: give it -o data.csv, not"

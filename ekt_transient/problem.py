@@ -13,7 +13,7 @@ from . import kernels
 from .banded import BandedLinearAlgebra
 from .case import CONTROLS, Case, dump_toml
 from .column import STEADY, Column
-from .io import Profile
+from .results import Profile
 
 
 class ColumnProblem(BandedLinearAlgebra):

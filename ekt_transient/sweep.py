@@ -32,9 +32,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from . import fileio
 from ._typing import StrPath
 from ._version import __version__
 from .case import Case, Control, case_from_dict, dump_toml, upgrade_written
+from .fileio import read_rows
 from .io import (
     UNITS,
     Profile,
@@ -43,17 +45,18 @@ from .io import (
     check_output_folder,
     interrupt_handled,
     read_table,
-    write_csv,
 )
+from .results import CONTROL_FIELDS, HEADLINE_FLAGS, HEADLINE_NUMBERS, HEADLINE_TEXT
 from .routes import ARM_NU, SteadySolve
 
 if TYPE_CHECKING:
     import xarray as xr
 
-FLOATS = ("delta", "h", "flux", "u_top", "s0", "p0", "nu_h", "p_h", "T_base", "theta_stop",
-          "top_load", "top_supply", "top_jump", "wall_time")
-FLAGS = ("dense_top", "outside_top_range", "converged")
-STRINGS = ("regime", "route", "error")
+#: a sweep's columns beside the control parameters: the headline record's, the wall time
+#: and the error of a case that failed
+FLOATS = HEADLINE_NUMBERS + ("wall_time",)
+FLAGS = HEADLINE_FLAGS
+STRINGS = HEADLINE_TEXT + ("error",)
 VARIABLES = FLOATS + FLAGS + STRINGS
 NEIGHBOUR_DTAU0 = 1e3     # first pseudo-step from a neighbouring state
 # fault injection for the restart test: SIGKILL the sweep after writing this many parts
@@ -398,7 +401,7 @@ def to_dataset(records: list[dict], case: Case, cells: int) -> xr.Dataset:
                       attrs=attributes(case, cells))
 
 
-COLUMNS = ("M", "theta_deg", "W") + VARIABLES
+COLUMNS = CONTROL_FIELDS + VARIABLES
 
 
 def attributes(case: Case, cells: int) -> dict:
@@ -421,25 +424,13 @@ def read_sweep_table(path: StrPath) -> tuple[list[dict], dict]:
     if missing:
         raise SweepError(f"{path} is not a sweep table written by ekt sweep (no column"
                          f" {', '.join(missing)})")
-    records = []
-    for number, cells in rows:
-        rec = {}
-        try:
-            if len(cells) != len(header):
-                raise ValueError(f"{len(cells)} values for {len(header)} columns")
-            for key, value in zip(header, cells):
-                if key in STRINGS:
-                    rec[key] = value
-                elif key in FLAGS:
-                    rec[key] = bool(int(float(value)))
-                else:
-                    rec[key] = float(value)
-        except ValueError as exc:
-            raise SweepError(f"sweep file {path}, line {number}: {exc}") from None
-        records.append(rec)
+    try:
+        records = read_rows(path, header, rows, "sweep file", text=STRINGS, flags=FLAGS)
+    except ResultFileError as exc:
+        raise SweepError(str(exc)) from None
     if not records:
         raise SweepError(f"sweep file {path} has no cases")
-    for key in ("format", "kind", "columns", "units"):
+    for key in fileio.csv.TABLE_META:
         meta.pop(key, None)
     return records, meta
 
@@ -449,12 +440,22 @@ def read_sweep_csv(path: StrPath) -> list[dict]:
     return read_sweep_table(path)[0]
 
 
+def table_dataset(records: list[dict], case: Case, cells: int) -> fileio.Dataset:
+    """The records as the file layer's Dataset along ``case``: the table's columns."""
+    ds = fileio.Dataset("sweep", attrs=attributes(case, cells))
+    for k in COLUMNS:
+        kind = str if k in STRINGS else bool if k in FLAGS else float
+        ds.add(k, ("case",), np.array([r[k] for r in records], dtype=kind), UNITS.get(k, ""))
+    return ds
+
+
 def write_sweep(path: StrPath, records: list[dict], case: Case, cells: int) -> None:
+    """Write a sweep's records through the file layer: a CSV table (with its sidecar) or,
+    with xarray, NetCDF of dimensions (M, theta_deg, W) (:func:`to_dataset`)."""
     path = Path(path)
     check_output_folder(path)
     if path.suffix.lower() == ".csv":
-        columns = {k: [r[k] for r in records] for k in COLUMNS}
-        write_csv(path, columns, {"kind": "sweep", **attributes(case, cells)}, units=UNITS)
+        fileio.write(table_dataset(records, case, cells), path)
     elif path.suffix.lower() == ".nc":
         from .io import atomic_output
 

@@ -30,9 +30,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.optimize import minimize_scalar  # noqa: E402
 
-from ekt_transient import paper_case  # noqa: E402
+from ekt_transient import (
+    paper_case,  # noqa: E402
+    solve_steady,  # noqa: E402
+)
 from ekt_transient.pseudotime import ConvergenceError  # noqa: E402
-from ekt_transient.steady import solve_steady  # noqa: E402
 from ekt_transient.xsection.solve import solve_cross_section  # noqa: E402
 
 PAPER_CASES = [(25.0, 30.0, 30.0), (25.0, 25.0, 30.0), (37.0, 35.0, 20.0)]

@@ -6,12 +6,11 @@ import numba
 import numpy as np
 import pytest
 
-from ekt_transient import paper_case
+from ekt_transient import paper_case, solve_steady
 from ekt_transient.banded import BandedLinearAlgebra
 from ekt_transient.bdf2 import BDF2, BDF2State, TimeOptions
 from ekt_transient.dynamics import PhysicalTimeProblem
 from ekt_transient.pseudotime import ConvergenceError
-from ekt_transient.steady import solve_steady
 
 
 def run_physical(case, t_end, cells=None, start=None, options=None):

@@ -9,10 +9,9 @@ import numpy as np
 import pytest
 
 from ekt_transient import kernels as K
-from ekt_transient import paper_case
+from ekt_transient import paper_case, solve_steady
 from ekt_transient.column import STEADY, pack
 from ekt_transient.pseudotime import PseudoTimeOptions, pseudo_time
-from ekt_transient.steady import solve_steady
 from ekt_transient.xsection import kernels as XK
 from ekt_transient.xsection.problem import CrossSection, column_case
 from ekt_transient.xsection.solve import CrossSectionResult, make_result, solve_cross_section

@@ -12,7 +12,7 @@ from .case import load_cross_section_case
 
 def steady(args) -> int:
     """Solve and write; exit 0, 1 (no steady state) or 2 (the case file)."""
-    from ..steady import solve_steady
+    from ..routes import solve_steady
     from .solve import solve_cross_section
 
     try:

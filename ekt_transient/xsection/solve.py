@@ -16,8 +16,8 @@ from ..column import STEADY
 from ..files import atomic_write_bytes, npz_bytes
 from ..io import Profile
 from ..pseudotime import ConvergenceError, PseudoTimeOptions, PseudoTimeStats, StallError, pseudo_time
-from ..routes import NEAR_STEADY, _accumulate, _stalling, _with_cell_on_side, trial_options
-from ..steady import SteadyProblem, prolong_profile, solve_steady
+from ..routes import NEAR_STEADY, _accumulate, _stalling, _with_cell_on_side, solve_steady, trial_options
+from ..steady import SteadyProblem, prolong_profile
 from . import kernels as XK
 from .problem import CrossSection
 
