@@ -113,7 +113,7 @@ def test_the_bumpy_base_tends_to_the_adiabatic_no_slip_base(monkeypatch):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("model", [dict(wall_friction="jenkins1992"), dict(wall_friction="constant"),
-                                   dict(base="bumpy"), dict(top="fixed_load")],
+                                   dict(base="bumpy"), dict(top="mean_free_path")],
                          ids=lambda m: ", ".join(m.values()))
 def test_physical_time_ends_at_the_steady_state_of_each_option(model):
     """The DEM protocol (t = 3000) and the steady solver give the same state for each
@@ -131,7 +131,7 @@ def test_physical_time_ends_at_the_steady_state_of_each_option(model):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("model", [dict(wall_friction="jenkins1992"), dict(base="bumpy"),
-                                   dict(top="fixed_load")],
+                                   dict(top="mean_free_path")],
                          ids=lambda m: ", ".join(m.values()))
 def test_the_bvp_honours_each_option(model):
     """The paper's two-region BVP with the option's closures and base conditions against
