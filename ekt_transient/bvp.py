@@ -333,9 +333,33 @@ def solve_bvp_case(case: Case, guess: Profile | None = None, eps_i: float | None
         state of the case: the message says which).
     """
     start = time.perf_counter()
+    problem = TwoRegionBVP(case, eps_i=eps_i, interface=interface, eps_factor=eps_factor)
     if guess is None:
         guess = solve_steady(case, cells=guess_cells)
-    problem = TwoRegionBVP(case, eps_i=eps_i, interface=interface, eps_factor=eps_factor)
+    elif int(guess.stats.get("cells", guess_cells)) < guess_cells:
+        # a coarse seed can fail where the default one converges (the fixed-load top
+        # from N = 50 at (25, 30 deg, 30)): the default is tried before giving up
+        try:
+            # (a small node budget: the paper's cases need ~2000 nodes, a failing
+            # refinement runs to the budget)
+            return _solve_from(problem, case, guess, tol, min(max_nodes, COARSE_NODES), start)
+        except BVPError as coarse:
+            note = (f"the given guess (N = {int(guess.stats['cells'])}) did not converge"
+                    f" ({coarse}); seeded from ekt steady at N = {guess_cells}")
+            result = _solve_from(problem, case, solve_steady(case, cells=guess_cells), tol,
+                                 max_nodes, start)
+            result.stats["reseeded"] = note
+            return result
+    return _solve_from(problem, case, guess, tol, max_nodes, start)
+
+
+#: the node budget of a coarse seed's attempt before the default seed is tried
+COARSE_NODES = 20000
+
+
+def _solve_from(problem: TwoRegionBVP, case: Case, guess: Profile, tol: float,
+                max_nodes: int, start: float) -> Profile:
+    """solve_bvp_case's solve from one guess (BVPError when it fails)."""
     xi, Y, params = problem.guess_from(guess)
     # a tolerance tighter than the guess deserves is reached in two solves: first to
     # START_TOL from the guess, then to tol from that solution and its mesh
