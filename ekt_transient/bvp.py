@@ -344,6 +344,8 @@ def solve_bvp_case(case: Case, guess: Profile | None = None, eps_i: float | None
             # refinement runs to the budget)
             return _solve_from(problem, case, guess, tol, min(max_nodes, COARSE_NODES), start)
         except BVPError as coarse:
+            if "overflowed" in str(coarse):
+                raise        # another case's state, not a coarse one: said as such
             note = (f"the given guess (N = {int(guess.stats['cells'])}) did not converge"
                     f" ({coarse}); seeded from ekt steady at N = {guess_cells}")
             result = _solve_from(problem, case, solve_steady(case, cells=guess_cells), tol,
