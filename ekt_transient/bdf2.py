@@ -238,7 +238,7 @@ def bdf2_coefficients(dt: float, dt_prev: float | None,
 
 @dataclass
 class Trial:
-    """One try at a step (:meth:`BDF2._attempt`): its dt and beta, the BDF history, the
+    """One try at a step (``_attempt``): its dt and beta, the BDF history, the
     corrector z and f there (None: Newton failed), the error weights, the error estimate
     (inf when Newton failed) and whether it is the first (backward-Euler) step."""
     dt: float
@@ -351,8 +351,8 @@ class BDF2:
         """One accepted step, not past ``t_bound``: a failed step (Newton or the error
         test) is retried with a shorter one.  Landing on ``t_bound`` makes it a stopping
         point (see :meth:`advance_to`).  The work is handed out as scipy's ``BDF`` does
-        it: :meth:`_attempt` (coefficients, predictor, :meth:`_correct`, :meth:`_error`),
-        then :meth:`_accept` (the new state and the next step)."""
+        it: ``_attempt`` (coefficients, predictor, ``_correct``, ``_error``),
+        then ``_accept`` (the new state and the next step)."""
         s, options, stats = self.state, self.options, self.state.stats
         dt = s.dt
         cuts = 0
@@ -384,8 +384,8 @@ class BDF2:
 
     def _attempt(self, dt: float) -> Trial:
         """One try at a step of ``dt``: the coefficients (:func:`bdf2_coefficients`), the
-        predictor, the corrector (:meth:`_correct`) and the error estimate
-        (:meth:`_error`); ``Trial.z`` is None (``err`` inf) when no corrector converged
+        predictor, the corrector (``_correct``) and the error estimate
+        (``_error``); ``Trial.z`` is None (``err`` inf) when no corrector converged
         to an admissible state."""
         s, problem, options, newton = self.state, self.problem, self.options, self.newton
         t, y = s.t, s.y

@@ -62,7 +62,7 @@ LATER_COLUMNS = ("top_load", "top_supply", "top_jump", "stability_note")
 class BranchResult:
     """The traced branch: one dict per point (keys ``COLUMNS``), the folds (values of
     the parameter where it turns), the bed events, why the trace ended; with
-    ``trace(..., profiles=True)`` also each point's steady :class:`~ekt_transient.io.Profile`
+    ``trace(..., profiles=True)`` also each point's steady :class:`~ekt_transient.results.Profile`
     (its labels and ``case_toml`` at the point's parameter)."""
     parameter: str
     points: list = field(default_factory=list)

@@ -311,7 +311,7 @@ class Run:
     def history_of(self, y0: np.ndarray | None = None,
                    progress: Progress | None = None) -> History:
         """:meth:`run`, and the history's ``final`` set: the last state as a
-        :class:`~ekt_transient.io.Profile` (the static pile of a run come to rest, the
+        :class:`~ekt_transient.results.Profile` (the static pile of a run come to rest, the
         "no state" or "expanding" end of one that has none)."""
         history = self.run(y0, progress=progress)
         if math.isfinite(history.t_stop):
@@ -326,7 +326,7 @@ class Run:
         return history
 
     def last(self) -> FinalState:
-        """:attr:`final`, after :meth:`run`."""
+        """``final``, after :meth:`run`."""
         assert self.final is not None, "a run's last state is set by run()"
         return self.final
 
@@ -643,7 +643,7 @@ def run_history(case: Case, t_end: float, snapshots: int | None = None,
                 protocol: str | None = None, *, options: RunOptions | None = None) -> History:
     """Run physical time and return its :class:`~ekt_transient.history.History`:
     snapshots (``.t``, ``.profiles``, ``.diagnostics``), ``.final`` (the last state as a
-    :class:`~ekt_transient.io.Profile`), ``.write(path)``, ``.to_xarray()``.
+    :class:`~ekt_transient.results.Profile`), ``.write(path)``, ``.to_xarray()``.
 
     ``case`` (a slope schedule in it is followed) to ``t_end`` (units (d/g)^1/2), with
     ``snapshots`` from t = 0 to t_end (default 50; DEM_SNAPSHOTS = 200 with

@@ -170,7 +170,7 @@ class PhysicalTimeProblem(ColumnProblem):
         return float(np.sum(self.dm * 0.5 * (u ** 2 + v_centre ** 2)))
 
     def energy_budget(self, y) -> dict[str, float]:
-        """The energy budget of the state y (:meth:`ColumnProblem.budget`)."""
+        """The energy budget of the state y (:meth:`~ekt_transient.problem.ColumnProblem.budget`)."""
         return self.budget(self.cell_states(y)[2], *self.state_terms(y))
 
     def to_result(self, y, t, stats, label="") -> Profile:

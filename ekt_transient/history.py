@@ -83,7 +83,7 @@ class History:
     Its arrays (the history contract, module docstring) read by name as from a dict:
     ``h["t"]``, ``h["nu"][k]``, ``"delta" in h``, ``h.keys()``, ``dict(h)``;
     :meth:`arrays` gives them all, :meth:`to_xarray` as a Dataset, :meth:`write` to a file.
-    ``final`` is the last state as a :class:`~ekt_transient.io.Profile` after
+    ``final`` is the last state as a :class:`~ekt_transient.results.Profile` after
     ``controller.run_history`` (None for a history read from a file).
     """
 

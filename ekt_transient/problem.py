@@ -176,7 +176,7 @@ class ColumnProblem(BandedLinearAlgebra):
 
     def make_profile(self, prof, h, delta, p_h, converged, stats, solver, route="",
                      label="") -> Profile:
-        """A :class:`~ekt_transient.io.Profile` with this problem's case and provenance."""
+        """A :class:`~ekt_transient.results.Profile` with this problem's case and provenance."""
         return Profile(**prof, delta=delta, h=h, p_h=float(p_h), M=self.M,
                        theta_deg=self.theta_deg, W=self.case.W, converged=bool(converged),
                        stats=stats, label=label, case_toml=dump_toml(self.case),

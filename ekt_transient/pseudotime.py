@@ -1,7 +1,7 @@
 """Implicit pseudo-time relaxation (Psi-tc) with Newton solves, generic over a problem:
 :class:`~ekt_transient.pseudotime.PseudoTimeProblem` is the contract (``typing.Protocol``)
 it relies on, the linear algebra included (the problem's ``factor`` hook,
-:mod:`ekt_transient.linalg`); :class:`~ekt_transient.pseudotime.ConvergenceError` is
+:mod:`ekt_transient.linalg`); :class:`~ekt_transient.errors.ConvergenceError` is
 what both steppers raise (physical time: :mod:`ekt_transient.bdf2`).
 
 The pseudo-time system  d * dx/dtau = R(x)  has the steady state R = 0 whatever positive

@@ -3,7 +3,7 @@ loose packing it is released from, and the grids it is solved on.
 
 case -> column (graded mass cells) -> SteadyProblem (kernels) -> routes.SteadySolve
 (pseudo-time relaxation and the other routes to a steady state) -> Profile (io contract).
-:func:`solve_steady` is the public entry point.
+:func:`~ekt_transient.routes.solve_steady` is the public entry point.
 """
 from __future__ import annotations
 
@@ -90,7 +90,7 @@ class SteadyProblem(ColumnProblem):
         return fresh
 
     def energy_budget(self, x) -> dict[str, float]:
-        """The energy budget of the state x (:meth:`ColumnProblem.budget`)."""
+        """The energy budget of the state x (:meth:`~ekt_transient.problem.ColumnProblem.budget`)."""
         d = self.diagnostics(x)
         return self.budget(unpack(x)[2], d.cell, d.face, d.top)
 
@@ -98,7 +98,7 @@ class SteadyProblem(ColumnProblem):
     def state_from_profile(profile: Profile) -> np.ndarray:
         """The state vector of a steady profile on this problem's column (its interior
         points p, T, u and the top point's T_h): exactly the state the solver ended at.
-        The inverse of :meth:`to_result` (static: the map needs no more of the problem);
+        The inverse of ``to_result`` (static: the map needs no more of the problem);
         a profile of another grid is carried over by :func:`prolong_profile`."""
         return pack(profile.p[1:-1], profile.T[1:-1], profile.u[1:-1], float(profile.T[-1]))
 
