@@ -1,12 +1,13 @@
-"""The file layer, in PyClaw's style: every result kind is written as a :class:`Dataset`
+"""The file layer, in PyClaw's style: every result kind is written as a
+:class:`~ekt_transient.fileio.Dataset`
 (named arrays with their dimensions, and attributes) by one writer per format and read
 back by one reader per format, chosen by the path's suffix::
 
     fileio.write(result, "s.nc")      # anything with to_dataset(), or a Dataset
     ds = fileio.read("s.nc")          # the Dataset; Profile.from_dataset(ds) ...
 
-Formats: :mod:`.npz` (the contract), :mod:`.csv` (a plain table + JSON sidecar; one
-dimension only) and :mod:`.netcdf` (NetCDF 3 via scipy).  The public readers and writers
+Formats: ``fileio.npz`` (the contract), ``fileio.csv`` (a plain table + JSON sidecar; one
+dimension only) and ``fileio.netcdf`` (NetCDF 3 via scipy).  The public readers and writers
 of the package (``read_result``/``write_result``, ...) are thin wrappers of these."""
 from __future__ import annotations
 
