@@ -1,8 +1,9 @@
 """The result types of the package, on the bottom floor (they import nothing above
-:mod:`ekt_transient.case`): :class:`~ekt_transient.results.Profile` (a column state: profiles, scalars, headline
-numbers, provenance, solver statistics), the headline fields, the regimes and their
-codes, the one units table :data:`~ekt_transient.results.UNITS`, and the validity bounds of the top condition
-(:data:`~ekt_transient.results.TOP_BOUNDS`, :func:`~ekt_transient.results.past_top_bounds`).  Reading and writing them is the file
+:mod:`ekt_transient.case`): :class:`~ekt_transient.results.Profile` (a column state:
+profiles, scalars, headline numbers, provenance, solver statistics), the headline fields,
+the regimes and their codes, the one units table :data:`~ekt_transient.results.UNITS`,
+and the validity bounds of the top condition (:data:`~ekt_transient.results.TOP_BOUNDS`,
+:func:`~ekt_transient.results.past_top_bounds`).  Reading and writing them is the file
 layer's (:mod:`ekt_transient.io`).
 
 A result (:class:`Profile`) holds 1-D profiles from base to top::

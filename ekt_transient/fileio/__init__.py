@@ -1,7 +1,7 @@
 """The file layer, in PyClaw's style: every result kind is written as a
-:class:`~ekt_transient.fileio.Dataset`
-(named arrays with their dimensions, and attributes) by one writer per format and read
-back by one reader per format, chosen by the path's suffix::
+:class:`~ekt_transient.fileio.Dataset` (named arrays with their dimensions, and
+attributes) by one writer per format and read back by one reader per format, chosen by
+the path's suffix::
 
     fileio.write(result, "s.nc")      # anything with to_dataset(), or a Dataset
     ds = fileio.read("s.nc")          # the Dataset; Profile.from_dataset(ds) ...
