@@ -188,6 +188,11 @@ def test_an_interrupt_while_the_pool_starts_ends_the_pool(monkeypatch):
         return pool
 
     monkeypatch.setattr(mpc.BaseContext, "Pool", pool_then_interrupt)
-    with pytest.raises(KeyboardInterrupt):
-        start_pool(2)
+    # Python's own SIGINT handler, whatever a test before this one (in any order) left
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            start_pool(2)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert multiprocessing.active_children() == []
