@@ -150,6 +150,23 @@ def bumpy_base(u0, eta0, h0, N_b, w0, prm):
 
 
 @subroutine
+def collisional_fraction(nu, dz, i, nu_c):
+    """The collisional fraction phi of cell i from the local nu slope (0 in the bed, 1
+    in the flow, linear across a cell the interface passes through)."""
+    N = nu.shape[0]
+    if i == 0:
+        dnu = (nu[1] - nu[0]) / (0.5 * (dz[0] + dz[1])) * dz[0]
+    elif i == N - 1:
+        dnu = (nu[i] - nu[i - 1]) / (0.5 * (dz[i] + dz[i - 1])) * dz[i]
+    else:
+        dnu = (nu[i + 1] - nu[i - 1]) / (0.5 * dz[i - 1] + dz[i] + 0.5 * dz[i + 1]) * dz[i]
+    span = abs(dnu)
+    if span > 1e-300:
+        return min(1.0, max(0.0, 0.5 + (nu_c - nu[i]) / span))
+    return 1.0 if nu[i] < nu_c else 0.0
+
+
+@subroutine
 def top_state(T_h, prm):
     """Top of the collisional layer: p_h the fixed load (``top = "fixed_load"``, the
     default; nu_h NaN here, see below), or nu_h from the mean-free-path reading of (3.12)
@@ -272,18 +289,7 @@ def column_terms(nu, T, u, dm, prm, cell_diag, face_diag, top, T_h):
     grad_u[N] = s_h / eta[N - 1]
 
     for i in range(N):
-        # collisional fraction of the cell from the local nu slope
-        if i == 0:
-            dnu = (nu[1] - nu[0]) / (0.5 * (dz[0] + dz[1])) * dz[0]
-        elif i == N - 1:
-            dnu = (nu[i] - nu[i - 1]) / (0.5 * (dz[i] + dz[i - 1])) * dz[i]
-        else:
-            dnu = (nu[i + 1] - nu[i - 1]) / (0.5 * dz[i - 1] + dz[i] + 0.5 * dz[i + 1]) * dz[i]
-        span = abs(dnu)
-        if span > 1e-300:
-            phi = min(1.0, max(0.0, 0.5 + (nu_c - nu[i]) / span))
-        else:
-            phi = 1.0 if nu[i] < nu_c else 0.0
+        phi = collisional_fraction(nu, dz, i, nu_c)
         w = math.sqrt(T[i])
         ugrad = 0.5 * (grad_u[i] + grad_u[i + 1])
         # dissipation: collisional part with L from (2.8), bed part with L_c

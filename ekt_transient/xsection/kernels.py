@@ -64,20 +64,6 @@ def flat_wall(u_c, eta_c, h0, p_w, w_c, k, mu, diss):
     return S, u_s, Q
 
 
-@subroutine
-def phi_of(nu, dz, i, nu_c):
-    """The collisional fraction of cell i of one column (kernels.column_terms)."""
-    N = nu.shape[0]
-    if i == 0:
-        dnu = (nu[1] - nu[0]) / (0.5 * (dz[0] + dz[1])) * dz[0]
-    elif i == N - 1:
-        dnu = (nu[i] - nu[i - 1]) / (0.5 * (dz[i] + dz[i - 1])) * dz[i]
-    else:
-        dnu = (nu[i + 1] - nu[i - 1]) / (0.5 * dz[i - 1] + dz[i] + 0.5 * dz[i + 1]) * dz[i]
-    span = abs(dnu)
-    if span > 1e-300:
-        return min(1.0, max(0.0, 0.5 + (nu_c - nu[i]) / span))
-    return 1.0 if nu[i] < nu_c else 0.0
 
 
 @jit
@@ -149,7 +135,7 @@ def assemble(nu, T, dz, eta, kap, P, u, dy, prm, wall, Re, Rx, Se, Sx, diag, zc=
     phi = np.empty((Ny, N))
     for j in range(Ny):
         for i in range(N):
-            phi[j, i] = phi_of(nu[j], dz[j], i, nu_c)
+            phi[j, i] = K.collisional_fraction(nu[j], dz[j], i, nu_c)
     Re[:, :] = 0.0
     Rx[:, :] = 0.0
     Se[:, :] = 0.0
